@@ -1,0 +1,108 @@
+"""The object mask a real camera gives: points sufficiently above the table plane.
+
+``object_mask_from_depth`` works on a top-down depth patch (metres, larger = farther):
+
+1. **Holes.** Pixels that are NaN, ±inf or ≤ 0 (what stereo and ToF sensors return where they
+   have no measurement) are filled by ``fill_iters`` rounds of neighbour averaging: each round, a
+   hole with at least one valid 8-neighbour takes the mean of those neighbours. Holes still
+   unfilled after that (large blind regions) are marked as *object* when ``holes_are_object``
+   (default): an unseen region may hold something, and treating it as an obstacle keeps grasps
+   from being planned into it.
+2. **Table plane.** Unless ``table_depth`` is given, the table is the far side of the patch: the
+   pixels within ``2·min_height`` of the 95th depth percentile seed a least-squares plane
+   ``d = a·x + b·y + c``, refitted ``plane_iters`` times on the pixels within ``min_height/2`` of
+   the current plane (so a tilted camera or table is handled). The table must be visible in at
+   least ~5% of the patch; with fewer than 16 table pixels the plane is flat at that percentile.
+3. **Object.** ``plane − depth > min_height``.
+
+Pure JAX, jit- and vmap-friendly.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["object_mask_from_depth", "fill_depth_holes"]
+
+
+def _neighbour_sum(a):
+    p = jnp.pad(a, 1)
+    h, w = a.shape
+    return sum(p[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+               for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0))
+
+
+def fill_depth_holes(depth, fill_iters: int = 8):
+    """Fill invalid pixels by neighbour averaging.
+
+    Args:
+      depth: (H, W) float depth; NaN, inf and values ≤ 0 are holes.
+      fill_iters: static number of averaging rounds.
+
+    Returns:
+      filled: (H, W) float32 (holes left unfilled are 0). valid: (H, W) bool, filled or measured.
+    """
+    d = jnp.asarray(depth, jnp.float32)
+    valid = jnp.isfinite(d) & (d > 0)
+    d = jnp.where(valid, d, 0.0)
+
+    def body(_, carry):
+        d, valid = carry
+        vf = valid.astype(jnp.float32)
+        n = _neighbour_sum(vf)
+        total = _neighbour_sum(d * vf)
+        new = ~valid & (n > 0)
+        d = jnp.where(new, total / jnp.maximum(n, 1.0), d)
+        return d, valid | new
+
+    return jax.lax.fori_loop(0, fill_iters, body, (d, valid))
+
+
+def _fit_plane(d, weight, xs, ys, fallback):
+    a = jnp.stack([xs.ravel(), ys.ravel(), jnp.ones(xs.size)], axis=1)
+    wts = weight.ravel().astype(jnp.float32)
+    ata = (a * wts[:, None]).T @ a + 1e-6 * jnp.eye(3)
+    atb = (a * wts[:, None]).T @ d.ravel()
+    coef = jnp.linalg.solve(ata, atb)
+    plane = (a @ coef).reshape(d.shape)
+    return jnp.where(jnp.sum(wts) >= 16, plane, fallback)
+
+
+def object_mask_from_depth(depth_patch, *, min_height: float = 0.01, table_depth=None,
+                           holes_are_object: bool = True, fill_iters: int = 8,
+                           plane_iters: int = 3):
+    """Object mask of a top-down depth patch (see module docstring).
+
+    Args:
+      depth_patch: (H, W) float depth in metres (camera distance; larger is farther).
+      min_height: metres above the table for a point to count as object.
+      table_depth: optional () float or (H, W) table depth; estimated when None.
+      holes_are_object: static; how to classify holes that could not be filled.
+      fill_iters, plane_iters: static iteration counts.
+
+    Returns:
+      (H, W) bool object mask.
+
+    Raises:
+      ValueError: if the patch is not 2-D.
+    """
+    depth_patch = jnp.asarray(depth_patch)
+    if depth_patch.ndim != 2:
+        raise ValueError(f"depth patch must be (H, W), got shape {depth_patch.shape} "
+                         f"{depth_patch.dtype}")
+    d, valid = fill_depth_holes(depth_patch, fill_iters)
+    if table_depth is None:
+        h, w = d.shape
+        ys, xs = jnp.meshgrid(jnp.arange(h, dtype=jnp.float32) - (h - 1) / 2,
+                              jnp.arange(w, dtype=jnp.float32) - (w - 1) / 2, indexing="ij")
+        far = jnp.nanpercentile(jnp.where(valid, d, jnp.nan), 95.0)
+        far = jnp.where(jnp.isfinite(far), far, 0.0)
+        flat = jnp.full_like(d, far)
+        plane = _fit_plane(d, valid & (d >= far - 2 * min_height), xs, ys, flat)
+        for _ in range(plane_iters):
+            plane = _fit_plane(d, valid & (jnp.abs(d - plane) <= min_height / 2), xs, ys, plane)
+    else:
+        plane = jnp.broadcast_to(jnp.asarray(table_depth, jnp.float32), d.shape)
+    obj = valid & (plane - d > min_height)
+    return obj | (~valid if holes_are_object else False)

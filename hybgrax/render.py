@@ -1,0 +1,119 @@
+"""Rasterize a gripper pose on an S×S patch: the open footprint O(θ, w) and closing sweep C(θ, w).
+
+Pure JAX, written for one pose; batch with ``jax.vmap``. Conventions (DESIGN.md): row = y (down),
+col = x (right); the patch centre is ((S-1)/2, (S-1)/2); θ = 0 puts the gripper's x axis along
++x and θ grows counter-clockwise as seen in the image.
+
+Pixel membership is decided at pixel centres, in each finger's own frame: ``s`` along the
+finger's ray (outwards) and ``l`` across it (towards +90°). With ``o, L, t`` the finger's offset,
+length and thickness and ``d = w / 2``:
+
+* finger at width w:   ``d <= s < d + L``            and ``|l - o| <= t / 2``
+* sweep while closing: ``close_distance <= s < d + L`` and ``|l - o| <= t / 2``
+
+i.e. the sweep is every pixel a finger passes over on its way from w to closed (it contains the
+open finger). The palm, if any, belongs to O only: ``|p - c| <= size / 2`` in the gripper frame.
+
+``s`` and ``l`` are snapped to 1/1024 px before the comparisons, so the boundary ties that
+axis-aligned poses produce (pixel centres exactly on a finger edge) resolve the same way in this
+code, in the NumPy reference and under any XLA fusion.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from hybgrax.grippers import GripperSpec
+
+__all__ = ["pixel_grid", "finger_coords", "render_open", "render_sweep", "render_pose"]
+
+SNAP = 1024.0
+
+
+def pixel_grid(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel-centre coordinates relative to the patch centre, math frame (y up).
+
+    Returns:
+      x, y: (S, S) float32 each; ``x[r, c] = c - (S-1)/2``, ``y[r, c] = (S-1)/2 - r``.
+    """
+    if int(size) != size or size < 1:
+        raise ValueError(f"patch size must be a positive int, got {size!r}")
+    c = (size - 1) / 2.0
+    idx = np.arange(size, dtype=np.float32) - np.float32(c)
+    x = np.broadcast_to(idx[None, :], (size, size))
+    y = np.broadcast_to(-idx[:, None], (size, size))
+    return x.astype(np.float32), y.astype(np.float32)
+
+
+def _snap(v):
+    return jnp.round(v * SNAP) / SNAP
+
+
+def finger_coords(spec: GripperSpec, theta, size: int):
+    """Every pixel's coordinates in every finger's frame.
+
+    Args:
+      spec: the gripper.
+      theta: () float32, radians.
+      size: static patch size S.
+
+    Returns:
+      s, l: (F, S, S) float32: along each finger's ray and across it, snapped to 1/1024 px.
+    """
+    x, y = pixel_grid(size)
+    alpha = jnp.asarray(spec.finger_angle, jnp.float32) + jnp.asarray(theta, jnp.float32)
+    ca, sa = jnp.cos(alpha)[:, None, None], jnp.sin(alpha)[:, None, None]
+    s = x * ca + y * sa
+    l = y * ca - x * sa
+    return _snap(s), _snap(l)
+
+
+def _lateral(spec: GripperSpec, l):
+    off = jnp.asarray(spec.finger_offset, jnp.float32)[:, None, None]
+    half = jnp.asarray(spec.finger_thickness, jnp.float32)[:, None, None] / 2
+    return jnp.abs(l - off) <= half
+
+
+def _palm(spec: GripperSpec, theta, size: int):
+    x, y = pixel_grid(size)
+    ct, st = jnp.cos(theta), jnp.sin(theta)
+    px = _snap(x * ct + y * st)
+    py = _snap(y * ct - x * st)
+    c = jnp.asarray(spec.palm_center, jnp.float32)
+    half = jnp.asarray(spec.palm_size, jnp.float32) / 2
+    inside = (jnp.abs(px - c[0]) <= half[0]) & (jnp.abs(py - c[1]) <= half[1])
+    return inside & jnp.all(half > 0)
+
+
+def render_pose(spec: GripperSpec, theta, width, size: int = 64):
+    """Open footprint and closing sweep of one pose.
+
+    Args:
+      spec: the gripper.
+      theta: () float, radians.
+      width: () float, opening width in patch pixels.
+      size: static patch size S.
+
+    Returns:
+      open_mask: (S, S) bool, O(θ, w): fingers at width w, plus the palm.
+      sweep_mask: (S, S) bool, C(θ, w): the region the fingers cover while closing.
+    """
+    s, l = finger_coords(spec, theta, size)
+    lateral = _lateral(spec, l)
+    inner = jnp.asarray(width, jnp.float32) / 2
+    outer = inner + jnp.asarray(spec.finger_length, jnp.float32)[:, None, None]
+    fingers = lateral & (s >= inner) & (s < outer)
+    sweep = lateral & (s >= jnp.asarray(spec.close_distance, jnp.float32)) & (s < outer)
+    open_mask = jnp.any(fingers, axis=0) | _palm(spec, theta, size)
+    return open_mask, jnp.any(sweep, axis=0)
+
+
+def render_open(spec: GripperSpec, theta, width, size: int = 64):
+    """O(θ, w): (S, S) bool. See ``render_pose``."""
+    return render_pose(spec, theta, width, size)[0]
+
+
+def render_sweep(spec: GripperSpec, theta, width, size: int = 64):
+    """C(θ, w): (S, S) bool. See ``render_pose``."""
+    return render_pose(spec, theta, width, size)[1]
