@@ -1,0 +1,1 @@
+"""CLI subcommand groups; each module has ``register(subparsers)`` (see ``hybgrax.cli``)."""
