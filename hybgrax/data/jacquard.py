@@ -1,0 +1,414 @@
+"""Jacquard's on-disk layout: reader and writer.
+
+Layout (Depierre et al. 2018), one folder per object::
+
+    <root>/<object id>/<i>_<object id>_RGB.png            (H, W, 3) colour image
+    <root>/<object id>/<i>_<object id>_perfect_depth.tiff (H, W) float32 depth, metres
+    <root>/<object id>/<i>_<object id>_stereo_depth.tiff  (H, W) float32 noisy depth, metres
+    <root>/<object id>/<i>_<object id>_mask.png           (H, W) object mask, 0 / 255
+    <root>/<object id>/<i>_<object id>_grasps.txt         one grasp per line: x;y;theta;opening;jaws size
+
+``i`` is the scene (image) index of that object. Our writer may add two optional files that
+Jacquard itself does not have: ``<i>_<object id>_camera.json`` (the sample's intrinsics) or a
+dataset-wide ``<root>/camera.json``; the reader takes the per-sample one first.
+
+``grasps.txt`` convention and its conversion
+-------------------------------------------
+x, y are pixel coordinates of the image (x = column, y = row, y pointing down); theta is in
+degrees measured in that y-down frame, i.e. the closing axis is ``(cos θJ, sin θJ)`` in (x, y)
+pixels, which is *clockwise* as seen in the image. DESIGN.md's θ is counter-clockwise as seen,
+so ``θ = −radians(θJ)`` (GR-ConvNet's Jacquard loader does the same negation). ``opening`` is
+the rectangle's extent along the closing axis and ``jaws size`` its extent across it, both in
+image pixels. Several lines with the same (x, y, θ) are one grasp at several jaw sizes
+(``group_jaw_sizes``). ``tests/test_data_jacquard.py`` checks the sign with a drawn rectangle.
+
+Writes are atomic per file (temporary file, then ``os.replace``) and ``grasps.txt`` is written
+last, so ``sample_complete`` tells a finished sample from an interrupted one (resumable
+generators skip finished samples).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+from pathlib import Path
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "Camera", "Grasps", "JacquardSample", "SampleRef", "DatasetFormatError", "FILES",
+    "sample_path", "write_sample", "sample_complete", "write_camera", "read_camera",
+    "read_grasps_file", "write_grasps_file", "format_grasp_lines", "group_jaw_sizes",
+    "scan", "read_sample", "read_rgb", "read_depth", "read_mask",
+]
+
+FILES = ("RGB.png", "perfect_depth.tiff", "stereo_depth.tiff", "mask.png", "grasps.txt")
+_NAME = re.compile(r"^(\d+)_(.+)_(" + "|".join(re.escape(f) for f in FILES + ("camera.json",))
+                   + r")$")
+
+
+class DatasetFormatError(ValueError):
+    """A file of a dataset does not follow its format (message names the file and line)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Camera:
+    """Pinhole intrinsics of a top-down camera, in pixels of the image they describe.
+
+    Attributes:
+      fx, fy: focal lengths, px. cx, cy: principal point (x = column, y = row), px.
+      width, height: image size, px.
+      extra: anything else a generator wants to record (e.g. camera height, noise model).
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    extra: dict = dataclasses.field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "camera") -> "Camera":
+        try:
+            return cls(fx=float(d["fx"]), fy=float(d["fy"]), cx=float(d["cx"]), cy=float(d["cy"]),
+                       width=int(d["width"]), height=int(d["height"]),
+                       extra=dict(d.get("extra", {})))
+        except (KeyError, TypeError, ValueError) as e:
+            raise DatasetFormatError(f"{source}: bad camera intrinsics ({e!r}); need fx, fy, "
+                                     f"cx, cy, width, height") from None
+
+
+class Grasps(NamedTuple):
+    """Parallel-gripper grasp rectangles in DESIGN.md's conventions; all (N,) float64.
+
+    x, y: centre, image px (column, row). theta: radians, CCW as seen in the image.
+    opening: extent along the closing axis, px. jaw: jaw size (extent across it), px.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    opening: np.ndarray
+    jaw: np.ndarray
+
+    @classmethod
+    def empty(cls) -> "Grasps":
+        return cls(*(np.zeros(0) for _ in range(5)))
+
+    @classmethod
+    def from_array(cls, a) -> "Grasps":
+        """From an (N, 5) array of (x, y, theta, opening, jaw) rows."""
+        a = np.asarray(a, np.float64).reshape(-1, 5)
+        return cls(*(a[:, k].copy() for k in range(5)))
+
+    def as_array(self) -> np.ndarray:
+        """(N, 5) float64 rows (x, y, theta, opening, jaw)."""
+        return np.stack([np.asarray(v, np.float64) for v in self], axis=1).reshape(-1, 5)
+
+    def __len__(self) -> int:  # number of lines, not of fields
+        return int(np.shape(self.x)[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class JacquardSample:
+    """One image of a Jacquard-format dataset.
+
+    Attributes:
+      object_id: the object folder name (no path separators). index: the image index i ≥ 0.
+      rgb: (H, W, 3) uint8, RGB order. perfect_depth: (H, W) float32 metres.
+      stereo_depth: (H, W) float32 metres (NaN / ≤ 0 = no measurement). mask: (H, W) bool.
+      grasps: Grasps. camera: Camera or None.
+      Readers leave the images they were not asked for as None.
+    """
+
+    object_id: str
+    index: int
+    rgb: np.ndarray | None
+    perfect_depth: np.ndarray | None
+    stereo_depth: np.ndarray | None
+    mask: np.ndarray | None
+    grasps: Grasps
+    camera: Camera | None = None
+
+
+class SampleRef(NamedTuple):
+    """A sample found by ``scan``: its key, folder, and which of ``FILES`` are missing."""
+
+    object_id: str
+    index: int
+    folder: Path
+    missing: tuple[str, ...]
+
+    @property
+    def key(self) -> str:
+        return f"{self.object_id}/{self.index}"
+
+    def path(self, suffix: str) -> Path:
+        return self.folder / f"{self.index}_{self.object_id}_{suffix}"
+
+
+def sample_path(root, object_id: str, index: int, suffix: str) -> Path:
+    """``<root>/<object id>/<i>_<object id>_<suffix>``."""
+    return Path(root) / object_id / f"{int(index)}_{object_id}_{suffix}"
+
+
+# ----------------------------------------------------------------------------- writing
+
+def _atomic_write(path: Path, write) -> None:
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _imwrite(path: Path, img: np.ndarray) -> None:
+    def w(tmp):
+        # cv2 picks the codec from the extension: keep the real one at the end of the tmp name.
+        if not cv2.imwrite(str(tmp), img):
+            raise OSError(f"could not write {path}")
+    _atomic_write(path, w)
+
+
+def format_grasp_lines(grasps: Grasps) -> str:
+    """``grasps.txt`` text for ``grasps`` (DESIGN θ converted to Jacquard degrees)."""
+    a = grasps.as_array()
+    if not np.all(np.isfinite(a)):
+        raise ValueError("grasps must be finite")
+    if np.any(a[:, 3] <= 0) or np.any(a[:, 4] <= 0):
+        raise ValueError("grasp opening and jaw size must be positive")
+    lines = []
+    for x, y, t, o, j in a:
+        tj = -np.degrees(t) + 0.0  # + 0.0: no "-0.0"
+        lines.append(";".join(f"{v:.4f}" for v in (x, y, tj, o, j)))
+    return "".join(ln + "\n" for ln in lines)
+
+
+def write_grasps_file(path, grasps: Grasps) -> None:
+    """Write ``grasps`` (DESIGN conventions) as a Jacquard ``grasps.txt`` (atomic)."""
+    text = format_grasp_lines(grasps)
+    _atomic_write(Path(path), lambda tmp: tmp.write_text(text))
+
+
+def _check_image(name, a, shape, dtype):
+    a = np.asarray(a)
+    if a.shape != shape or a.dtype != dtype:
+        raise ValueError(f"{name} must be {shape} {np.dtype(dtype).name}, got {a.shape} {a.dtype}")
+    return a
+
+
+def write_camera(root, camera: Camera) -> Path:
+    """Write the dataset-wide intrinsics ``<root>/camera.json`` (atomic)."""
+    path = Path(root) / "camera.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(camera.to_dict(), indent=2, sort_keys=True)
+    _atomic_write(path, lambda tmp: tmp.write_text(text + "\n"))
+    return path
+
+
+def write_sample(root, sample: JacquardSample) -> Path:
+    """Write one sample in Jacquard's layout; returns its folder.
+
+    Every file is written atomically and ``grasps.txt`` last (see ``sample_complete``). If
+    ``sample.camera`` is set it is written as ``<i>_<id>_camera.json``. An existing sample of
+    the same key is overwritten.
+
+    Args:
+      root: dataset folder (created if needed).
+      sample: all images must be set: rgb (H, W, 3) uint8 RGB; perfect_depth and stereo_depth
+        (H, W) float32 metres; mask (H, W) bool; grasps in DESIGN conventions.
+
+    Raises:
+      ValueError: on a bad object id, index, shape or dtype (message says what it got).
+    """
+    oid, idx = sample.object_id, sample.index
+    if not oid or "/" in oid or "\\" in oid or oid.startswith("."):
+        raise ValueError(f"object id must be a plain folder name, got {oid!r}")
+    if not (isinstance(idx, (int, np.integer)) and idx >= 0):
+        raise ValueError(f"sample index must be an int ≥ 0, got {idx!r}")
+    if sample.rgb is None:
+        raise ValueError("rgb is required")
+    h, w = np.shape(sample.rgb)[:2]
+    rgb = _check_image("rgb", sample.rgb, (h, w, 3), np.uint8)
+    pd = _check_image("perfect_depth", sample.perfect_depth, (h, w), np.float32)
+    sd = _check_image("stereo_depth", sample.stereo_depth, (h, w), np.float32)
+    mask = _check_image("mask", sample.mask, (h, w), np.bool_)
+    if not np.all(np.isfinite(pd)):
+        raise ValueError("perfect_depth must be finite everywhere")
+    text = format_grasp_lines(sample.grasps)
+    folder = Path(root) / oid
+    folder.mkdir(parents=True, exist_ok=True)
+    gpath = sample_path(root, oid, idx, "grasps.txt")
+    if gpath.exists():
+        gpath.unlink()  # an overwrite is incomplete until grasps.txt is back
+    _imwrite(sample_path(root, oid, idx, "RGB.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    _imwrite(sample_path(root, oid, idx, "perfect_depth.tiff"), pd)
+    _imwrite(sample_path(root, oid, idx, "stereo_depth.tiff"), sd)
+    _imwrite(sample_path(root, oid, idx, "mask.png"), mask.astype(np.uint8) * 255)
+    if sample.camera is not None:
+        ctext = json.dumps(sample.camera.to_dict(), indent=2, sort_keys=True) + "\n"
+        _atomic_write(sample_path(root, oid, idx, "camera.json"),
+                      lambda tmp: tmp.write_text(ctext))
+    _atomic_write(gpath, lambda tmp: tmp.write_text(text))
+    return folder
+
+
+def sample_complete(root, object_id: str, index: int) -> bool:
+    """True when all five files of the sample exist (a finished ``write_sample``)."""
+    return all(sample_path(root, object_id, index, f).is_file() for f in FILES)
+
+
+# ----------------------------------------------------------------------------- reading
+
+def read_grasps_file(path) -> Grasps:
+    """Parse a Jacquard ``grasps.txt`` into DESIGN conventions (θ = −radians(θJ)).
+
+    Blank lines are ignored. Raises ``DatasetFormatError`` naming the file and line number for
+    a line that is not five finite ';'-separated numbers with positive opening and jaw size.
+    """
+    path = Path(path)
+    rows = []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for lineno, line in enumerate(f, start=1):
+            s = line.strip()
+            if not s:
+                continue
+            parts = s.split(";")
+            try:
+                if len(parts) != 5:
+                    raise ValueError
+                vals = [float(p) for p in parts]
+                if not all(np.isfinite(vals)) or vals[3] <= 0 or vals[4] <= 0:
+                    raise ValueError
+            except ValueError:
+                raise DatasetFormatError(
+                    f"{path}:{lineno}: expected 'x;y;theta;opening;jaws size' (5 finite numbers,"
+                    f" opening and jaws size > 0), got {s[:80]!r}") from None
+            rows.append(vals)
+    if not rows:
+        return Grasps.empty()
+    a = np.asarray(rows, np.float64)
+    a[:, 2] = -np.radians(a[:, 2])
+    return Grasps.from_array(a)
+
+
+def group_jaw_sizes(grasps: Grasps, decimals: int = 3):
+    """Group lines at the same (x, y, θ): one grasp at several jaw sizes.
+
+    Returns:
+      first: Grasps, the first line of each group, in order of first appearance.
+      groups: list of (n_g,) int arrays, the line indices of each group (jaws = grasps.jaw[g]).
+    """
+    key = np.round(np.stack([grasps.x, grasps.y, grasps.theta], axis=1), decimals)
+    _, first_idx, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(first_idx, kind="stable")
+    groups = [np.flatnonzero(inverse == u) for u in order]
+    firsts = np.asarray([g[0] for g in groups], np.int64)
+    return Grasps(*(np.asarray(v)[firsts] for v in grasps)), groups
+
+
+def scan(root) -> list[SampleRef]:
+    """Every sample under ``root`` (any file of the layout present), sorted by key.
+
+    A sample that lacks some of ``FILES`` is returned with them in ``missing``: callers report
+    it. Raises ``FileNotFoundError`` if ``root`` is not a folder.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"dataset folder {root} does not exist")
+    found: dict[tuple[str, int], set[str]] = {}
+    for folder in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        for f in folder.iterdir():
+            m = _NAME.match(f.name)
+            if m and m.group(2) == folder.name:
+                found.setdefault((folder.name, int(m.group(1))), set()).add(m.group(3))
+    return [SampleRef(oid, idx, root / oid, tuple(f for f in FILES if f not in have))
+            for (oid, idx), have in sorted(found.items())]
+
+
+def _need(path: Path) -> Path:
+    if not path.is_file():
+        raise FileNotFoundError(f"missing file {path}")
+    return path
+
+
+def read_rgb(path) -> np.ndarray:
+    """(H, W, 3) uint8 RGB from a colour image file."""
+    img = cv2.imread(str(_need(Path(path))), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetFormatError(f"{path}: not a readable image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_depth(path) -> np.ndarray:
+    """(H, W) float32 depth (metres) from a single-channel float TIFF."""
+    img = cv2.imread(str(_need(Path(path))), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise DatasetFormatError(f"{path}: not a readable image")
+    if img.ndim != 2:
+        raise DatasetFormatError(f"{path}: depth must be single-channel, got shape {img.shape}")
+    return img.astype(np.float32, copy=False)
+
+
+def read_mask(path) -> np.ndarray:
+    """(H, W) bool mask: pixels > 127 of a grayscale (or colour) image."""
+    img = cv2.imread(str(_need(Path(path))), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise DatasetFormatError(f"{path}: not a readable image")
+    return img > 127
+
+
+def read_camera(root, object_id: str | None = None, index: int | None = None) -> Camera | None:
+    """The sample's ``<i>_<id>_camera.json``, else ``<root>/camera.json``, else None."""
+    paths = []
+    if object_id is not None and index is not None:
+        paths.append(sample_path(root, object_id, index, "camera.json"))
+    paths.append(Path(root) / "camera.json")
+    for p in paths:
+        if p.is_file():
+            try:
+                d = json.loads(p.read_text())
+            except json.JSONDecodeError as e:
+                raise DatasetFormatError(f"{p}: invalid JSON ({e})") from None
+            return Camera.from_dict(d, str(p))
+    return None
+
+
+def read_sample(root, ref: SampleRef | tuple[str, int], *,
+                parts=("rgb", "perfect_depth", "stereo_depth", "mask")) -> JacquardSample:
+    """Read one sample; ``parts`` says which images to load (the others are None).
+
+    Raises:
+      FileNotFoundError: naming the first missing file that is needed.
+      DatasetFormatError: for an unreadable image or a malformed grasps line.
+    """
+    oid, idx = (ref.object_id, ref.index) if isinstance(ref, SampleRef) else ref
+    unknown = set(parts) - {"rgb", "perfect_depth", "stereo_depth", "mask"}
+    if unknown:
+        raise ValueError(f"unknown sample parts {sorted(unknown)}")
+
+    def p(s):
+        return sample_path(root, oid, idx, s)
+
+    grasps = read_grasps_file(_need(p("grasps.txt")))
+    return JacquardSample(
+        object_id=oid, index=idx,
+        rgb=read_rgb(p("RGB.png")) if "rgb" in parts else None,
+        perfect_depth=read_depth(p("perfect_depth.tiff")) if "perfect_depth" in parts else None,
+        stereo_depth=read_depth(p("stereo_depth.tiff")) if "stereo_depth" in parts else None,
+        mask=read_mask(p("mask.png")) if "mask" in parts else None,
+        grasps=grasps,
+        camera=read_camera(root, oid, idx),
+    )
