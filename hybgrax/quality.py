@@ -31,6 +31,8 @@ outside the hot loop, ``score_bank`` inside. ``score_candidates`` does both and,
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -158,11 +160,15 @@ class CandidateBank:
     size: int = struct.field(pytree_node=False)
 
 
+@functools.partial(jax.jit, static_argnums=3)
+def _render_all(spec, thetas, widths, size):
+    return jax.vmap(render_pose, in_axes=(None, 0, 0, None))(spec, thetas, widths, size)
+
+
 def make_candidate_bank(spec: GripperSpec, grid: CandidateGrid, size: int = 64) -> CandidateBank:
     """Render O and C for every candidate of ``grid`` (jit-able; spec and grid may be traced)."""
     thetas, widths = grid.flat()
-    render = jax.vmap(render_pose, in_axes=(None, 0, 0, None))
-    o, c = render(spec, thetas, widths, size)
+    o, c = _render_all(spec, thetas, widths, size)
     k = thetas.shape[0]
     return CandidateBank(
         open_flat=o.reshape(k, size * size).astype(jnp.float32),
@@ -224,7 +230,7 @@ class WeakLabels:
 
     thetas (rad), widths (px), q: float32; index: int32 flat index into the grid (A*W);
     valid: bool, False for the slots left over when fewer than N candidates are feasible
-    (their other fields then describe the best infeasible candidates and must be ignored).
+    (their other fields then describe arbitrary infeasible candidates and must be ignored).
     """
 
     thetas: jnp.ndarray
@@ -249,9 +255,8 @@ def weak_labels(q, feasible, grid: CandidateGrid, n: int = N_LABELS) -> WeakLabe
         raise ValueError(f"n must be in [1, {a * w}], got {n}")
     flat_q = q.reshape(-1)
     flat_f = feasible.reshape(-1)
-    # Feasible first, then higher Q, then lower flat index (lexsort: last key is primary).
-    order = jnp.lexsort((jnp.arange(a * w), -flat_q, ~flat_f))
-    idx = order[:n]
+    # top_k keeps the lower index first among equal keys; infeasible candidates all tie at -inf.
+    _, idx = jax.lax.top_k(jnp.where(flat_f, flat_q, -jnp.inf), n)
     thetas, widths = grid.flat()
     return WeakLabels(thetas=thetas[idx], widths=widths[idx], q=flat_q[idx],
                       index=idx.astype(jnp.int32), valid=flat_f[idx])

@@ -172,8 +172,10 @@ def test_weak_labels_match_reference(name):
     rq, rf = score_grid_np(m, spec, grid.thetas, grid.widths)
     idx, valid = weak_labels_np(rq, rf)
     # Q agrees to float32 rounding; compare by value to be robust to near-ties
-    np.testing.assert_allclose(np.sort(np.asarray(wl.q)), np.sort(rq.ravel()[idx]), atol=1e-4)
     assert (np.asarray(wl.valid) == valid).all()
+    ok = np.asarray(wl.valid)
+    np.testing.assert_allclose(np.sort(np.asarray(wl.q)[ok]), np.sort(rq.ravel()[idx][ok]),
+                               atol=1e-4)
     th, w = grid.flat()
     assert (np.asarray(wl.thetas) == np.asarray(th)[np.asarray(wl.index)]).all()
     assert (np.diff(np.asarray(wl.q)[np.asarray(wl.valid)]) <= 1e-6).all()

@@ -1,0 +1,40 @@
+"""``hybgrax gripper show|list``: look at a gripper spec."""
+
+from __future__ import annotations
+
+from hybgrax.grippers import PRESETS, get_gripper, resolve_gripper
+
+
+def _show(args) -> int:
+    from hybgrax.imageio import write_image
+    from hybgrax.viz.gripper import draw_gripper_sheet
+
+    spec = resolve_gripper(args.gripper)
+    widths = tuple(args.widths) if args.widths else None
+    write_image(args.out, draw_gripper_sheet(spec, thetas_deg=tuple(args.thetas), widths=widths))
+    print(f"wrote {args.out}: {spec.name}, {spec.num_fingers} fingers, "
+          f"width {float(spec.width_min):g}-{float(spec.width_max):g} px")
+    return 0
+
+
+def _list(args) -> int:
+    for name in PRESETS:
+        s = get_gripper(name)
+        print(f"{name:14s} {s.num_fingers} fingers  width {float(s.width_min):g}-"
+              f"{float(s.width_max):g} px")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("gripper", help="inspect gripper specs")
+    g = p.add_subparsers(dest="gripper_command", metavar="ACTION")
+    g.required = True
+    show = g.add_parser("show", help="draw open footprint and closing sweep at a few poses")
+    show.add_argument("gripper", help="preset name or FILE.toml")
+    show.add_argument("--out", required=True, help="output image, e.g. gripper.png")
+    show.add_argument("--thetas", type=float, nargs="+", default=[0.0, 30.0, 90.0],
+                      help="angles in degrees (default: 0 30 90)")
+    show.add_argument("--widths", type=float, nargs="+", help="widths in px (default: min mid max)")
+    show.set_defaults(func=_show)
+    ls = g.add_parser("list", help="list the presets")
+    ls.set_defaults(func=_list)

@@ -1,0 +1,69 @@
+"""``hybgrax score``: the heuristic Q of every candidate for a mask image; print the best."""
+
+from __future__ import annotations
+
+import json
+import math
+
+
+def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None) -> list[dict]:
+    """Best feasible candidates of a mask, best first: [{"theta_deg", "width_px", "q"}, ...]."""
+    import numpy as np
+
+    from hybgrax.grids import named_grid
+    from hybgrax.quality import QParams, make_candidate_bank, score_bank, weak_labels
+
+    grid = named_grid(grid_name, spec)
+    bank = make_candidate_bank(spec, grid, mask.shape[0])
+    terms = score_bank(mask, bank, params or QParams())
+    a, w = grid.shape
+    labels = weak_labels(terms.q, terms.feasible, grid, n=min(top, a * w))
+    out = []
+    for t, wd, q, ok in zip(*(np.asarray(v) for v in (labels.thetas, labels.widths, labels.q,
+                                                      labels.valid))):
+        if ok:
+            out.append({"theta_deg": round(math.degrees(float(t)), 4),
+                        "width_px": round(float(wd), 4), "q": round(float(q), 6)})
+    return out
+
+
+def _score(args) -> int:
+    from hybgrax.grippers import resolve_gripper
+    from hybgrax.imageio import read_mask, sample_mask_path
+
+    if args.top < 1:
+        raise ValueError(f"--top must be at least 1, got {args.top}")
+    spec = resolve_gripper(args.gripper)
+    path = args.mask or sample_mask_path()
+    mask = read_mask(path)
+    cands = score_mask(mask, spec, args.grid, args.top)
+    if args.out:
+        from hybgrax.imageio import write_image
+        from hybgrax.viz.gripper import draw_candidates
+
+        poses = [(math.radians(c["theta_deg"]), c["width_px"]) for c in cands]
+        write_image(args.out, draw_candidates(mask, spec, poses, [c["q"] for c in cands]))
+    if args.json:
+        print(json.dumps({"gripper": spec.name, "mask": path, "grid": args.grid,
+                          "candidates": cands}))
+        return 0
+    print(f"{spec.name} on {path} ({mask.shape[0]}x{mask.shape[1]}, {int(mask.sum())} object px),"
+          f" grid {args.grid}: {len(cands)} feasible candidate(s) shown")
+    if not cands:
+        print("no feasible candidate: every pose collides or misses the object")
+    for k, c in enumerate(cands, 1):
+        print(f"{k:3d}  theta {c['theta_deg']:7.2f} deg  width {c['width_px']:5.1f} px  "
+              f"Q {c['q']:9.4f}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("score", help="score (theta, width) candidates of a gripper on a mask image")
+    p.add_argument("--gripper", required=True, help="preset name or FILE.toml")
+    p.add_argument("--mask", help="binary mask image, non-zero = object, centre = grasp point "
+                                  "(default: the packaged sample mask)")
+    p.add_argument("--grid", choices=["train", "coarse", "exhaustive"], default="train")
+    p.add_argument("--top", type=int, default=10, help="how many candidates to print")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--out", help="also draw the printed candidates on the mask (PNG)")
+    p.set_defaults(func=_score)

@@ -1,0 +1,88 @@
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from hybgrax.cli import main
+from hybgrax.grippers import get_gripper, save_gripper
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_score_json_sample_mask_matches_library(capsys):
+    code, out, _ = run(capsys, "score", "--gripper", "2f", "--json", "--top", "5")
+    assert code == 0
+    d = json.loads(out)
+    cands = d["candidates"]
+    assert 1 <= len(cands) <= 5 and set(cands[0]) == {"theta_deg", "width_px", "q"}
+    qs = [c["q"] for c in cands]
+    assert qs == sorted(qs, reverse=True)
+    # every printed candidate really is feasible on the mask
+    from hybgrax.imageio import read_mask, sample_mask_path
+    from hybgrax.quality import score_pose
+    mask = read_mask(sample_mask_path())
+    for c in cands:
+        t = score_pose(mask, get_gripper("2f"), np.deg2rad(c["theta_deg"]), c["width_px"])
+        assert bool(t.feasible) and abs(float(t.q) - c["q"]) < 1e-3
+
+
+def test_score_empty_result_and_text(capsys, tmp_path):
+    full = tmp_path / "full.png"
+    cv2.imwrite(str(full), np.full((64, 64), 255, np.uint8))
+    code, out, _ = run(capsys, "score", "--gripper", "4f-v2", "--mask", str(full), "--json")
+    assert code == 0 and json.loads(out)["candidates"] == []
+    code, out, _ = run(capsys, "score", "--gripper", "4f-v2", "--mask", str(full))
+    assert code == 0 and "no feasible candidate" in out
+
+
+def test_score_toml_gripper_and_exhaustive(capsys, tmp_path):
+    path = tmp_path / "g.toml"
+    save_gripper(get_gripper("3f-v1"), path)
+    code, out, _ = run(capsys, "score", "--gripper", str(path), "--grid", "exhaustive", "--top",
+                       "3", "--json")
+    assert code == 0
+    widths = {c["width_px"] for c in json.loads(out)["candidates"]}
+    assert widths <= {9.0, 29.0, 49.0}
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["score", "--gripper", "nope"], "unknown gripper"),
+    (["score", "--gripper", "2f", "--mask", "/does/not/exist.png"], "file not found"),
+    (["score", "--gripper", "2f", "--mask", __file__], "not an image"),
+    (["score", "--gripper", "missing.toml"], "not found"),
+    (["gripper", "show", "nope", "--out", "x.png"], "unknown gripper"),
+])
+def test_bad_input_one_line_exit_2(capsys, argv, needle):
+    code, out, err = run(capsys, *argv)
+    assert code == 2
+    assert needle in err and len(err.strip().splitlines()) == 1
+
+
+def test_non_square_mask(capsys, tmp_path):
+    p = tmp_path / "rect.png"
+    cv2.imwrite(str(p), np.zeros((32, 64), np.uint8))
+    code, _, err = run(capsys, "score", "--gripper", "2f", "--mask", str(p))
+    assert code == 2 and "square" in err
+
+
+def test_gripper_show_writes_png(capsys, tmp_path):
+    out = tmp_path / "g.png"
+    code, _, _ = run(capsys, "gripper", "show", "4f-v1", "--out", str(out))
+    assert code == 0
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape[0] > 200
+    # the picture is not blank: the dark footprint colour appears
+    assert (np.abs(img.astype(int) - [130, 60, 20]).sum(-1) == 0).sum() > 100
+
+
+def test_console_script_entry_point():
+    r = subprocess.run([sys.executable, "-m", "hybgrax.cli", "score", "--gripper", "bad"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "unknown gripper" in r.stderr
