@@ -16,7 +16,11 @@ open finger). The palm, if any, belongs to O only: ``|p - c| <= size / 2`` in th
 
 ``s`` and ``l`` are snapped to 1/1024 px before the comparisons, so the boundary ties that
 axis-aligned poses produce (pixel centres exactly on a finger edge) resolve the same way in this
-code, in the NumPy reference and under any XLA fusion.
+code, in the NumPy reference and under any XLA fusion. What no float code can promise is the
+same side for a pixel whose exact coordinate lies within float32 rounding (~1e-6 px) of a
+decision point (an edge, or a snapping midpoint next to one): on the exhaustive grid (1080
+poses) that flips one pixel in about one pose per patch relative to the float64 reference
+(``experiments/bench_labeling.py`` counts them).
 """
 
 from __future__ import annotations
