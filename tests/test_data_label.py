@@ -1,0 +1,102 @@
+"""End to end: fixture dataset → ``hybgrax label`` → shards, manifest, loader; resume; problems."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from data_fixtures import write_dataset
+from hybgrax.cli import main
+from hybgrax.data import jacquard as jq
+from hybgrax.data.shards import load_patch_set
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ds")
+    write_dataset(root, n_objects=3, n_images=2, size=192)
+    return root
+
+
+def _label(dataset, out, *extra):
+    return main(["label", "--dataset", str(dataset), "--gripper", "2f", "--out", str(out),
+                 "--images-per-shard", "2", "--grid", "coarse", "--no-progress", *extra])
+
+
+def test_label_end_to_end(dataset, tmp_path, capsys):
+    assert _label(dataset, tmp_path / "a", "--json") == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["images_labelled"] == 6 and summary["patches"] == 18
+    assert summary["scale"]["kind"] == "metric"  # the fixture writes per-sample intrinsics
+    ps = load_patch_set(tmp_path / "a")
+    assert len(ps) == 18 and len(ps.manifest["shards"]) == 3
+    m = ps.manifest
+    assert m["counts"]["patches_no_feasible"] == int(np.sum(~ps.get(range(18))["label_valid"][:, 0]))
+    assert m["config"]["gripper"]["name"] == "2f" and m["config"]["grid"]["name"] == "coarse"
+    assert m["config"]["q_params"]["r1"] == 50.0 and m["images"][0] == "obj000/0"
+    b = ps.get([17, 0, 5])
+    assert b["rgb"].shape == (3, 64, 64, 3) and b["rgb"].dtype == np.uint8
+    assert b["feasible"].shape == (3, 18, 6) and b["label_theta"].shape == (3, 10)
+    assert b["mask_gt"].dtype == bool and b["mask"].dtype == bool
+    np.testing.assert_array_equal(b["image"], [5, 0, 1])
+    # Loader: one epoch covers every patch once, shuffled deterministically.
+    seen = np.concatenate([x["image"] for x in ps.batches(4, fields=["image"], seed=1)])
+    assert len(seen) == 18 and sorted(seen.tolist()) == sorted(ps.get(range(18))["image"].tolist())
+    again = np.concatenate([x["image"] for x in ps.batches(4, fields=["image"], seed=1)])
+    np.testing.assert_array_equal(seen, again)
+    assert [len(x["image"]) for x in ps.batches(4, fields=["image"], drop_last=True)] == [4] * 4
+    # Memory-mapped, not loaded.
+    assert isinstance(ps.shard_array(0, "depth"), np.memmap)
+
+    # Same data, same config: same content hash in a fresh folder; resume skips done shards.
+    assert _label(dataset, tmp_path / "b", "--json") == 0
+    s2 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert s2["content_hash"] == summary["content_hash"]
+    shutil.rmtree(tmp_path / "b" / "shard-00001")
+    assert _label(dataset, tmp_path / "b", "--json") == 0
+    s3 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert s3["new_shards"] == 1 and s3["content_hash"] == summary["content_hash"]
+    # Another config in the same folder is refused.
+    assert _label(dataset, tmp_path / "b", "--label-mask", "gt") == 2
+    assert "another config" in capsys.readouterr().err
+    # ... and gives another hash elsewhere.
+    assert _label(dataset, tmp_path / "c", "--label-mask", "gt", "--json") == 0
+    s4 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert s4["content_hash"] != summary["content_hash"]
+
+
+def test_problems_are_reported(dataset, tmp_path, capsys):
+    root = tmp_path / "ds"
+    shutil.copytree(dataset, root)
+    jq.sample_path(root, "obj001", 0, "mask.png").unlink()
+    jq.sample_path(root, "obj002", 1, "grasps.txt").write_text("1;2;3;4;5\n1;2;3\n")
+    assert _label(root, tmp_path / "o") == 0
+    out = capsys.readouterr().out
+    assert "skipped obj001/0: missing mask.png" in out
+    assert "1_obj002_grasps.txt:2:" in out
+    assert "12 patches from 4 images (2 skipped" in out
+    m = load_patch_set(tmp_path / "o").manifest
+    assert [p[0] for p in m["problems"]] == ["obj001/0", "obj002/1"]
+    assert _label(root, tmp_path / "s", "--strict") == 2
+    assert "obj001/0: missing mask.png" in capsys.readouterr().err
+
+
+def test_span_rule_without_camera(tmp_path, capsys):
+    root = tmp_path / "ds"
+    write_dataset(root, n_objects=1, n_images=1, size=128, camera=False)
+    assert _label(root, tmp_path / "o", "--span", "100", "--json") == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert s["scale"] == {"kind": "span", "span": 100.0, "px_per_m": None}
+    np.testing.assert_allclose(load_patch_set(tmp_path / "o").get([0])["scale"], 100 / 64)
+    assert _label(root, tmp_path / "p", "--scale", "metric") == 0
+    assert "camera intrinsics" in capsys.readouterr().out  # reported per image
+
+
+@pytest.mark.slow
+def test_two_workers_same_hash(dataset, tmp_path, capsys):
+    assert _label(dataset, tmp_path / "one", "--json") == 0
+    h1 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["content_hash"]
+    assert _label(dataset, tmp_path / "two", "--json", "--workers", "2") == 0
+    h2 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["content_hash"]
+    assert h1 == h2

@@ -1,0 +1,112 @@
+"""Patch cropping, the scale rule, the depth mask, and labels against the NumPy reference."""
+
+import math
+
+import numpy as np
+import pytest
+
+from data_fixtures import TABLE_DEPTH, make_camera, make_sample
+from hybgrax.data.jacquard import Grasps
+from hybgrax.data.patches import (ImageRecord, ScaleRule, crop_patches, extract_patches,
+                                  grasp_centres, make_labeller, patch_scales)
+from hybgrax.grids import coarse_grid
+from hybgrax.grippers import get_gripper
+from reference import score_grid_np
+
+
+def _record(size=256, seed=3):
+    s = make_sample("o", 0, seed=seed, size=size)
+    return ImageRecord("o/0", s.rgb, s.perfect_depth, s.mask, s.grasps, s.camera)
+
+
+def test_grasp_centres_dedupe():
+    g = Grasps.from_array([[1, 2, 0.1, 9, 1], [1, 2, 0.1, 9, 2], [5, 5, 0.3, 9, 1],
+                           [1, 2, 1.0, 9, 1]])
+    c, first, counts = grasp_centres(g)
+    np.testing.assert_array_equal(c, [[1, 2], [5, 5]])
+    np.testing.assert_array_equal(first, [0, 2])
+    np.testing.assert_array_equal(counts, [3, 1])
+
+
+def test_metric_scale_rule():
+    rec = _record()
+    centres, first, _ = grasp_centres(rec.grasps)
+    s = patch_scales(rec, centres, ScaleRule("metric", px_per_m=500.0))
+    # Grasp centres are on object tops: z = depth there; one patch px = 2 mm.
+    z = rec.depth[np.round(centres[:, 1]).astype(int), np.round(centres[:, 0]).astype(int)]
+    assert np.all(z < TABLE_DEPTH)
+    np.testing.assert_allclose(s, rec.camera.fx / (500.0 * z), rtol=1e-6)
+    with pytest.raises(ValueError, match="camera intrinsics"):
+        patch_scales(ImageRecord("k", rec.rgb, rec.depth, None, rec.grasps, None), centres,
+                     ScaleRule("metric", px_per_m=500.0))
+    np.testing.assert_allclose(patch_scales(rec, centres, ScaleRule("span", span=128.0)), 2.0)
+
+
+def test_crop_geometry():
+    """An image whose pixels encode their own coordinates: a patch samples the right ones."""
+    h, w = 90, 120
+    rows, cols = np.mgrid[0:h, 0:w]
+    depth = (cols + 1000.0 * rows).astype(np.float32)
+    rgb = np.stack([cols, rows, np.zeros_like(cols)], -1).astype(np.uint8)
+    mask = (cols > 60)
+    rec = ImageRecord("k", rgb, depth, mask, Grasps.empty())
+    p = crop_patches(rec, np.array([[60.0, 40.0], [2.0, 3.0]]), np.array([2.0, 1.0]), size=8)
+    d = p["depth"][0]
+    # Box of 16 px centred on 60 (half-pixel ties go up): columns 53..68; patch pixel j
+    # samples box pixel 2j + 1.
+    np.testing.assert_array_equal(d[0] % 1000, 53 + 2 * np.arange(8) + 1)
+    np.testing.assert_array_equal(d[:, 0] // 1000, 33 + 2 * np.arange(8) + 1)
+    # RGB is area-averaged over the same box: 2×2 means of column indices.
+    np.testing.assert_allclose(p["rgb"][0, 0, :, 0], 53 + 2 * np.arange(8) + 0.5, atol=0.51)
+    np.testing.assert_array_equal(p["mask_gt"][0], d % 1000 > 60)
+    # Near the border the edge pixels repeat.
+    assert p["depth"][1][0, 0] == 0.0 and p["depth"][1][7, 7] == 1000.0 * 7 + 6
+
+
+def test_patches_and_depth_mask():
+    rec = _record(size=384)
+    p = extract_patches(rec, ScaleRule("metric", px_per_m=500.0))
+    n = len(p["centre"])
+    assert n == 3 and p["rgb"].shape == (n, 64, 64, 3) and p["mask_gt"].dtype == bool
+    # The grasp centre is on the object, at the patch centre.
+    assert np.all(p["mask_gt"][:, 31:33, 31:33])
+    # Opening in patch px = image opening / scale; θ unchanged.
+    _, first, _ = grasp_centres(rec.grasps)
+    np.testing.assert_allclose(p["pm_width"], rec.grasps.opening[first] / p["scale"], rtol=1e-5)
+    lab = make_labeller(get_gripper("2f"), coarse_grid(), size=64)
+    out = lab(p["depth"], p["mask_gt"])
+    iou = (out["mask"] & p["mask_gt"]).sum((1, 2)) / (out["mask"] | p["mask_gt"]).sum((1, 2))
+    assert np.all(iou > 0.95)
+
+
+def test_labels_match_numpy_reference():
+    rec = _record(size=256, seed=5)
+    p = extract_patches(rec, ScaleRule("metric", px_per_m=500.0))
+    spec, grid = get_gripper("3f-v1"), coarse_grid()
+    for label_mask in ("gt", "depth"):
+        out = make_labeller(spec, grid, label_mask=label_mask)(p["depth"], p["mask_gt"])
+        for k in range(len(p["depth"])):
+            m = p["mask_gt"][k] if label_mask == "gt" else out["mask"][k]
+            q, feas = score_grid_np(m, spec, grid.thetas, grid.widths)
+            np.testing.assert_array_equal(out["feasible"][k], feas)
+            best = np.sort(np.where(feas, q, -np.inf).ravel())[::-1][:10]
+            valid = out["label_valid"][k]
+            assert valid.sum() == min(10, feas.sum())
+            np.testing.assert_allclose(out["label_q"][k][valid], best[valid], atol=1e-3)
+            idx = out["label_index"][k][valid]
+            np.testing.assert_allclose(q.ravel()[idx], best[valid], atol=1e-3)
+            th = np.asarray(grid.flat()[0])[idx]
+            np.testing.assert_allclose(out["label_theta"][k][valid], th)
+
+
+def test_make_labeller_rejects_bad_shapes():
+    lab = make_labeller(get_gripper("2f"), coarse_grid())
+    with pytest.raises(ValueError, match="depth patches must be"):
+        lab(np.zeros((2, 32, 32), np.float32), np.zeros((2, 32, 32), bool))
+    with pytest.raises(ValueError, match="label_mask"):
+        make_labeller(get_gripper("2f"), coarse_grid(), label_mask="rgb")
+
+
+def test_camera_helper_consistent():
+    cam = make_camera(300)
+    assert cam.fx == pytest.approx(500.0) and math.isclose(cam.cx, 149.5)
