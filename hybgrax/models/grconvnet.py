@@ -1,0 +1,250 @@
+"""GR-ConvNet (Kumra et al. 2020) in Flax: pixel-wise grasp quality, angle and width maps.
+
+Architecture (C = ``GRConvNetConfig.channels``; every conv is conv → BatchNorm → ReLU)::
+
+    RGB-D (H,W,4) ─ 9×9 conv C ─ 4×4/2 conv 2C ─ 4×4/2 conv 4C ─ 5 residual blocks (4C)
+      ─ 4×4/2 transposed conv 2C ─ 4×4/2 transposed conv C ─ 9×9 transposed conv C
+      ─ four 2×2 heads: quality, cos 2θ, sin 2θ, width (H, W each)
+
+H and W must be multiples of 4. Parameters: 1 900 964 with C = 32 (the original's width) and
+121 772 with C = 8, the default here: on the 2-core CPU a 224×224 image takes ~26 ms at C = 8,
+~60 ms at C = 12 and ~143 ms at C = 16 (the 9×9 convolutions at full resolution dominate), and
+the target is ≤ 50 ms. Train wider (``--channels 32``) where latency does not matter.
+
+Targets (``grasp_targets``): for every labelled rectangle (x, y, θ, w, h) — centre, closing-axis
+angle, opening width along that axis, jaw size across it, image pixels — the pixels of its
+centre third along the closing axis (|a| ≤ w/6, |b| ≤ h/2) get quality 1, cos 2θ, sin 2θ and
+w / width_scale; where rectangles overlap the later one wins (as in the original).
+``postprocess`` smooths the maps (Gaussian σ = 2 on quality and angle, 1 on width), takes local
+maxima of quality at least ``min_distance`` apart and above ``threshold``, and ranks them.
+
+Conventions (DESIGN.md): x = column, y = row (down); θ in radians, counter-clockwise as seen in
+the image, the closing axis of a parallel gripper; a grasp is symmetric under θ → θ + π, hence
+the cos 2θ / sin 2θ encoding. The width head predicts the opening width divided by the input's
+side (``width_scale = max(H, W)`` of the image the network sees), and ``postprocess`` multiplies
+by the same side of the maps it is given, so the scale always matches the input size (the
+original divides by a fixed 150 px and multiplies by 150 whatever the input; resizing breaks it).
+
+Inputs are preprocessed inside the model: RGB uint8 [0, 255] (or float [0, 1]) minus 0.5;
+depth in metres minus its image mean, clipped to ±1 (the original's normalisation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+__all__ = ["GRConvNetConfig", "GRConvNet", "preprocess_image", "Grasps", "rect_mask",
+           "grasp_targets", "postprocess", "rect_iou", "rectangle_match", "config_from_params"]
+
+
+@dataclasses.dataclass(frozen=True)
+class GRConvNetConfig:
+    """Attributes: channels: C; res_blocks: residual blocks at 4C (the original: 5)."""
+
+    channels: int = 8
+    res_blocks: int = 5
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GRConvNetConfig":
+        return cls(**d)
+
+
+def preprocess_image(rgb, depth):
+    """(B,H,W,3) uint8 or float [0,1] RGB and (B,H,W) depth in metres → (B,H,W,4) float32."""
+    if jnp.issubdtype(rgb.dtype, jnp.integer):
+        rgb = rgb.astype(jnp.float32) / 255.0
+    rgb = rgb.astype(jnp.float32) - 0.5
+    d = depth.astype(jnp.float32)
+    d = jnp.clip(d - jnp.mean(d, axis=(-2, -1), keepdims=True), -1.0, 1.0)
+    return jnp.concatenate([rgb, d[..., None]], axis=-1)
+
+
+class _ConvBN(nn.Module):
+    features: int
+    kernel: int
+    stride: int = 1
+    transpose: bool = False
+    relu: bool = True
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        k, s = (self.kernel, self.kernel), (self.stride, self.stride)
+        if self.transpose:
+            x = nn.ConvTranspose(self.features, k, strides=s, padding="SAME", name="conv")(x)
+        else:
+            x = nn.Conv(self.features, k, strides=s, padding="SAME", name="conv")(x)
+        x = nn.BatchNorm(use_running_average=not train, momentum=0.9, name="bn")(x)
+        return nn.relu(x) if self.relu else x
+
+
+class _Residual(nn.Module):
+    features: int
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        y = _ConvBN(self.features, 3)(x, train)
+        y = _ConvBN(self.features, 3, relu=False)(y, train)
+        return x + y
+
+
+class GRConvNet(nn.Module):
+    """``__call__(rgb, depth, train) -> dict`` of (B, H, W) float32 maps.
+
+    Keys: ``quality``, ``cos``, ``sin`` (of 2θ) and ``width`` (opening width / max(H, W)).
+    Variables: ``params`` and ``batch_stats`` (BatchNorm; ``mutable=["batch_stats"]`` when
+    training).
+    """
+
+    config: GRConvNetConfig = GRConvNetConfig()
+
+    @nn.compact
+    def __call__(self, rgb, depth, train: bool = False):
+        c = self.config.channels
+        h, w = rgb.shape[-3:-1]
+        if h % 4 or w % 4 or depth.shape[-2:] != (h, w):
+            raise ValueError(f"GR-ConvNet needs H, W multiples of 4 and matching depth, got "
+                             f"rgb {rgb.shape}, depth {depth.shape}")
+        x = preprocess_image(rgb, depth)
+        x = _ConvBN(c, 9)(x, train)
+        x = _ConvBN(2 * c, 4, 2)(x, train)
+        x = _ConvBN(4 * c, 4, 2)(x, train)
+        for _ in range(self.config.res_blocks):
+            x = _Residual(4 * c)(x, train)
+        x = _ConvBN(2 * c, 4, 2, transpose=True)(x, train)
+        x = _ConvBN(c, 4, 2, transpose=True)(x, train)
+        x = _ConvBN(c, 9, 1, transpose=True)(x, train)
+        heads = nn.Conv(4, (2, 2), padding="SAME", name="heads")(x)
+        return {k: heads[..., i] for i, k in enumerate(("quality", "cos", "sin", "width"))}
+
+
+def config_from_params(variables) -> GRConvNetConfig:
+    """The architecture a GR-ConvNet variable tree was built with."""
+    p = variables.get("params", variables)
+    c = int(p["_ConvBN_0"]["conv"]["kernel"].shape[-1])
+    return GRConvNetConfig(channels=c, res_blocks=sum(k.startswith("_Residual_") for k in p))
+
+
+@struct.dataclass
+class Grasps:
+    """Ranked grasps, best first; arrays are (..., n).
+
+    x, y: pixel column / row; theta: radians (DESIGN.md), in (-π/2, π/2]; width: opening width
+    px; height: jaw size px (= width / 2, as in the original); quality: smoothed quality;
+    valid: False for slots without a local maximum above the threshold.
+    """
+
+    x: jnp.ndarray
+    y: jnp.ndarray
+    theta: jnp.ndarray
+    width: jnp.ndarray
+    height: jnp.ndarray
+    quality: jnp.ndarray
+    valid: jnp.ndarray
+
+
+def rect_mask(rects, shape, along_fraction=1.0):
+    """Pixels inside rotated rectangles.
+
+    Args:
+      rects: (R, 5) float32 (x, y, θ, w, h).
+      shape: static (H, W).
+      along_fraction: keep |a| ≤ fraction·w/2 along the closing axis (1/3 for targets).
+
+    Returns:
+      (R, H, W) bool, decided at pixel centres.
+    """
+    rects = jnp.asarray(rects, jnp.float32)
+    ys, xs = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float32)
+    x, y, th, w, h = (rects[:, i, None, None] for i in range(5))
+    dx, dy = xs - x, ys - y
+    a = dx * jnp.cos(th) - dy * jnp.sin(th)  # along the closing axis (cos θ, -sin θ)
+    b = dx * jnp.sin(th) + dy * jnp.cos(th)  # across it
+    return (jnp.abs(a) <= along_fraction * w / 2) & (jnp.abs(b) <= h / 2)
+
+
+def grasp_targets(rects, valid, shape, width_scale):
+    """Training maps from labelled rectangles (one image; vmap for batches).
+
+    Args:
+      rects: (R, 5) float32 (x, y, θ, w, h) image px / radians. valid: (R,) bool.
+      shape: static (H, W). width_scale: px per unit of the width map (max(H, W)).
+
+    Returns:
+      dict of (H, W) float32: quality, cos, sin, width.
+    """
+    rects = jnp.asarray(rects, jnp.float32)
+    inside = rect_mask(rects, shape, 1.0 / 3.0) & jnp.asarray(valid)[:, None, None]
+    r = rects.shape[0]
+    order = jnp.where(inside, jnp.arange(1, r + 1)[:, None, None], 0)
+    idx = jnp.argmax(order, axis=0)
+    hit = jnp.any(inside, axis=0)
+    th, w = rects[idx, 2], rects[idx, 3]
+    z = jnp.zeros(shape, jnp.float32)
+    return {"quality": hit.astype(jnp.float32), "cos": jnp.where(hit, jnp.cos(2 * th), z),
+            "sin": jnp.where(hit, jnp.sin(2 * th), z),
+            "width": jnp.where(hit, w / width_scale, z)}
+
+
+def _gaussian(img, sigma: float):
+    radius = int(4 * sigma + 0.5)
+    t = np.arange(-radius, radius + 1, dtype=np.float32)
+    k = np.exp(-0.5 * (t / sigma) ** 2)
+    k = jnp.asarray(k / k.sum())
+    pad = jnp.pad(img, radius, mode="edge")
+    rows = jax.vmap(lambda v: jnp.convolve(v, k, mode="valid"))(pad)
+    return jax.vmap(lambda v: jnp.convolve(v, k, mode="valid"), 1, 1)(rows)
+
+
+def postprocess(maps, *, n: int = 5, min_distance: int = 5, threshold: float = 0.2,
+                sigmas=(2.0, 2.0, 1.0)) -> Grasps:
+    """Ranked grasps from one image's maps (vmap for batches).
+
+    Args:
+      maps: dict of (H, W) float32: quality, cos, sin, width (the model's output or targets).
+      n: static number of grasps. min_distance: static peak separation (px, Chebyshev).
+      threshold: smallest smoothed quality of a peak. sigmas: Gaussian σ for quality, angle,
+        width.
+
+    Returns:
+      Grasps with (n,) arrays; width de-normalised by max(H, W) of these maps.
+    """
+    q = _gaussian(maps["quality"], sigmas[0])
+    c, s = _gaussian(maps["cos"], sigmas[1]), _gaussian(maps["sin"], sigmas[1])
+    wd = _gaussian(maps["width"], sigmas[2]) * max(q.shape)
+    win = 2 * min_distance + 1
+    local_max = jax.lax.reduce_window(q, -jnp.inf, jax.lax.max, (win, win), (1, 1), "SAME")
+    peak = (q >= local_max) & (q > threshold)
+    score, flat = jax.lax.top_k(jnp.where(peak, q, -jnp.inf).reshape(-1), n)
+    yy, xx = flat // q.shape[1], flat % q.shape[1]
+    theta = 0.5 * jnp.arctan2(s.reshape(-1)[flat], c.reshape(-1)[flat])
+    width = wd.reshape(-1)[flat]
+    return Grasps(x=xx.astype(jnp.float32), y=yy.astype(jnp.float32), theta=theta, width=width,
+                  height=width / 2, quality=q.reshape(-1)[flat], valid=jnp.isfinite(score))
+
+
+def rect_iou(a, b, shape):
+    """Rasterised IoU of two rectangles (5,) on an (H, W) pixel grid (pixel-centre exact)."""
+    m = rect_mask(jnp.stack([a, b]), shape)
+    inter = jnp.sum(m[0] & m[1])
+    union = jnp.sum(m[0] | m[1])
+    return inter / jnp.maximum(union, 1)
+
+
+def rectangle_match(pred, gts, valid, shape, iou_min=0.25, angle_max_deg=30.0):
+    """The rectangle metric: does ``pred`` (5,) match any valid ground truth ``gts`` (R, 5)?
+
+    IoU > ``iou_min`` (rasterised at pixel centres) and |Δθ| < ``angle_max_deg`` modulo 180°.
+    """
+    iou = jax.vmap(lambda g: rect_iou(pred, g, shape))(gts)
+    d = jnp.mod(pred[2] - gts[:, 2] + jnp.pi / 2, jnp.pi) - jnp.pi / 2
+    ok = (iou > iou_min) & (jnp.abs(d) < jnp.deg2rad(angle_max_deg)) & valid
+    return jnp.any(ok)

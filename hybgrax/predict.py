@@ -1,0 +1,183 @@
+"""Prediction with the trained models: GAdaNext coarse-to-fine poses, GR-ConvNet localisation.
+
+``predict_pose`` (paper §IV-D "Prediction"): score every candidate of the coarse grid
+(20°, 8 px; 18 × 6 = 108 on [9, 49]), take the ``n_centres`` best coarse cells, score the fine
+grid (5°, 2 px, ±10°, ±4 px: 25 candidates) around each, and return the best fine candidate.
+The RGB-D trunk runs once per patch; the coarse masks are rendered once per gripper and cached.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from hybgrax.grids import coarse_grid, fine_grid
+from hybgrax.grippers import GripperSpec
+from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig, gripper_mask_channel
+from hybgrax.models.gadanext import config_from_params as gadanext_config
+from hybgrax.models.grconvnet import GRConvNet, Grasps, postprocess
+from hybgrax.models.grconvnet import config_from_params as grconvnet_config
+from hybgrax.render import render_pose
+
+__all__ = ["PosePrediction", "predict_pose", "candidate_masks", "localize", "crop_patch"]
+
+
+@struct.dataclass
+class PosePrediction:
+    """Arrays are (N,) (or () for one patch).
+
+    theta: radians in [0, 2π); width: px; score: sigmoid of the best logit;
+    coarse_theta / coarse_width: the best coarse candidate.
+    """
+
+    theta: jnp.ndarray
+    width: jnp.ndarray
+    score: jnp.ndarray
+    coarse_theta: jnp.ndarray
+    coarse_width: jnp.ndarray
+
+
+def candidate_masks(spec: GripperSpec, thetas, widths, size: int = 64):
+    """Gripper-mask channels of candidates: (..., ) thetas/widths → (..., S, S) float32."""
+    thetas, widths = jnp.asarray(thetas, jnp.float32), jnp.asarray(widths, jnp.float32)
+    shape = thetas.shape
+    o, s = jax.vmap(render_pose, in_axes=(None, 0, 0, None))(
+        spec, thetas.reshape(-1), widths.reshape(-1), size)
+    return gripper_mask_channel(o, s).reshape(*shape, size, size)
+
+
+_COARSE_CACHE: dict = {}
+
+
+def _coarse(spec: GripperSpec, size: int):
+    """Coarse grid candidates and masks for a gripper, rendered once (cached by value)."""
+    key = (spec.name, size) + tuple(np.asarray(l).tobytes() for l in jax.tree.leaves(spec))
+    if key not in _COARSE_CACHE:
+        th, wd = coarse_grid(spec).flat()
+        _COARSE_CACHE[key] = (th, wd, jax.jit(candidate_masks, static_argnums=3)(spec, th, wd,
+                                                                                 size))
+    return _COARSE_CACHE[key]
+
+
+def _variables(params):
+    return params if "params" in params else {"params": params}
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_centres"))
+def _predict(variables, rgb, depth, spec, coarse_th, coarse_wd, coarse_masks, config,
+             n_centres):
+    model = GAdaNext(config)
+    b = rgb.shape[0]
+    feats = model.apply(variables, rgb, depth, method="encode")
+    k0 = coarse_th.shape[0]
+    logits0 = model.apply(variables, feats, jnp.broadcast_to(coarse_masks, (b, k0) +
+                                                             coarse_masks.shape[1:]),
+                          method="score")  # (B, K0)
+    _, top = jax.lax.top_k(logits0, n_centres)  # (B, n)
+    # fine_grid clips to a concrete range; the spec is traced here, so clip to it afterwards.
+    grid = jax.vmap(jax.vmap(lambda t, w: fine_grid(t, w, (0.0, np.inf))))(coarse_th[top],
+                                                                           coarse_wd[top])
+    a, w = grid.thetas.shape[-1], grid.widths.shape[-1]
+    th = jnp.repeat(grid.thetas, w, axis=-1).reshape(b, -1)  # (B, n*A*W), row-major (A, W)
+    wd = jnp.clip(jnp.tile(grid.widths, (1, 1, a)).reshape(b, -1), spec.width_min, spec.width_max)
+    logits1 = model.apply(variables, feats, candidate_masks(spec, th, wd, config.size),
+                          method="score")
+    best = jnp.argmax(logits1, axis=-1)
+    pick = lambda v: jnp.take_along_axis(v, best[:, None], axis=-1)[:, 0]
+    return PosePrediction(theta=pick(th), width=pick(wd), score=jax.nn.sigmoid(pick(logits1)),
+                          coarse_theta=coarse_th[top[:, 0]], coarse_width=coarse_wd[top[:, 0]])
+
+
+def _check_patches(rgb, depth, size):
+    rgb, depth = jnp.asarray(rgb), jnp.asarray(depth)
+    single = rgb.ndim == 3
+    if single:
+        rgb, depth = rgb[None], depth[None]
+    if rgb.shape[1:] != (size, size, 3) or depth.shape != rgb.shape[:3]:
+        raise ValueError(f"patches must be rgb (N, {size}, {size}, 3) and depth (N, {size}, "
+                         f"{size}) (or unbatched), got {rgb.shape} {rgb.dtype} and {depth.shape} "
+                         f"{depth.dtype}")
+    return rgb, depth.astype(jnp.float32), single
+
+
+def predict_pose(params, rgb_patch, depth_patch, spec: GripperSpec, *,
+                 config: GAdaNextConfig | None = None, n_centres: int = 2) -> PosePrediction:
+    """GAdaNext coarse-to-fine (θ, w) for each patch.
+
+    Args:
+      params: GAdaNext parameters (or a ``{"params": ...}`` variable dict).
+      rgb_patch: (N, S, S, 3) uint8 (or float [0, 1]), or one (S, S, 3) patch.
+      depth_patch: (N, S, S) float32 metres, or one (S, S).
+      spec: the gripper.
+      config: the architecture; inferred from ``params`` when None.
+      n_centres: best coarse cells refined on the fine grid.
+
+    Returns:
+      PosePrediction with (N,) arrays (() for an unbatched patch). θ is on the fine grid
+      around a coarse cell, θ ∈ [0, 2π); w within the gripper's width range.
+    """
+    variables = _variables(params)
+    config = config or gadanext_config(variables)
+    rgb, depth, single = _check_patches(rgb_patch, depth_patch, config.size)
+    th, wd, masks = _coarse(spec, config.size)
+    if not 1 <= n_centres <= th.shape[0]:
+        raise ValueError(f"n_centres must be in [1, {th.shape[0]}], got {n_centres}")
+    out = _predict(variables, rgb, depth, spec, th, wd, masks, config, n_centres)
+    return jax.tree.map(lambda v: v[0], out) if single else out
+
+
+@functools.partial(jax.jit, static_argnames=("n", "min_distance"))
+def _localize(variables, rgb, depth, n, min_distance, threshold):
+    maps = GRConvNet(grconvnet_config(variables)).apply(variables, rgb, depth, train=False)
+    return jax.vmap(lambda m: postprocess(m, n=n, min_distance=min_distance,
+                                          threshold=threshold))(maps)
+
+
+def localize(params, rgb, depth, *, n: int = 1, min_distance: int = 5,
+             threshold: float = 0.2) -> Grasps:
+    """GR-ConvNet grasps, best first.
+
+    Args:
+      params: GR-ConvNet variables ``{"params", "batch_stats"}``.
+      rgb: (H, W, 3) or (B, H, W, 3) uint8 / float [0, 1]; H, W multiples of 4.
+      depth: (H, W) or (B, H, W) float32 metres.
+      n: grasps per image. min_distance: peak separation px. threshold: min quality.
+
+    Returns:
+      Grasps with (n,) arrays, or (B, n) for a batch; x, y, width in image pixels.
+    """
+    rgb, depth = jnp.asarray(rgb), jnp.asarray(depth, jnp.float32)
+    single = rgb.ndim == 3
+    if single:
+        rgb, depth = rgb[None], depth[None]
+    if rgb.ndim != 4 or rgb.shape[-1] != 3 or depth.shape != rgb.shape[:3]:
+        raise ValueError(f"rgb must be (H, W, 3) and depth (H, W) (optionally batched), got "
+                         f"{rgb.shape} and {depth.shape}")
+    if "batch_stats" not in params:
+        raise ValueError("GR-ConvNet variables need 'params' and 'batch_stats'")
+    out = _localize(params, rgb, depth, n, min_distance, jnp.float32(threshold))
+    return jax.tree.map(lambda v: v[0], out) if single else out
+
+
+def crop_patch(rgb, depth, x: float, y: float, size: int = 64):
+    """The (size, size) patch centred on pixel (x, y), edge-padded at the image border.
+
+    Args:
+      rgb: (H, W, 3) array. depth: (H, W) array. x, y: column / row of the centre.
+
+    Returns:
+      rgb (size, size, 3), depth (size, size) NumPy arrays; the patch centre ((S-1)/2) is at
+      (x, y) to within half a pixel (x0 = round(x - (S-1)/2)).
+    """
+    rgb, depth = np.asarray(rgb), np.asarray(depth)
+    x0 = int(round(float(x) - (size - 1) / 2))
+    y0 = int(round(float(y) - (size - 1) / 2))
+    pad = size
+    r = np.pad(rgb, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
+    d = np.pad(depth, pad, mode="edge")
+    return (r[y0 + pad:y0 + pad + size, x0 + pad:x0 + pad + size],
+            d[y0 + pad:y0 + pad + size, x0 + pad:x0 + pad + size])

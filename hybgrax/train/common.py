@@ -1,0 +1,267 @@
+"""Training machinery shared by GR-ConvNet and GAdaNext: mesh, state, checkpoints, logs, loop.
+
+* Data parallel: the state is replicated and each batch is sharded along the ``data`` axis of a
+  1-D ``jax.sharding.Mesh`` over all devices (``make_data_mesh``); the step is one jitted
+  function whose loss is the mean over the *global* batch, so the result does not depend on
+  the number of devices. Multi-host: call ``init_distributed()`` first (``--distributed``);
+  each process then feeds its own rows of the global batch
+  (``jax.make_array_from_process_local_data``).
+* Checkpoints: orbax ``CheckpointManager`` under ``<workdir>/checkpoints``: the ``TrainState``
+  (params, BatchNorm stats, optimizer state, step) and the run config as JSON. Saves are atomic
+  (orbax writes a temporary folder and renames it), so a kill leaves the last finished step.
+  Restores use the abstract target ``jax.tree.map(ocp.utils.to_shape_dtype_struct, state)``.
+* Logs: ``<workdir>/metrics.jsonl``, one JSON object per line ``{"step", "split", ...}``; on
+  resume, lines after the restored step are dropped (atomic rewrite) so the log has no
+  duplicated steps.
+* Determinism: the batch of step ``s`` and its PRNG key depend only on (seed, s), so a resumed
+  run computes exactly what an uninterrupted one would have.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+from flax import struct
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+__all__ = ["TrainState", "make_data_mesh", "init_distributed", "replicate", "shard_batch",
+           "batch_indices", "split_groups", "Checkpointer", "MetricsLog", "run_loop",
+           "step_key"]
+
+
+@struct.dataclass
+class TrainState:
+    """step: () int32; params; batch_stats (empty dict when unused); opt_state."""
+
+    step: Any
+    params: Any
+    batch_stats: Any
+    opt_state: Any
+
+
+def init_distributed() -> None:
+    """``jax.distributed.initialize()`` (cluster settings from the environment), once."""
+    if jax.process_count() == 1 and not getattr(init_distributed, "done", False):
+        jax.distributed.initialize()
+        init_distributed.done = True
+
+
+def make_data_mesh(devices=None) -> jax.sharding.Mesh:
+    """A 1-D mesh ``("data",)`` over ``devices`` (default: all devices of all processes).
+
+    ``jax.make_mesh`` defaults to Explicit axis types in this jax version; the step relies on
+    sharding propagation, so the axis is made Auto.
+    """
+    devices = list(jax.devices() if devices is None else devices)
+    return jax.make_mesh((len(devices),), ("data",), axis_types=(jax.sharding.AxisType.Auto,),
+                         devices=devices)
+
+
+def replicate(mesh, tree):
+    """Place a pytree on every device of ``mesh``."""
+    return jax.device_put(tree, NamedSharding(mesh, P()))
+
+
+def shard_batch(mesh, batch: dict) -> dict:
+    """Host arrays (this process's rows of the global batch) → global arrays sharded on ``data``.
+
+    The global batch size must be a multiple of the number of devices.
+    """
+    sharding = NamedSharding(mesh, P("data"))
+    n = mesh.devices.size
+    out = {}
+    for k, v in batch.items():
+        v = np.asarray(v)
+        if (v.shape[0] * jax.process_count()) % n:
+            raise ValueError(f"global batch {v.shape[0] * jax.process_count()} is not a multiple "
+                             f"of the {n} devices")
+        out[k] = jax.make_array_from_process_local_data(sharding, v)
+    return out
+
+
+def step_key(seed: int, step: int):
+    """The PRNG key of one training step: depends only on (seed, step)."""
+    return jax.random.fold_in(jax.random.key(seed), step)
+
+
+def batch_indices(step: int, batch_size: int, n: int, seed: int) -> np.ndarray:
+    """The example indices of step ``step``: epochs of fresh permutations, (batch_size,) int64.
+
+    Depends only on (step, batch_size, n, seed), so a resumed run sees the same batches.
+    """
+    if n < 1:
+        raise ValueError("no training examples")
+    pos = step * batch_size + np.arange(batch_size, dtype=np.int64)
+    epochs, within = pos // n, pos % n
+    out = np.empty(batch_size, np.int64)
+    for e in np.unique(epochs):
+        perm = np.random.default_rng([seed, int(e)]).permutation(n)
+        sel = epochs == e
+        out[sel] = perm[within[sel]]
+    return out
+
+
+def split_groups(groups: np.ndarray, val_fraction: float, seed: int):
+    """Train / validation indices, splitting by group (e.g. source image) so no group is in both.
+
+    Args:
+      groups: (N,) group id per example. val_fraction: in [0, 1).
+
+    Returns:
+      (train_idx, val_idx) int64 arrays.
+    """
+    if not 0 <= val_fraction < 1:
+        raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    uniq = np.unique(groups)
+    perm = np.random.default_rng([seed, 12345]).permutation(len(uniq))
+    n_val = int(round(val_fraction * len(uniq)))
+    if val_fraction > 0 and len(uniq) > 1:
+        n_val = min(max(n_val, 1), len(uniq) - 1)
+    val_groups = uniq[perm[:n_val]]
+    is_val = np.isin(groups, val_groups)
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+class Checkpointer:
+    """Orbax checkpoints of a TrainState plus the run's JSON config under ``<workdir>/checkpoints``."""
+
+    def __init__(self, workdir, *, max_to_keep: int = 3):
+        self.directory = Path(workdir).absolute() / "checkpoints"
+        self.manager = ocp.CheckpointManager(
+            self.directory, options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep,
+                                                                 create=True),
+            item_names=("state", "config"))
+
+    def latest_step(self) -> int | None:
+        return self.manager.latest_step()
+
+    def save(self, state: TrainState, config: dict) -> None:
+        step = int(jax.device_get(state.step))
+        self.manager.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
+                                                        config=ocp.args.JsonSave(config)))
+
+    def restore(self, like: TrainState, step: int | None = None) -> tuple[TrainState, dict]:
+        """Restore into the structure, shapes, dtypes and shardings of ``like``."""
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        out = self.manager.restore(step, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract), config=ocp.args.JsonRestore()))
+        return out["state"], out["config"]
+
+    def read_config(self, step: int | None = None) -> dict:
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+        return self.manager.restore(step, args=ocp.args.Composite(
+            config=ocp.args.JsonRestore()))["config"]
+
+    def wait(self) -> None:
+        self.manager.wait_until_finished()
+
+    def close(self) -> None:
+        self.manager.wait_until_finished()
+        self.manager.close()
+
+
+class MetricsLog:
+    """Append-only JSONL metrics file (written by process 0 only)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.enabled = jax.process_index() == 0
+
+    def truncate_after(self, step: int) -> None:
+        """Drop records with ``step`` > step (atomically), e.g. after resuming from ``step``."""
+        if not (self.enabled and self.path.is_file()):
+            return
+        keep = [ln for ln in self.path.read_text().splitlines()
+                if ln.strip() and json.loads(ln).get("step", 0) <= step]
+        tmp = self.path.with_suffix(".jsonl.tmp")
+        tmp.write_text("".join(ln + "\n" for ln in keep))
+        os.replace(tmp, self.path)
+
+    def write(self, record: dict) -> None:
+        if not self.enabled:
+            return
+        clean = {k: (float(v) if isinstance(v, (np.floating, np.integer, jax.Array)) else v)
+                 for k, v in record.items()}
+        with open(self.path, "a") as f:
+            f.write(json.dumps(clean) + "\n")
+
+    def read(self) -> list[dict]:
+        if not self.path.is_file():
+            return []
+        return [json.loads(ln) for ln in self.path.read_text().splitlines() if ln.strip()]
+
+
+def run_loop(*, workdir, state: TrainState, config: dict, num_steps: int,
+             train_step: Callable, get_batch: Callable[[int], dict], seed: int,
+             ckpt_every: int, log_every: int, eval_every: int = 0,
+             evaluate: Callable[[TrainState], dict] | None = None,
+             on_step: Callable[[int], None] | None = None, progress: bool = True,
+             resume: bool = True) -> tuple[TrainState, MetricsLog]:
+    """Resume if a checkpoint exists, then run ``train_step`` until ``num_steps``.
+
+    Args:
+      state: a freshly initialised (replicated) state; its structure is the restore target.
+      config: JSON-serialisable run config (saved with every checkpoint; a resumed run must
+        have the same "model" entry).
+      train_step: (state, batch, key) -> (state, metrics dict of scalars), jitted.
+      get_batch: step -> dict of global arrays (already sharded).
+      on_step: called with the finished step number after it is logged/checkpointed (tests use
+        it to kill the process).
+
+    Returns:
+      The final state and the metrics log.
+    """
+    from tqdm import tqdm
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    ckpt = Checkpointer(workdir)
+    log = MetricsLog(workdir / "metrics.jsonl")
+    start = 0
+    if resume and ckpt.latest_step() is not None:
+        saved = ckpt.read_config()
+        if saved.get("model") != config.get("model"):
+            raise ValueError(f"{workdir} holds a checkpoint of a different model "
+                             f"({saved.get('model')} vs {config.get('model')}); use another "
+                             f"--workdir")
+        state, _ = ckpt.restore(state)
+        start = int(jax.device_get(state.step))
+        log.truncate_after(start)
+    elif not resume:
+        log.truncate_after(-1)
+    bar = tqdm(total=num_steps, initial=start, disable=not progress or jax.process_index() != 0,
+               desc="train", dynamic_ncols=True)
+    try:
+        for step in range(start, num_steps):
+            state, metrics = train_step(state, get_batch(step), step_key(seed, step))
+            done = step + 1
+            if done % log_every == 0 or done == num_steps:
+                m = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                log.write({"step": done, "split": "train", **m})
+                bar.set_postfix(loss=f"{m.get('loss', float('nan')):.4f}")
+            if evaluate is not None and eval_every and (done % eval_every == 0
+                                                        or done == num_steps):
+                log.write({"step": done, "split": "val", **evaluate(state)})
+            if done % ckpt_every == 0 or done == num_steps:
+                ckpt.save(state, config)
+                ckpt.wait()
+            bar.update(1)
+            if on_step is not None:
+                on_step(done)
+    finally:
+        bar.close()
+        ckpt.close()
+    return state, log

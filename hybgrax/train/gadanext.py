@@ -1,0 +1,370 @@
+"""Train GAdaNext on labelled patch sets (paper §IV-D, Eq. 7).
+
+Loss (Eq. 7, written as a loss to minimise): over a batch, with S⁺ the valid weak-label
+positives and S⁻ the sampled negatives,
+``L = −(1/|S⁺|) Σ_{S⁺} log σ(f) − (1/|S⁻|) Σ_{S⁻} log(1 − σ(f))``.
+Negatives: ``n_neg`` distinct candidates per patch drawn uniformly from the training grid minus
+that patch's positives (every candidate that is not a weak label is a negative, as in the paper).
+
+Augmentation: a quarter turn of the patch (``np.rot90``, counter-clockwise as seen) maps pixel
+centres onto pixel centres and a pose (θ, w) onto (θ + 90°, w), so on a grid whose A angles
+are a multiple of 4 the labels move by A/4 angle rows — exact, since Q is rotation invariant.
+Mirror flips are not used: they map a gripper onto its mirror image, which differs for
+chiral grippers.
+
+Several patch sets (of different grippers) can be trained together: the gripper enters only
+through the candidate masks, rendered once per gripper (a (G, K, S, S) uint8 bank, replicated).
+All grippers must share the grid shape (the paper's five do: 36 × 11 on [9, 49]).
+
+Paper settings: Adam, lr 2e-4, batch 128, 40 epochs. Ours: the same optimizer, lr and batch;
+steps instead of epochs (``num_steps``), ``n_neg`` = 32 negatives per patch (the paper gives no
+number).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from hybgrax.grids import CandidateGrid, named_grid, training_grid
+from hybgrax.grippers import GripperSpec, gripper_from_dict
+from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig, gripper_mask_channel
+from hybgrax.render import render_pose
+from hybgrax.train import common
+
+__all__ = ["GAdaNextTrainConfig", "PatchData", "load_patch_dirs", "make_mask_bank", "eq7_loss",
+           "sample_negatives", "rotate_examples", "make_train_step", "init_state",
+           "patch_success", "train_gadanext", "load_gadanext"]
+
+
+@dataclasses.dataclass(frozen=True)
+class GAdaNextTrainConfig:
+    model: GAdaNextConfig = GAdaNextConfig()
+    lr: float = 2e-4
+    batch_size: int = 128
+    num_steps: int = 2000
+    n_neg: int = 32
+    rotate: bool = True
+    val_fraction: float = 0.1
+    val_max: int = 512
+    seed: int = 0
+    ckpt_every: int = 200
+    log_every: int = 20
+    eval_every: int = 200
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GAdaNextTrainConfig":
+        d = dict(d)
+        d["model"] = GAdaNextConfig.from_dict(d["model"])
+        return cls(**d)
+
+
+@dataclasses.dataclass
+class PatchData:
+    """Labelled patches in memory (NumPy); N patches, P labels each.
+
+    Attributes:
+      rgb: (N, S, S, 3) uint8. depth: (N, S, S) float32 metres.
+      positives: (N, P) int32 flat indices into ``grid`` (row-major (A, W)).
+      valid: (N, P) bool. gripper: (N,) int32 index into ``specs``.
+      group: (N,) int64 source-image id (the validation split never splits a group).
+      mask: (N, S, S) bool ground-truth object mask, or None (enables patch success).
+      specs: the grippers. grid: the training grid (shared by all grippers).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    positives: np.ndarray
+    valid: np.ndarray
+    gripper: np.ndarray
+    group: np.ndarray
+    specs: list
+    grid: CandidateGrid
+    mask: np.ndarray | None = None
+
+    def __post_init__(self):
+        n, s = self.rgb.shape[0], self.rgb.shape[1]
+        shapes = {"rgb": (n, s, s, 3), "depth": (n, s, s), "positives": (n,
+                  self.positives.shape[1]), "valid": self.positives.shape, "gripper": (n,),
+                  "group": (n,)}
+        for k, shp in shapes.items():
+            if np.shape(getattr(self, k)) != shp:
+                raise ValueError(f"PatchData.{k} must be {shp}, got {np.shape(getattr(self, k))}")
+        if self.mask is not None and np.shape(self.mask) != (n, s, s):
+            raise ValueError(f"PatchData.mask must be {(n, s, s)}, got {np.shape(self.mask)}")
+
+    def __len__(self) -> int:
+        return int(self.rgb.shape[0])
+
+    def take(self, idx) -> dict:
+        b = {"rgb": self.rgb[idx], "depth": self.depth[idx], "positives": self.positives[idx],
+             "valid": self.valid[idx], "gripper": self.gripper[idx]}
+        return {k: np.asarray(v) for k, v in b.items()}
+
+
+def load_patch_dirs(dirs) -> PatchData:
+    """Load patch sets written by ``hybgrax label`` (one per gripper) into one PatchData."""
+    from hybgrax.data.shards import load_patch_set
+
+    parts, specs, grid = [], [], None
+    for gi, d in enumerate(dirs):
+        ps = load_patch_set(d)
+        cfg = ps.manifest["config"]
+        spec = gripper_from_dict(cfg["gripper"], source=str(d))
+        g = named_grid(cfg["grid"]["name"], spec)
+        if grid is not None and g.shape != grid.shape:
+            raise ValueError(f"{d}: grid {g.shape} differs from the first set's {grid.shape}")
+        grid = g if grid is None else grid
+        mfield = "mask_gt" if "mask_gt" in ps.fields else None
+        fields = ["rgb", "depth", "label_index", "label_valid", "image"] + ([mfield] if mfield
+                                                                              else [])
+        a = ps.get(np.arange(len(ps)), fields)
+        a["gripper"] = np.full(len(ps), gi, np.int32)
+        a["image"] = a["image"].astype(np.int64) + gi * (1 << 32)
+        parts.append(a)
+        specs.append(spec)
+    if not parts:
+        raise ValueError("no patch sets given")
+    cat = lambda k: np.concatenate([p[k] for p in parts])
+    has_mask = all("mask_gt" in p for p in parts)
+    return PatchData(rgb=cat("rgb"), depth=cat("depth").astype(np.float32),
+                     positives=cat("label_index").astype(np.int32), valid=cat("label_valid"),
+                     gripper=cat("gripper"), group=cat("image"), specs=specs, grid=grid,
+                     mask=cat("mask_gt") if has_mask else None)
+
+
+def make_mask_bank(specs, grid: CandidateGrid, size: int = 64) -> np.ndarray:
+    """(G, K, S, S) uint8 gripper masks of every grid candidate: 2 = open, 1 = sweep only."""
+    th, wd = grid.flat()
+
+    @jax.jit
+    def one(spec):
+        o, s = jax.vmap(render_pose, in_axes=(None, 0, 0, None))(spec, th, wd, size)
+        return (2 * o + (s & ~o)).astype(jnp.uint8)
+
+    return np.stack([np.asarray(one(s)) for s in specs])
+
+
+def eq7_loss(logits, pos, neg):
+    """Eq. 7 as a loss: −mean_{S⁺} log σ(f) − mean_{S⁻} log(1 − σ(f)).
+
+    Args:
+      logits: (B, K) float32. pos, neg: (B, K) bool membership of S⁺ / S⁻ (disjoint).
+
+    Returns:
+      () float32 (a term whose set is empty contributes 0).
+    """
+    lp = jnp.sum(jnp.where(pos, jax.nn.log_sigmoid(logits), 0.0)) / jnp.maximum(jnp.sum(pos), 1)
+    ln = jnp.sum(jnp.where(neg, jax.nn.log_sigmoid(-logits), 0.0)) / jnp.maximum(jnp.sum(neg), 1)
+    return -(lp + ln)
+
+
+def sample_negatives(key, positives, valid, n_candidates: int, n_neg: int):
+    """``n_neg`` distinct candidates per patch that are not among its valid positives.
+
+    Args:
+      positives: (B, P) int32. valid: (B, P) bool. n_candidates: static K.
+
+    Returns:
+      (B, n_neg) int32.
+    """
+    b = positives.shape[0]
+    u = jax.random.uniform(key, (b, n_candidates))
+    is_pos = jnp.zeros((b, n_candidates), bool).at[jnp.arange(b)[:, None], positives].max(valid)
+    return jax.lax.top_k(jnp.where(is_pos, -1.0, u), n_neg)[1].astype(jnp.int32)
+
+
+def rotate_examples(k, rgb, depth, positives, grid_shape):
+    """Rotate one patch by k quarter turns (CCW as seen) and its labels with it.
+
+    Args:
+      k: () int32 in [0, 4). rgb: (S, S, 3). depth: (S, S). positives: (P,) int32 flat.
+      grid_shape: static (A, W), A a multiple of 4.
+    """
+    a, w = grid_shape
+    branches = [lambda r, d, i=i: (jnp.rot90(r, i, axes=(0, 1)), jnp.rot90(d, i, axes=(0, 1)))
+                for i in range(4)]
+    rgb, depth = jax.lax.switch(k, branches, rgb, depth)
+    row = (positives // w + k * (a // 4)) % a
+    return rgb, depth, (row * w + positives % w).astype(jnp.int32)
+
+
+def init_state(model, tx, key, size: int = 64) -> common.TrainState:
+    params = model.init(key, jnp.zeros((1, size, size, 3), jnp.uint8),
+                        jnp.zeros((1, size, size)), jnp.zeros((1, 1, size, size)))["params"]
+    return common.TrainState(step=jnp.zeros((), jnp.int32), params=params, batch_stats={},
+                             opt_state=tx.init(params))
+
+
+def _batch_loss(model, params, batch, bank, key, n_neg, rotate, grid_shape):
+    pos, valid = batch["positives"], batch["valid"]
+    k_rot, k_neg = jax.random.split(key)
+    rgb, depth = batch["rgb"], batch["depth"]
+    if rotate:
+        if grid_shape[0] % 4:
+            raise ValueError(f"rotation augmentation needs A % 4 == 0, grid is {grid_shape}")
+        ks = jax.random.randint(k_rot, (rgb.shape[0],), 0, 4)
+        rgb, depth, pos = jax.vmap(rotate_examples, in_axes=(0, 0, 0, 0, None))(
+            ks, rgb, depth, pos, grid_shape)
+    neg = sample_negatives(k_neg, pos, valid, bank.shape[1], n_neg)
+    idx = jnp.concatenate([pos, neg], axis=1)  # (B, P + n_neg)
+    masks = bank[batch["gripper"][:, None], idx].astype(jnp.float32) / 2.0
+    logits = model.apply({"params": params}, rgb, depth, masks)
+    p = pos.shape[1]
+    is_pos = jnp.concatenate([valid, jnp.zeros_like(neg, bool)], axis=1)
+    is_neg = jnp.concatenate([jnp.zeros_like(valid), jnp.ones_like(neg, bool)], axis=1)
+    loss = eq7_loss(logits, is_pos, is_neg)
+    acc_pos = jnp.sum((logits[:, :p] > 0) & valid) / jnp.maximum(jnp.sum(valid), 1)
+    acc_neg = jnp.mean(logits[:, p:] < 0)
+    return loss, {"loss": loss, "acc_pos": acc_pos, "acc_neg": acc_neg}
+
+
+def make_train_step(model, tx, mesh, *, n_neg: int, rotate: bool, grid_shape):
+    """The jitted data-parallel step ``(state, batch, bank, key) -> (state, metrics)``.
+
+    The batch is sharded along ``data``; state, bank and key are replicated.
+    """
+    repl, data = NamedSharding(mesh, P()), NamedSharding(mesh, P("data"))
+
+    def step(state, batch, bank, key):
+        grad_fn = jax.value_and_grad(
+            lambda p: _batch_loss(model, p, batch, bank, key, n_neg, rotate, grid_shape),
+            has_aux=True)
+        (_, metrics), grads = grad_fn(state.params)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        return state.replace(step=state.step + 1, params=params, opt_state=opt_state), metrics
+
+    return jax.jit(step, in_shardings=(repl, data, repl, repl), out_shardings=(repl, repl),
+                   donate_argnums=0)
+
+
+def patch_success(theta, width, mask, spec: GripperSpec):
+    """DESIGN.md patch success: open footprint misses ``mask``, closing sweep touches it.
+
+    Args:
+      theta, width: (N,) poses. mask: (N, S, S) bool ground truth. spec: the gripper.
+
+    Returns:
+      (N,) bool.
+    """
+    o, s = jax.vmap(render_pose, in_axes=(None, 0, 0, None))(spec, theta, width, mask.shape[-1])
+    return ~jnp.any(o & mask, axis=(1, 2)) & jnp.any(s & mask, axis=(1, 2))
+
+
+def _make_evaluate(model, data: PatchData, val_idx, bank, grid_shape, chunk: int = 32):
+    """Validation: Eq. 7 on the full grid, top-1 label hit and (with masks) c2f patch success."""
+    from hybgrax.predict import predict_pose
+
+    score = jax.jit(lambda p, r, d, m: model.apply({"params": p}, r, d, m))
+    k = bank.shape[1]
+
+    def evaluate(state) -> dict:
+        if len(val_idx) == 0:
+            return {}
+        params = jax.device_get(state.params)
+        losses, hits, succ = [], [], []
+        for i in range(0, len(val_idx), chunk):
+            idx = val_idx[i:i + chunk]
+            b = data.take(idx)
+            n = len(idx)
+            pad = chunk - n
+            padded = {kk: np.concatenate([v, np.repeat(v[-1:], pad, 0)]) for kk, v in b.items()}
+            masks = bank[padded["gripper"]].astype(np.float32) / 2.0
+            logits = np.asarray(score(params, padded["rgb"], padded["depth"], masks))[:n]
+            is_pos = np.zeros((n, k), bool)
+            np.put_along_axis(is_pos, b["positives"], b["valid"], axis=1)
+            losses.append(float(eq7_loss(logits, is_pos, ~is_pos)) * n)
+            hits.append(is_pos[np.arange(n), logits.argmax(1)])
+            if data.mask is not None:
+                for g in np.unique(b["gripper"]):
+                    sel = b["gripper"] == g
+                    pr = predict_pose(params, b["rgb"][sel], b["depth"][sel], data.specs[g],
+                                      config=model.config)
+                    succ.append(np.asarray(patch_success(pr.theta, pr.width,
+                                                         data.mask[idx[sel]], data.specs[g])))
+        out = {"loss_full_grid": sum(losses) / len(val_idx),
+               "top1_label_hit": float(np.mean(np.concatenate(hits)))}
+        if succ:
+            out["c2f_patch_success"] = float(np.mean(np.concatenate(succ)))
+        return out
+
+    return evaluate
+
+
+def train_gadanext(cfg: GAdaNextTrainConfig, data: PatchData, workdir, *, mesh=None,
+                   progress: bool = True, on_step=None, resume: bool = True) -> dict:
+    """Train (or resume) GAdaNext; checkpoints and ``metrics.jsonl`` go to ``workdir``.
+
+    Returns:
+      {"state": final TrainState, "log": MetricsLog, "val_idx": validation indices}.
+    """
+    mesh = mesh or common.make_data_mesh()
+    n_dev = mesh.devices.size
+    if cfg.batch_size % n_dev:
+        raise ValueError(f"batch size {cfg.batch_size} must be a multiple of the {n_dev} devices")
+    if data.rgb.shape[1] != cfg.model.size:
+        raise ValueError(f"patches are {data.rgb.shape[1]} px, model expects {cfg.model.size}")
+    model = GAdaNext(cfg.model)
+    tx = optax.adam(cfg.lr)
+    bank_np = make_mask_bank(data.specs, data.grid, cfg.model.size)
+    bank = common.replicate(mesh, jnp.asarray(bank_np))
+    train_idx, val_idx = common.split_groups(data.group, cfg.val_fraction, cfg.seed)
+    val_idx = val_idx[:cfg.val_max]
+    state = common.replicate(mesh, init_state(model, tx, jax.random.key(cfg.seed),
+                                              cfg.model.size))
+    step = make_train_step(model, tx, mesh, n_neg=cfg.n_neg, rotate=cfg.rotate,
+                           grid_shape=data.grid.shape)
+    rows = cfg.batch_size // jax.process_count()
+    lo = jax.process_index() * rows
+
+    def get_batch(s):
+        idx = train_idx[common.batch_indices(s, cfg.batch_size, len(train_idx), cfg.seed)]
+        return common.shard_batch(mesh, data.take(idx[lo:lo + rows]))
+
+    config = {"kind": "gadanext", "model": cfg.model.to_dict(), "train": cfg.to_dict(),
+              "grippers": [s.name for s in data.specs],
+              "grid_shape": list(data.grid.shape)}
+    state, log = common.run_loop(
+        workdir=workdir, state=state, config=config, num_steps=cfg.num_steps,
+        train_step=lambda st, b, k: step(st, b, bank, k), get_batch=get_batch, seed=cfg.seed,
+        ckpt_every=cfg.ckpt_every, log_every=cfg.log_every, eval_every=cfg.eval_every,
+        evaluate=_make_evaluate(model, data, val_idx, bank_np, data.grid.shape),
+        on_step=on_step, progress=progress, resume=resume)
+    return {"state": state, "log": log, "val_idx": val_idx}
+
+
+def load_gadanext(path) -> tuple[GAdaNextConfig, dict]:
+    """(config, params) from a training workdir (its latest checkpoint) or its checkpoints dir."""
+    path = Path(path)
+    workdir = path.parent if path.name == "checkpoints" else path
+    if not (workdir / "checkpoints").is_dir():
+        raise FileNotFoundError(f"GAdaNext checkpoint not found: {workdir / 'checkpoints'}")
+    ckpt = common.Checkpointer(workdir)
+    try:
+        if ckpt.latest_step() is None:
+            raise FileNotFoundError(f"GAdaNext checkpoint not found in {workdir}")
+        saved = ckpt.read_config()
+        if saved.get("kind") != "gadanext":
+            raise ValueError(f"{workdir} is a {saved.get('kind')!r} checkpoint, not GAdaNext")
+        cfg = GAdaNextTrainConfig.from_dict(saved["train"])
+        tx = optax.adam(cfg.lr)
+        like = jax.eval_shape(functools.partial(init_state, GAdaNext(cfg.model), tx,
+                                                size=cfg.model.size), jax.random.key(0))
+        state, _ = ckpt.restore(like)
+    finally:
+        ckpt.close()
+    return cfg.model, state.params
