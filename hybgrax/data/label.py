@@ -18,7 +18,7 @@ import hashlib
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -134,16 +134,37 @@ def _labeller(cfg: LabelConfig):
     return _LABELLERS[key]
 
 
-def _label_shard(root, out, cfg: LabelConfig, chash: str, index: int, refs, first: int):
-    """Read, crop, label and write one shard; returns its metadata."""
-    parts, problems, keys = [], [], []
-    for k, ref in enumerate(refs):
-        keys.append(ref.key)
-        try:
-            rec = _read_record(root, ref, cfg)
-            p = extract_patches(rec, cfg.scale, cfg.size)
-        except (OSError, ValueError) as e:  # DatasetFormatError is a ValueError
-            problems.append((ref.key, str(e)))
+def _batches(n: int, b: int):
+    """(start, padded size): full batches of b, the rest in batches of max(b // 8, 1)."""
+    small = max(b // 8, 1)
+    full = n - n % b
+    out = [(i, b) for i in range(0, full, b)]
+    return out + [(i, small) for i in range(full, n, small)]
+
+
+def _read_patches(root, ref, cfg: LabelConfig):
+    try:
+        return extract_patches(_read_record(root, ref, cfg), cfg.scale, cfg.size), None
+    except (OSError, ValueError) as e:  # DatasetFormatError is a ValueError
+        return None, str(e)
+
+
+def _label_shard(root, out, cfg: LabelConfig, chash: str, index: int, refs, first: int,
+                 io_threads: int = 1):
+    """Read, crop, label and write one shard; returns its metadata.
+
+    ``io_threads`` threads decode and crop images concurrently (cv2 releases the GIL); the
+    results are used in image order, so the output does not depend on it.
+    """
+    parts, problems, keys = [], [], [r.key for r in refs]
+    if io_threads > 1:
+        with ThreadPoolExecutor(io_threads) as pool:
+            read = list(pool.map(lambda r: _read_patches(root, r, cfg), refs))
+    else:
+        read = [_read_patches(root, r, cfg) for r in refs]
+    for k, (ref, (p, err)) in enumerate(zip(refs, read)):
+        if err is not None:
+            problems.append((ref.key, err))
             continue
         p["image"] = np.full(len(p["centre"]), first + k, np.int32)
         parts.append(p)
@@ -160,9 +181,8 @@ def _label_shard(root, out, cfg: LabelConfig, chash: str, index: int, refs, firs
                   else np.zeros(*empty[n])) for n in names}
     n = len(arrays["image"])
     label = _labeller(cfg)
-    b = cfg.batch_size
     chunks = []
-    for i in range(0, n, b):
+    for i, b in _batches(n, cfg.batch_size):
         d = arrays["depth"][i:i + b]
         m = arrays["mask_gt"][i:i + b] if "mask_gt" in arrays else np.zeros(d.shape, bool)
         pad = b - len(d)
@@ -256,7 +276,7 @@ def label_dataset(root, out, cfg: LabelConfig, *, workers: int = 1, progress: bo
     try:
         if workers <= 1 or len(todo) <= 1:
             for i, chunk, s in todo:
-                done(_label_shard(root, out, cfg, chash, i, chunk, s))
+                done(_label_shard(root, out, cfg, chash, i, chunk, s, io_threads=2))
         else:
             env = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false "
                                 "intra_op_parallelism_threads=1"}

@@ -116,15 +116,21 @@ def patch_scales(record: ImageRecord, centres: np.ndarray, rule: ScaleRule,
         raise ValueError(f"{record.key}: the metric scale rule needs camera intrinsics "
                          f"(camera.json); use a fixed --span instead")
     d = record.depth
-    ok = np.isfinite(d) & (d > 0)
-    fallback = float(np.median(d[ok])) if ok.any() else float("nan")
     h, w = d.shape
     out = np.empty(len(centres))
+    fallback = None
     for k, (x, y) in enumerate(centres):
         c, r = int(round(x)), int(round(y))
-        win = d[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3]
+        win = d[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3].ravel()
         win = win[np.isfinite(win) & (win > 0)]
-        z = float(np.median(win)) if win.size else fallback
+        if win.size:
+            z = float(np.sort(win)[(win.size - 1) // 2]) if win.size % 2 else float(
+                np.sort(win)[win.size // 2 - 1:win.size // 2 + 1].mean())
+        else:
+            if fallback is None:
+                ok = np.isfinite(d) & (d > 0)
+                fallback = float(np.median(d[ok])) if ok.any() else float("nan")
+            z = fallback
         if not z > 0:
             raise ValueError(f"{record.key}: no valid depth to set the patch scale")
         out[k] = cam.fx / (rule.px_per_m * z)
@@ -152,7 +158,10 @@ def crop_patches(record: ImageRecord, centres: np.ndarray, scales: np.ndarray,
     for k, ((x, y), s) in enumerate(zip(centres, scales)):
         n = max(1, int(round(size * s)))
         rows, cols = _box(y, n, h), _box(x, n, w)
-        crop = record.rgb[rows[:, None], cols[None, :]]
+        if rows[-1] - rows[0] == n - 1 and cols[-1] - cols[0] == n - 1:  # inside: a view
+            crop = record.rgb[rows[0]:rows[0] + n, cols[0]:cols[0] + n]
+        else:
+            crop = record.rgb[rows[:, None], cols[None, :]]
         interp = cv2.INTER_AREA if n >= size else cv2.INTER_LINEAR
         rgb[k] = cv2.resize(crop, (size, size), interpolation=interp)
         # Nearest pixel: patch pixel j samples box pixel floor((j + 0.5) · n / S).
