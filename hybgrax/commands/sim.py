@@ -1,0 +1,145 @@
+"""``hybgrax sim trial`` (one pybullet grasp trial) and ``hybgrax eval sim`` (SR / CFR runs)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+
+def _objects(args):
+    from hybgrax.sim.objects import object_set
+
+    return object_set(args.objects, mesh_scale=args.scale, mesh_mass=args.mass)
+
+
+def _trial(args) -> int:
+    import numpy as np
+
+    from hybgrax.grippers import resolve_gripper
+    from hybgrax.sim.objects import ObjectLoadError
+    from hybgrax.sim.trials import Grasp, Scene
+
+    spec = resolve_gripper(args.gripper)
+    objs = _objects(argparse_ns(args, objects=args.object))
+    if len(objs) != 1:
+        raise ValueError(f"--object must name one object, got {len(objs)} ({args.object})")
+    scene = Scene()
+    try:
+        try:
+            scene.setup(objs, args.seed, grippers=[spec])
+        except ObjectLoadError as e:
+            raise ValueError(str(e)) from None
+        grasp = Grasp(args.x, args.y, math.radians(args.theta), args.width)
+        frames = [] if args.out else None
+        r = scene.trial(spec, grasp, frames=frames)
+        if args.out:
+            from hybgrax.imageio import write_image
+            top = scene.obs.frame.rgb
+            size = frames[0].shape[0]
+            import cv2
+            top = cv2.resize(top, (size, size), interpolation=cv2.INTER_AREA)
+            img = np.concatenate([top] + frames, axis=1)
+            write_image(args.out, img[..., ::-1])
+    finally:
+        scene.close()
+    out = dict(gripper=spec.name, object=objs[0].name, seed=args.seed, success=r.success,
+               cause=r.cause, hit=r.hit, z=round(r.z, 4), width=round(r.width, 4),
+               rise=round(r.rise, 4), steps=r.steps,
+               timings_ms={k: round(1000 * v, 2) for k, v in r.timings.items()})
+    if args.json:
+        print(json.dumps(out))
+    else:
+        what = "success" if r.success else f"failure ({r.cause}{': ' + r.hit if r.hit else ''})"
+        print(f"{spec.name} on {objs[0].name} (seed {args.seed}): {what}; fingertips at "
+              f"z = {r.z * 100:.1f} cm, width {r.width * 100:.1f} cm, object rose "
+              f"{r.rise * 100:.1f} cm, {r.steps} steps, "
+              f"{sum(r.timings.values()) * 1000:.1f} ms")
+        if args.out:
+            print(f"frames (top view, descended, closed, lifted) written to {args.out}")
+    return 0
+
+
+def argparse_ns(args, **kw):
+    import argparse
+
+    d = dict(vars(args))
+    d.update(kw)
+    return argparse.Namespace(**d)
+
+
+def _eval_sim(args) -> int:
+    from hybgrax.grippers import resolve_gripper
+    from hybgrax.sim.methods import get_method
+    from hybgrax.sim.runner import evaluate
+
+    spec = resolve_gripper(args.gripper)
+    objs = _objects(args)
+    method = get_method(args.method)
+    rep = evaluate(objs, spec, method, trials=args.trials, seed=args.seed, workers=args.workers,
+                   progress=not args.no_progress)
+    for name, msg in sorted(rep.broken.items()):
+        print(f"skipped {name}: {msg}", file=sys.stderr)
+    if rep.broken:
+        print(f"skipped {len(rep.broken)} broken object(s); "
+              f"{rep.trials} trial(s) graded", file=sys.stderr)
+    if not args.json:
+        print(f"{method.name} / {spec.name} on {args.objects}: {rep.trials} trials, "
+              f"SR {100 * rep.sr:.1f}%, CFR {100 * rep.cfr:.1f}% ({rep.seconds:.1f} s)")
+        w = max([8] + [len(c) for c in rep.by_category])
+        print(f"  {'category':<{w}}  trials     SR    CFR  collision empty slipped")
+        for c, v in rep.by_category.items():
+            k = v["causes"]
+            print(f"  {c:<{w}}  {v['trials']:6d} {100 * v['sr']:5.1f}% {100 * v['cfr']:5.1f}%"
+                  f"  {k['collision']:9d} {k['empty']:5d} {k['slipped']:7d}")
+    if args.records:
+        from hybgrax.sim.runner import write_records
+        write_records(args.records, rep)
+    if args.json:
+        d = rep.to_json()
+        d.update(method=method.name, gripper=spec.name, objects=args.objects, seed=args.seed)
+        print(json.dumps(d))
+    return 0
+
+
+def _object_args(p, *, flag: str, help_: str) -> None:
+    p.add_argument(flag, required=True, help=help_)
+    p.add_argument("--scale", type=float, default=1.0,
+                   help="scale of OBJ/STL meshes in a folder (0.001 for millimetres)")
+    p.add_argument("--mass", type=float, default=0.1, help="mass of OBJ/STL meshes, kg")
+
+
+def register(sub) -> None:
+    from hybgrax.commands.eval import eval_subparsers
+
+    sim = sub.add_parser("sim", help="pybullet grasp trials")
+    simsub = sim.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
+    simsub.required = True
+    t = simsub.add_parser("trial", help="one grasp trial on one object")
+    t.add_argument("--gripper", required=True, help="preset name or FILE.toml")
+    _object_args(t, flag="--object", help_="a named object (e.g. duck_vhacd), random-NNN is "
+                 "not accepted: give a URDF/OBJ/STL path or a named object")
+    t.add_argument("--x", type=float, default=0.0, help="grasp centre x, metres (table centre 0)")
+    t.add_argument("--y", type=float, default=0.0, help="grasp centre y, metres")
+    t.add_argument("--theta", type=float, default=0.0,
+                   help="closing-axis angle, degrees, counter-clockwise from +x seen from above")
+    t.add_argument("--width", type=float, required=True, help="opening width, metres")
+    t.add_argument("--seed", type=int, default=0, help="scene seed (object pose)")
+    t.add_argument("--out", help="write frames (top view, descended, closed, lifted) as PNG")
+    t.add_argument("--json", action="store_true", help="print one JSON object")
+    t.set_defaults(func=_trial)
+
+    e = eval_subparsers(sub).add_parser("sim", help="SR and CFR of a method in pybullet")
+    _object_args(e, flag="--objects",
+                 help_="random-test, random-val, random-train, random, named, a named object, "
+                       "or a folder of URDF/OBJ/STL files")
+    e.add_argument("--gripper", required=True, help="preset name or FILE.toml")
+    e.add_argument("--method", default="rule", help="rule, pm, or a registered method")
+    e.add_argument("--trials", type=int, help="number of trials (default: one per object)")
+    e.add_argument("--workers", type=int, default=1, help="worker processes")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--records", help="write every trial's record as JSON lines to this file")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument("--json", action="store_true",
+                   help="last line: one JSON object with sr, cfr, trials, by_category")
+    e.set_defaults(func=_eval_sim)

@@ -1,0 +1,182 @@
+"""Grasp-proposing methods for the physics trials, behind one small interface.
+
+A method is any object with
+
+* ``name: str``;
+* ``extra_grippers(spec) -> tuple[GripperSpec, ...]``: grippers besides ``spec`` that it needs
+  in the scene (e.g. the parallel gripper that verifies PM's labels);
+* ``propose(obs, spec, verify) -> Proposal``: given the scene's ``Observation`` and the gripper
+  to plan for, return a world grasp. ``verify(spec, grasp) -> TrialResult`` runs a physics trial
+  on the same settled scene (the scene is restored before every trial, so verification never
+  disturbs the graded trial).
+
+Methods must be picklable (they are sent to worker processes); build JAX state lazily.
+``register_method(name, factory)`` adds one to ``get_method`` (the pipeline adds HybGrasp and its
+ablations this way); ``factory(**options)`` returns the method.
+
+Built in:
+
+* ``rule`` — the paper's rule-based baseline: the exhaustive (1°, 20 px) grid scored with Q on
+  the object mask of a 64×64 patch around the grasp point (``make_candidate_bank`` once per
+  gripper, ``score_bank`` per patch); the best feasible candidate (or, when none is feasible, the
+  best by Q). Grasp point: the target object's mask centroid. (The issue also allows "the best
+  physics-verified parallel label's centre"; until the Data issue provides scene labels, the
+  centroid is used for every method, so the methods differ only in (θ, w).) The mask is the
+  rendered segmentation of the objects (``mask_source="seg"``; ``"depth"`` uses heights > 5 mm).
+* ``pm`` — the parallel-model baseline: parallel-gripper labels for the scene are the rule-based
+  ``2f`` candidates at the same grasp point, in Q order; the first of the best ``verify_top``
+  (default 3) that succeeds in a physics trial with the ``2f`` gripper is the physics-verified
+  label (the best by Q when none succeeds). It is applied to the gripper under test with its
+  angle and opening unchanged (the width clipped to the gripper's range). Later, GR-ConvNet's
+  rectangle will take the labels' place.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple, Protocol
+
+import cv2
+import numpy as np
+
+from hybgrax.grippers import GripperSpec, get_gripper
+from hybgrax.sim.camera import crop_patch
+from hybgrax.sim.trials import Grasp, Observation, TrialResult
+
+__all__ = ["Method", "Proposal", "RuleBased", "ParallelModel", "get_method", "register_method",
+           "METHODS", "patch_at"]
+
+PATCH = 64
+
+
+class Proposal(NamedTuple):
+    """A method's answer: the world grasp and free-form info (JSON-able scalars)."""
+
+    grasp: Grasp
+    info: dict
+
+
+Verify = Callable[[GripperSpec, Grasp], TrialResult]
+
+
+class Method(Protocol):
+    name: str
+
+    def extra_grippers(self, spec: GripperSpec) -> tuple: ...
+
+    def propose(self, obs: Observation, spec: GripperSpec, verify: Verify) -> Proposal: ...
+
+
+def patch_at(obs: Observation, x: float, y: float, spec: GripperSpec, source: str = "seg",
+             size: int = PATCH, margin_px: int = 0) -> np.ndarray:
+    """(size, size) bool object mask around world (x, y) at the gripper's patch scale,
+    dilated by ``margin_px`` pixels (a (2m+1)² square)."""
+    patch = crop_patch(obs.object_mask(source), obs.camera, x, y, float(spec.px_per_m), size)
+    if margin_px > 0:
+        k = np.ones((2 * margin_px + 1,) * 2, np.uint8)
+        patch = cv2.dilate(patch.astype(np.uint8), k).astype(bool)
+    return patch
+
+
+class _Scorer:
+    """Exhaustive-grid Q scorer, one candidate bank per gripper (built lazily, not pickled)."""
+
+    def __init__(self):
+        self._banks = {}
+
+    def __getstate__(self):
+        return {}
+
+    def __setstate__(self, state):
+        self._banks = {}
+
+    def rank(self, patch: np.ndarray, spec: GripperSpec):
+        """Candidates best first: thetas (K,) rad, widths (K,) px, q (K,), feasible (K,)."""
+        import jax
+
+        from hybgrax.grids import exhaustive_grid
+        from hybgrax.quality import make_candidate_bank, score_bank
+
+        key = spec.name
+        if key not in self._banks:
+            grid = exhaustive_grid(spec)
+            bank = make_candidate_bank(spec, grid, PATCH)
+            self._banks[key] = (bank, jax.jit(score_bank))
+        bank, score = self._banks[key]
+        terms = score(patch, bank)
+        q = np.asarray(terms.q).reshape(-1)
+        feas = np.asarray(terms.feasible).reshape(-1)
+        order = np.lexsort((np.arange(q.size), -q, ~feas))
+        return (np.asarray(bank.thetas)[order], np.asarray(bank.widths)[order], q[order],
+                feas[order])
+
+
+class RuleBased:
+    """Exhaustive Q on the rendered object mask (see module docstring)."""
+
+    name = "rule"
+
+    def __init__(self, mask_source: str = "seg", margin_px: int = 2):
+        self.mask_source = mask_source
+        self.margin_px = int(margin_px)
+        self._scorer = _Scorer()
+
+    def extra_grippers(self, spec):
+        return ()
+
+    def propose(self, obs, spec, verify):
+        x, y = obs.target_centroid()
+        patch = patch_at(obs, x, y, spec, self.mask_source, margin_px=self.margin_px)
+        th, w, q, feas = self._scorer.rank(patch, spec)
+        ppm = float(spec.px_per_m)
+        info = dict(theta_deg=float(np.degrees(th[0])), width_px=float(w[0]), q=float(q[0]),
+                    feasible=bool(feas[0]))
+        return Proposal(Grasp(x, y, float(th[0]), float(w[0]) / ppm), info)
+
+
+class ParallelModel:
+    """A physics-verified parallel-gripper grasp applied unchanged (see module docstring)."""
+
+    name = "pm"
+
+    def __init__(self, parallel: str = "2f", verify_top: int = 3, mask_source: str = "seg",
+                 margin_px: int = 2):
+        self.margin_px = int(margin_px)
+        self.parallel = parallel
+        self.verify_top = int(verify_top)
+        self.mask_source = mask_source
+        self._scorer = _Scorer()
+
+    def extra_grippers(self, spec):
+        return () if spec.name == self.parallel else (get_gripper(self.parallel),)
+
+    def propose(self, obs, spec, verify):
+        par = get_gripper(self.parallel)
+        x, y = obs.target_centroid()
+        patch = patch_at(obs, x, y, par, self.mask_source, margin_px=self.margin_px)
+        th, w, q, feas = self._scorer.rank(patch, par)
+        ppm = float(par.px_per_m)
+        chosen, verified = 0, False
+        for k in range(min(self.verify_top, th.size)):
+            if not feas[k] and k > 0:
+                break
+            if verify(par, Grasp(x, y, float(th[k]), float(w[k]) / ppm)).success:
+                chosen, verified = k, True
+                break
+        info = dict(theta_deg=float(np.degrees(th[chosen])), width_px=float(w[chosen]),
+                    verified=verified, label_rank=chosen)
+        return Proposal(Grasp(x, y, float(th[chosen]), float(w[chosen]) / ppm), info)
+
+
+METHODS: dict[str, Callable[..., Method]] = {"rule": RuleBased, "pm": ParallelModel}
+
+
+def register_method(name: str, factory: Callable[..., Method]) -> None:
+    """Make ``get_method(name)`` return ``factory(**options)``."""
+    METHODS[name] = factory
+
+
+def get_method(name: str, **options) -> Method:
+    """A method by name (``rule``, ``pm`` or a registered one)."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(METHODS))}")
+    return METHODS[name](**options)

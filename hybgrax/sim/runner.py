@@ -1,0 +1,157 @@
+"""Run many physics trials of one method and gripper over an object set, in worker processes.
+
+Trial ``i`` uses object ``objects[i % len(objects)]`` on a scene seeded ``seed * 1_000_003 + i``
+(so a run is deterministic for a seed, whatever the number of workers): settle, observe,
+``method.propose``, one graded trial. Objects that cannot be loaded or do not settle are reported
+by name and counted in ``EvalReport.broken``; their trials are left out of SR and CFR.
+
+SR = successes / graded trials. CFR = collision failures / failures (the paper's "collision fail
+rate"; 0 when there is no failure).
+
+Workers are ``multiprocessing`` *spawn* processes (JAX must not be forked), each with its own
+``Scene`` (pybullet DIRECT) and its own copy of the method; ``workers=1`` runs in this process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from typing import NamedTuple
+
+from hybgrax.grippers import GripperSpec
+from hybgrax.sim.objects import ObjectLoadError, ObjectSpec
+from hybgrax.sim.trials import Scene, SimParams
+
+__all__ = ["EvalReport", "evaluate", "run_task", "summarize", "write_records"]
+
+
+class EvalReport(NamedTuple):
+    """sr, cfr: floats in [0, 1]; trials: graded trials; by_category: {cat: {sr, cfr, trials}};
+    broken: {object name: message}; records: one dict per trial; seconds: wall time."""
+
+    sr: float
+    cfr: float
+    trials: int
+    by_category: dict
+    broken: dict
+    records: list
+    seconds: float
+
+    def to_json(self) -> dict:
+        return dict(sr=self.sr, cfr=self.cfr, trials=self.trials, by_category=self.by_category,
+                    broken=self.broken, seconds=round(self.seconds, 2))
+
+
+_WORKER: dict = {}
+
+
+def _init(spec, method, params):
+    _WORKER.update(scene=Scene(params), spec=spec, method=method)
+
+
+def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpec,
+             seed: int) -> dict:
+    """One trial: settle ``obj`` with ``seed``, let ``method`` propose, grade it. A dict record."""
+    t0 = time.perf_counter()
+    try:
+        obs = scene.setup([obj], seed, grippers=(spec,) + tuple(method.extra_grippers(spec)))
+    except ObjectLoadError as e:
+        return dict(index=index, object=obj.name, error=str(e))
+    t1 = time.perf_counter()
+    prop = method.propose(obs, spec, scene.trial)
+    t2 = time.perf_counter()
+    r = scene.trial(spec, prop.grasp)
+    t3 = time.perf_counter()
+    g = prop.grasp
+    return dict(index=index, object=obj.name, category=scene.categories[0], seed=seed,
+                success=bool(r.success), cause=r.cause, hit=r.hit,
+                grasp=[round(float(v), 5) for v in (g.x, g.y, g.theta, g.width)],
+                z=round(r.z, 4), rise=round(r.rise, 4), info=prop.info,
+                seconds=dict(setup=t1 - t0, propose=t2 - t1, trial=t3 - t2))
+
+
+def _task(args):
+    index, obj, seed = args
+    return run_task(_WORKER["scene"], _WORKER["spec"], _WORKER["method"], index, obj, seed)
+
+
+def _rates(recs):
+    n = len(recs)
+    succ = sum(r["success"] for r in recs)
+    fails = n - succ
+    coll = sum(r["cause"] == "collision" for r in recs)
+    causes = {c: sum(r["cause"] == c for r in recs) for c in ("collision", "empty", "slipped")}
+    return dict(sr=succ / n if n else 0.0, cfr=coll / fails if fails else 0.0, trials=n,
+                causes=causes)
+
+
+def summarize(records: list, seconds: float = 0.0) -> EvalReport:
+    """Aggregate trial records (from ``run_task``) into an EvalReport."""
+    graded = [r for r in records if "error" not in r]
+    broken = {r["object"]: r["error"] for r in records if "error" in r}
+    cats = sorted({r["category"] for r in graded})
+    by_cat = {c: _rates([r for r in graded if r["category"] == c]) for c in cats}
+    tot = _rates(graded)
+    return EvalReport(sr=tot["sr"], cfr=tot["cfr"], trials=tot["trials"], by_category=by_cat,
+                      broken=broken, records=sorted(records, key=lambda r: r["index"]),
+                      seconds=seconds)
+
+
+def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: int | None = None,
+             seed: int = 0, workers: int = 1, params: SimParams = SimParams(),
+             progress: bool = False) -> EvalReport:
+    """Run ``trials`` trials (default: one per object) and summarise them.
+
+    Args:
+      objects: the object set (``hybgrax.sim.objects.object_set``).
+      spec: the gripper under test.
+      method: a grasp-proposing method (``hybgrax.sim.methods``).
+      trials: number of trials; objects are cycled.
+      seed: integer seed of the run.
+      workers: worker processes (1: in this process).
+      params: simulation parameters.
+      progress: show a tqdm progress bar (stderr).
+    """
+    if not objects:
+        raise ValueError("no objects to evaluate on")
+    n = len(objects) if trials is None else int(trials)
+    if n < 1 or workers < 1:
+        raise ValueError(f"trials and workers must be >= 1, got {n}, {workers}")
+    tasks = [(i, objects[i % len(objects)], seed * 1_000_003 + i) for i in range(n)]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, desc=f"{method.name}/{spec.name}", unit="trial", leave=False)
+    t0 = time.perf_counter()
+    records = []
+    if workers == 1:
+        scene = Scene(params)
+        try:
+            for i, obj, s in tasks:
+                records.append(run_task(scene, spec, method, i, obj, s))
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            scene.close()
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(workers, initializer=_init, initargs=(spec, method, params)) as pool:
+            for rec in pool.imap_unordered(_task, tasks, chunksize=max(1, n // (8 * workers))):
+                records.append(rec)
+                if bar is not None:
+                    bar.update(1)
+    if bar is not None:
+        bar.close()
+    return summarize(records, time.perf_counter() - t0)
+
+
+def write_records(path: str, report: EvalReport) -> None:
+    """Every trial record as one JSON line (atomic write)."""
+    import json
+    import os
+
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as fh:
+        for r in report.records:
+            fh.write(json.dumps(r) + "\n")
+    os.replace(tmp, path)
