@@ -1,0 +1,149 @@
+"""The chunked DRLR training driver: K updates per jitted call, I/O between calls, resumable.
+
+``train_chunked`` vmaps ``make_trainer(config).run`` over seeds (and per-seed hyperparameters),
+compiles one chunk of ``chunk`` updates, and between chunks shows progress (tqdm), appends the
+chunk's metrics to ``<workdir>/metrics.jsonl`` and writes an orbax checkpoint of the whole runner
+state to ``<workdir>/checkpoints``. Started again on the same workdir, it restores the newest
+checkpoint and continues; because a chunk is the same scanned update as the uninterrupted
+``train`` and the PRNG key lives in the runner state, the result equals an uninterrupted run
+with the same key (tested).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hybgrax.rl.checkpointing import latest_step, restore_runner, save_runner
+from hybgrax.rl.env import EnvParams
+from hybgrax.rl.ppo import PPOConfig, PPOHParams, RunnerState, make_trainer
+
+__all__ = ["TrainResult", "train_chunked", "seed_keys", "broadcast_hparams", "read_metrics"]
+
+METRICS_FILE = "metrics.jsonl"
+CKPT_DIR = "checkpoints"
+
+
+class TrainResult(NamedTuple):
+    """runner: RunnerState with a leading seed axis. metrics: dict name → (U, seeds) NumPy
+    (all updates in the workdir's log, resumed ones included). wall_s: this call's training
+    time (compile included); compile_s: its compile time; resumed_from: update or None."""
+
+    runner: RunnerState
+    metrics: dict
+    wall_s: float
+    compile_s: float
+    resumed_from: int | None
+
+
+def seed_keys(seed: int, seeds: int):
+    """The per-seed keys: ``jax.random.split(jax.random.key(seed), seeds)``."""
+    return jax.random.split(jax.random.key(seed), seeds)
+
+
+def broadcast_hparams(hparams: PPOHParams | None, seeds: int) -> PPOHParams:
+    """Give every field a leading (seeds,) axis (scalars are repeated)."""
+    hparams = PPOHParams() if hparams is None else hparams
+    return jax.tree.map(lambda v: jnp.broadcast_to(jnp.asarray(v, jnp.float32), (seeds,)),
+                        hparams)
+
+
+def read_metrics(workdir: str, upto: int | None = None) -> list[dict]:
+    """Metric records (one per update) from ``metrics.jsonl``, those with update ≤ upto."""
+    path = os.path.join(workdir, METRICS_FILE)
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        rows = [json.loads(line) for line in f if line.strip()]
+    return [r for r in rows if upto is None or r["update"] <= upto]
+
+
+def _write_metrics(workdir: str, rows: list[dict]) -> None:
+    path = os.path.join(workdir, METRICS_FILE)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        for r in rows:
+            f.write(json.dumps(r) + "\n")
+    os.replace(tmp, path)
+
+
+def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, seeds: int = 1,
+                  seed: int = 0, hparams: PPOHParams | None = None, chunk: int = 10,
+                  progress: bool = True, resume: bool = True, max_chunks: int | None = None,
+                  checkpoint: bool = True) -> TrainResult:
+    """Train ``seeds`` runs in parallel for ``config.num_updates`` updates, resumably.
+
+    Args:
+      config: static PPO settings. env_params: the environment (shared by all seeds).
+      workdir: output directory (created).
+      seeds: number of parallel runs. seed: integer seed of ``seed_keys``.
+      hparams: per-seed (leading axis ``seeds``) or shared hyperparameters.
+      chunk: updates per jitted call (the last chunk may be shorter: one more compile).
+      progress: show a tqdm bar. resume: continue from the newest checkpoint in workdir.
+      max_chunks: stop after this many chunks (simulates an interruption; tests).
+      checkpoint: write orbax checkpoints between chunks.
+    """
+    if chunk < 1 or seeds < 1:
+        raise ValueError(f"chunk and seeds must be ≥ 1, got chunk={chunk}, seeds={seeds}")
+    os.makedirs(workdir, exist_ok=True)
+    trainer = make_trainer(config)
+    hp = hparams if hparams is not None and np.ndim(jax.tree.leaves(hparams)[0]) == 1 \
+        else broadcast_hparams(hparams, seeds)
+    t_start = time.perf_counter()
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)))
+    runner = init(seed_keys(seed, seeds), hp, env_params)
+    ckpt_dir = os.path.join(workdir, CKPT_DIR)
+    resumed = latest_step(ckpt_dir) if resume else None
+    if resumed is not None:
+        runner = restore_runner(ckpt_dir, runner, resumed)
+    rows = read_metrics(workdir, upto=resumed - 1 if resumed is not None else -1)
+    done = int(np.asarray(runner.update)[0])
+
+    compiled: dict[int, Any] = {}
+    compile_s = 0.0
+
+    def chunk_fn(k: int):
+        nonlocal compile_s
+        if k not in compiled:
+            t = time.perf_counter()
+            fn = jax.jit(jax.vmap(lambda r, h, e: trainer.run(r, h, e, k), in_axes=(0, 0, None)))
+            compiled[k] = fn.lower(runner, hp, env_params).compile()
+            compile_s += time.perf_counter() - t
+        return compiled[k]
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.num_updates, initial=done, unit="upd", desc="drlr")
+    n_chunks = 0
+    while done < config.num_updates and (max_chunks is None or n_chunks < max_chunks):
+        k = min(chunk, config.num_updates - done)
+        runner, metrics = chunk_fn(k)(runner, hp, env_params)
+        metrics = jax.device_get(metrics)  # dict of (seeds, k)
+        for i in range(k):
+            rows.append({"update": done + i,
+                         **{m: np.asarray(v)[:, i].tolist() for m, v in metrics.items()}})
+        done += k
+        n_chunks += 1
+        _write_metrics(workdir, rows)
+        if checkpoint:
+            save_runner(ckpt_dir, done, runner)
+        if bar is not None:
+            last = rows[-1]
+            bar.set_postfix(feasible=f"{np.mean(last['feasible']):.3f}",
+                            q=f"{np.mean(last['q']):.2f}")
+            bar.update(k)
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - t_start
+    names = rows[0].keys() - {"update"} if rows else []
+    stacked = {m: np.asarray([r[m] for r in rows]) for m in names}
+    return TrainResult(runner=runner, metrics=stacked, wall_s=wall, compile_s=compile_s,
+                       resumed_from=resumed)

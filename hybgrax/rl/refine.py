@@ -1,0 +1,135 @@
+"""Greedy DRLR refinement at inference time, and the patch-success evaluation of a policy.
+
+``refine`` runs the policy greedily (argmax action) for ``steps`` steps on a batch of observed
+object masks and returns the **best pose visited, by Q on the observed mask** (the initial pose
+included). Why not the last pose: the action set has no "stop", so a greedy policy that has
+reached a good pose keeps moving — typically it oscillates between neighbours of the optimum,
+and the last pose is an arbitrary member of that cycle. Q on the observed mask is what the
+policy was trained to raise and is available at run time (no ground truth is used), and taking
+the maximum over the trajectory guarantees the result is never worse than the start on that
+mask. ``select="last"`` returns the last pose instead (for comparison).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from hybgrax.grippers import GripperSpec
+from hybgrax.quality import QParams, score_pose
+from hybgrax.rl.env import EnvParams, apply_action, pose_frame_and_terms, sample_initial_pose
+
+__all__ = ["RefineResult", "refine", "refine_policy", "evaluate_refinement"]
+
+
+@struct.dataclass
+class RefineResult:
+    """Per patch, (B,) arrays: theta (rad), width (px), q, feasible (on the observed mask) of
+    the returned pose; q0, feasible0 of the start; best_step: int32, when the best pose was
+    reached (0 = the start)."""
+
+    theta: jnp.ndarray
+    width: jnp.ndarray
+    q: jnp.ndarray
+    feasible: jnp.ndarray
+    q0: jnp.ndarray
+    feasible0: jnp.ndarray
+    best_step: jnp.ndarray
+
+
+@partial(jax.jit, static_argnames=("network", "steps", "select"))
+def refine(policy_params, obs_mask, spec: GripperSpec, theta0, w0, *, network,
+           q_params: QParams = QParams(), dtheta=float(np.radians(5.0)), dw=2.0,
+           steps: int = 100, select: str = "best") -> RefineResult:
+    """Refine a batch of poses with a trained policy.
+
+    Args:
+      policy_params: the network's parameters.
+      obs_mask: (B, S, S) bool, observed object masks.
+      spec: the gripper (its width range bounds w).
+      theta0: (B,) float32 radians. w0: (B,) float32 px.
+      network: the flax module (static; ``Policy.network``).
+      q_params, dtheta (rad), dw (px): as in training (``Policy`` has them).
+      steps: static number of policy steps. select: ``"best"`` or ``"last"`` (module doc).
+
+    Returns:
+      RefineResult of (B,) arrays.
+    """
+    if select not in ("best", "last"):
+        raise ValueError(f"select must be 'best' or 'last', got {select!r}")
+    obs_mask = jnp.asarray(obs_mask)
+    if obs_mask.ndim != 3:
+        raise ValueError(f"obs_mask must be (B, S, S), got {obs_mask.shape}")
+    wmin, wmax = spec.width_min, spec.width_max
+    theta0 = jnp.mod(jnp.asarray(theta0, jnp.float32), 2 * jnp.pi)
+    w0 = jnp.clip(jnp.asarray(w0, jnp.float32), wmin, wmax)
+    pose = jax.vmap(pose_frame_and_terms, in_axes=(0, None, 0, 0, None))
+    frame0, terms0 = pose(obs_mask, spec, theta0, w0, q_params)
+    frames0 = jnp.repeat(frame0[..., None], 3, axis=-1)
+    best0 = (theta0, w0, terms0.q, terms0.feasible, jnp.zeros_like(theta0, jnp.int32))
+
+    def body(carry, t):
+        frames, theta, width, best = carry
+        logits, _ = network.apply(policy_params, frames)
+        action = jnp.argmax(logits, axis=-1)
+        theta, width = apply_action(theta, width, action, dtheta, dw, wmin, wmax)
+        frame, terms = pose(obs_mask, spec, theta, width, q_params)
+        frames = jnp.concatenate([frames[..., 1:], frame[..., None]], axis=-1)
+        better = terms.q > best[2]
+        new = (theta, width, terms.q, terms.feasible, jnp.full_like(best[4], t + 1))
+        best = jax.tree.map(lambda n, b: jnp.where(better, n, b), new, best)
+        return (frames, theta, width, best), (terms.q, terms.feasible)
+
+    (_, theta, width, best), (qs, feas) = jax.lax.scan(
+        body, (frames0, theta0, w0, best0), jnp.arange(steps))
+    if select == "last":
+        best = (theta, width, qs[-1], feas[-1], jnp.full_like(best[4], steps))
+    return RefineResult(theta=best[0], width=best[1], q=best[2], feasible=best[3],
+                        q0=terms0.q, feasible0=terms0.feasible, best_step=best[4])
+
+
+def refine_policy(policy, obs_mask, spec: GripperSpec, theta0, w0, select: str = "best"):
+    """``refine`` with the network and environment settings of a loaded ``Policy``."""
+    return refine(policy.params, obs_mask, spec, theta0, w0, network=policy.network,
+                  q_params=policy.q_params, dtheta=policy.dtheta, dw=policy.dw,
+                  steps=policy.steps, select=select)
+
+
+def evaluate_refinement(policy_params: Any, network, env_params: EnvParams, key, *,
+                        starts_per_mask: int = 1, steps: int = 100, select: str = "best",
+                        batch: int = 512, true_masks=None) -> dict:
+    """Patch success (DESIGN.md) before and after refinement on every mask of ``env_params``.
+
+    Starts are drawn as the environment's reset draws them (``sample_initial_pose``: perturbed
+    labels or uniform, per ``env_params``). Success is judged on ``true_masks`` (default: the
+    observed masks themselves) with the same footprint/sweep check as Q's ``feasible``.
+
+    Returns:
+      dict: success_before, success_after (fractions), q_gain (mean Q after − before on the
+      observed mask), n (patches evaluated).
+    """
+    masks = env_params.masks
+    n = masks.shape[0]
+    idx = jnp.repeat(jnp.arange(n), starts_per_mask)
+    keys = jax.random.split(key, idx.shape[0])
+    th0, w0 = jax.vmap(sample_initial_pose, in_axes=(0, None, 0))(keys, env_params, idx)
+    truth = masks if true_masks is None else jnp.asarray(true_masks)
+    check = jax.jit(jax.vmap(lambda m, t, w: score_pose(m, env_params.spec, t, w,
+                                                        env_params.q_params).feasible))
+    before, after, gain = [], [], []
+    for i in range(0, idx.shape[0], batch):
+        sl = slice(i, i + batch)
+        res = refine(policy_params, masks[idx[sl]], env_params.spec, th0[sl], w0[sl],
+                     network=network, q_params=env_params.q_params, dtheta=env_params.dtheta,
+                     dw=env_params.dw, steps=steps, select=select)
+        before.append(np.asarray(check(truth[idx[sl]], th0[sl], w0[sl])))
+        after.append(np.asarray(check(truth[idx[sl]], res.theta, res.width)))
+        gain.append(np.asarray(res.q - res.q0))
+    before, after, gain = (np.concatenate(v) for v in (before, after, gain))
+    return {"success_before": float(before.mean()), "success_after": float(after.mean()),
+            "q_gain": float(gain.mean()), "n": int(before.size)}
