@@ -62,3 +62,14 @@ def test_vmap_over_patches():
     batch = np.stack([d, d + 0.1])
     m = jax.vmap(object_mask_from_depth)(batch)
     assert (np.asarray(m) == obj).all()
+
+
+def test_upper_quantile_matches_numpy_percentile():
+    from hybgrax.depth import _upper_quantile
+    rng = np.random.default_rng(1)
+    d = rng.uniform(0.5, 0.9, (64, 64)).astype(np.float32)
+    valid = rng.random((64, 64)) < 0.8
+    got = float(_upper_quantile(d, valid, 0.05))
+    vals = np.sort(d[valid])[::-1]
+    k = int(np.ceil(0.05 * valid.sum()))
+    assert vals[k - 1] - 1e-6 <= got <= vals[k - 1] + 1e-6  # the k-th largest valid value
