@@ -333,7 +333,7 @@ def gripper_to_dict(spec: GripperSpec) -> dict:
         "close_distance": float(spec.close_distance),
         "px_per_m": float(spec.px_per_m),
         "fingers": [
-            {"angle_deg": round(f.angle_deg, 6), "offset": f.offset, "length": f.length,
+            {"angle_deg": round(f.angle_deg, 4), "offset": f.offset, "length": f.length,
              "thickness": f.thickness}
             for f in spec.fingers()
         ],
