@@ -6,7 +6,9 @@ world −y: the image's math frame (x right, y up) is the world's xy frame and a
 (counter-clockwise in the image, DESIGN.md) is the same world yaw.
 
 Intrinsics: a pinhole with focal length ``f = px_per_m · height`` pixels and the principal point
-at the image centre ((S−1)/2 in pixel-centre coordinates), so one image pixel covers exactly
+at column S/2, row S/2 − 1 in pixel-centre coordinates (not the geometric centre (S−1)/2:
+pybullet's TinyRenderer samples pixels at their corners and flips rows, which shifts the image by
+half a pixel right and up; measured with a centred box in ``tests/test_sim.py``), so one image pixel covers exactly
 ``1 / px_per_m`` metres *on the table plane* (default 500 px/m = 2 mm, the presets' patch scale).
 A 64×64 crop around the grasp point therefore covers 64 / px_per_m metres (12.8 cm) and, for a
 gripper with the same ``px_per_m``, image pixels and patch pixels are 1:1; for another scale the
@@ -58,10 +60,15 @@ class Camera(NamedTuple):
         return self.px_per_m * self.height
 
     @property
+    def principal_point(self) -> tuple[float, float]:
+        """(col, row) of the optical axis in pixel-centre coordinates (see module docstring)."""
+        return self.size / 2, self.size / 2 - 1
+
+    @property
     def intrinsics(self) -> np.ndarray:
-        """(3, 3) float64 K in pixel-centre coordinates (principal point (S−1)/2)."""
-        c = (self.size - 1) / 2
-        return np.array([[self.focal, 0, c], [0, self.focal, c], [0, 0, 1.0]])
+        """(3, 3) float64 K in pixel-centre coordinates."""
+        u, v = self.principal_point
+        return np.array([[self.focal, 0, u], [0, self.focal, v], [0, 0, 1.0]])
 
     def view_matrix(self):
         return p.computeViewMatrix([self.cx, self.cy, self.height], [self.cx, self.cy, 0.0],
@@ -73,15 +80,15 @@ class Camera(NamedTuple):
 
     def world_to_pixel(self, x, y, z=0.0):
         """World point → (col, row) float pixel-centre coordinates."""
-        c = (self.size - 1) / 2
+        u, v = self.principal_point
         s = self.focal / (self.height - np.asarray(z))
-        return c + (np.asarray(x) - self.cx) * s, c - (np.asarray(y) - self.cy) * s
+        return u + (np.asarray(x) - self.cx) * s, v - (np.asarray(y) - self.cy) * s
 
     def pixel_to_world(self, col, row, z=0.0):
         """(col, row) → world (x, y) of the ray's point at height ``z`` (table plane default)."""
-        c = (self.size - 1) / 2
+        u, v = self.principal_point
         s = (self.height - np.asarray(z)) / self.focal
-        return self.cx + (np.asarray(col) - c) * s, self.cy - (np.asarray(row) - c) * s
+        return self.cx + (np.asarray(col) - u) * s, self.cy - (np.asarray(row) - v) * s
 
 
 class RGBD(NamedTuple):

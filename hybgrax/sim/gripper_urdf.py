@@ -40,7 +40,8 @@ import numpy as np
 
 from hybgrax.grippers import GripperSpec
 
-__all__ = ["gripper_urdf", "write_gripper_urdf", "FINGER_HEIGHT", "LIFT_JOINT", "finger_joints"]
+__all__ = ["gripper_urdf", "write_gripper_urdf", "load_gripper_body", "FINGER_HEIGHT",
+           "LIFT_JOINT", "finger_joints"]
 
 FINGER_HEIGHT = 0.05  # m
 LIFT_JOINT = 0  # joint index of the lift; fingers are joints 1..F
@@ -73,7 +74,7 @@ def _box(tag, xyz, size, color=None, mat_name="m") -> str:
 
 def gripper_urdf(spec: GripperSpec, *, finger_height: float = FINGER_HEIGHT,
                  finger_force: float = 20.0, finger_velocity: float = 0.25,
-                 lift_force: float = 500.0) -> str:
+                 lift_force: float = 500.0, palm_plate: bool = True) -> str:
     """URDF text of ``spec`` (see module docstring for the frames).
 
     Args:
@@ -81,6 +82,8 @@ def gripper_urdf(spec: GripperSpec, *, finger_height: float = FINGER_HEIGHT,
       finger_height: vertical finger extent, metres.
       finger_force, finger_velocity: joint effort (N) and velocity (m/s) limits of the fingers.
       lift_force: effort limit of the lift joint, N.
+      palm_plate: draw the (collision-free) palm plate above the fingers; off, the fingers can
+        be seen from above (tests compare that view with ``render_pose``).
 
     Raises:
       ValueError: for a non-positive finger height.
@@ -99,8 +102,9 @@ def gripper_urdf(spec: GripperSpec, *, finger_height: float = FINGER_HEIGHT,
     reach = max(m(spec.width_max) / 2 + m(ln) for ln in np.asarray(spec.finger_length))
     palm = [f'<link name="palm"><inertial><origin xyz="0 0 {h:.6g}"/><mass value="{PALM_MASS}"/>'
             f'{_box_inertia(PALM_MASS, 2 * reach, 2 * reach, 0.01)}</inertial>']
-    palm.append(_box("visual", (0, 0, h + 0.005), (2 * reach, 2 * reach, 0.01), "0.35 0.35 0.4 1",
-                     "plate"))
+    if palm_plate:
+        palm.append(_box("visual", (0, 0, h + 0.005), (2 * reach, 2 * reach, 0.01),
+                         "0.35 0.35 0.4 1", "plate"))
     if spec.has_palm:
         c, s = np.asarray(spec.palm_center), np.asarray(spec.palm_size)
         for tag in ("visual", "collision"):
@@ -152,3 +156,32 @@ def write_gripper_urdf(spec: GripperSpec, path: str | os.PathLike | None = None,
         fh.write(text)
     os.replace(tmp, path)
     return path
+
+
+def load_gripper_body(spec: GripperSpec, client: int, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
+                      *, finger_height: float = FINGER_HEIGHT, finger_force: float = 20.0,
+                      finger_velocity: float = 0.25, friction: float = 1.0,
+                      palm_plate: bool = True) -> int:
+    """Load ``spec``'s URDF into pybullet ``client`` (fixed base) and add the finger gears.
+
+    Returns:
+      The body id; joint ``LIFT_JOINT`` is the lift, ``finger_joints(spec)`` the fingers.
+    """
+    import pybullet as p
+
+    path = write_gripper_urdf(spec, finger_height=finger_height, finger_force=finger_force,
+                              finger_velocity=finger_velocity, palm_plate=palm_plate)
+    try:
+        g = p.loadURDF(path, list(position), p.getQuaternionFromEuler([0, 0, yaw]),
+                       useFixedBase=True, physicsClientId=client)
+    finally:
+        os.unlink(path)
+    fj = finger_joints(spec)
+    for j in fj:
+        p.changeDynamics(g, j, lateralFriction=friction, physicsClientId=client)
+    for j in fj[1:]:  # q_j = q_0: the fingers stay synchronised under contact
+        cid = p.createConstraint(g, fj[0], g, j, p.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0],
+                                 physicsClientId=client)
+        p.changeConstraint(cid, gearRatio=-1, maxForce=10 * finger_force, erp=0.2,
+                           physicsClientId=client)
+    return g

@@ -163,23 +163,11 @@ class Scene:
         self._state = None
 
     def _add_gripper(self, spec: GripperSpec, slot: int) -> int:
-        c, prm = self.client, self.params
-        path = gu.write_gripper_urdf(spec, finger_height=prm.finger_height,
-                                     finger_force=prm.finger_force,
-                                     finger_velocity=prm.finger_velocity)
-        try:
-            g = p.loadURDF(path, [5.0 + slot, 5.0, 0.0], useFixedBase=True, physicsClientId=c)
-        finally:
-            import os
-            os.unlink(path)
-        fj = gu.finger_joints(spec)
-        for j in fj:
-            p.changeDynamics(g, j, lateralFriction=prm.finger_friction, physicsClientId=c)
-        for j in fj[1:]:
-            cid = p.createConstraint(g, fj[0], g, j, p.JOINT_GEAR, [1, 0, 0], [0, 0, 0],
-                                     [0, 0, 0], physicsClientId=c)
-            p.changeConstraint(cid, gearRatio=-1, maxForce=10 * prm.finger_force, erp=0.2,
-                               physicsClientId=c)
+        prm = self.params
+        g = gu.load_gripper_body(spec, self.client, finger_height=prm.finger_height,
+                                 finger_force=prm.finger_force,
+                                 finger_velocity=prm.finger_velocity,
+                                 friction=prm.finger_friction)
         self._park(g, spec, slot)
         return g
 

@@ -1,0 +1,196 @@
+"""URDFs from specs, object sets and the camera of hybgrax.sim."""
+
+import math
+import os
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+import pytest
+
+from hybgrax.grippers import PRESETS, get_gripper, make_gripper
+from hybgrax.render import render_pose
+from hybgrax.sim import gripper_urdf as gu
+from hybgrax.sim.camera import Camera, crop_patch, render
+from hybgrax.sim.objects import (NAMED_OBJECTS, ObjectLoadError, ObjectSpec, folder_objects,
+                                 load_object, named_objects, object_set, random_objects, split_of,
+                                 stl_to_obj, write_box_urdf)
+
+
+@pytest.fixture
+def client():
+    c = p.connect(p.DIRECT)
+    p.setGravity(0, 0, -9.81, physicsClientId=c)
+    p.setTimeStep(1 / 120, physicsClientId=c)
+    yield c
+    p.disconnect(c)
+
+
+def _drive(client, g, joints, target, steps=150):
+    p.setJointMotorControlArray(g, joints, p.POSITION_CONTROL, targetPositions=[target] * len(joints),
+                                forces=[20.0] * len(joints), physicsClientId=client)
+    for _ in range(steps):
+        p.stepSimulation(physicsClientId=client)
+    return np.array([p.getJointState(g, j, physicsClientId=client)[0] for j in joints])
+
+
+def _inner_face_distance(client, g, spec, j, i):
+    """Distance from the gripper centre to finger i's inner face, from the link's world pose."""
+    pos, orn = p.getLinkState(g, j, physicsClientId=client)[4:6]
+    base, born = p.getBasePositionAndOrientation(g, physicsClientId=client)
+    ray = np.asarray(p.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]  # link x = the ray
+    return float(np.dot(np.subtract(pos, base)[:2], ray[:2]))
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_preset_urdf_loads_opens_to_width_and_closes(client, name):
+    spec = get_gripper(name)
+    g = gu.load_gripper_body(spec, client, (0, 0, 0), yaw=0.3)
+    fj = gu.finger_joints(spec)
+    assert p.getNumJoints(g, physicsClientId=client) == spec.num_fingers + 1
+    ppm = float(spec.px_per_m)
+    p.resetJointState(g, gu.LIFT_JOINT, 0.3, physicsClientId=client)
+    for w_px in (float(spec.width_min) + 3, float(spec.width_max) - 1):
+        w = w_px / ppm
+        q = _drive(client, g, fj, w / 2)
+        faces = [_inner_face_distance(client, g, spec, j, i) for i, j in enumerate(fj)]
+        # every inner face is w/2 from the centre: opposed faces are w apart, within 1 mm
+        assert np.all(np.abs(2 * q - w) < 1e-3), (name, w, 2 * q)
+        assert np.all(np.abs(2 * np.asarray(faces) - w) < 1e-3), (name, w, faces)
+    q = _drive(client, g, fj, float(spec.close_distance) / ppm)
+    assert np.all(q < float(spec.close_distance) / ppm + 1e-3), (name, q)
+
+
+def test_urdf_footprint_matches_the_2d_renderer(client):
+    """Seen from above, the fingers cover the pixels render_pose says (θ sign, offsets, scale).
+
+    At 0.5 mm per pixel (the 3f-v1 preset scaled ×4) so that edge pixels do not dominate.
+    """
+    k = 4.0
+    base = get_gripper("3f-v1")
+    spec = make_gripper([(f.angle_deg, k * f.offset, k * f.length, k * f.thickness)
+                         for f in base.fingers()],
+                        width_range=(k * float(base.width_min), k * float(base.width_max)),
+                        px_per_m=k * float(base.px_per_m), name="3f-v1-x4")
+    theta, w_px, size = math.radians(30.0), k * 30.0, 256
+    g = gu.load_gripper_body(spec, client, (0, 0, 0), yaw=theta, palm_plate=False)
+    p.resetJointState(g, gu.LIFT_JOINT, 0.003, physicsClientId=client)
+    for j in gu.finger_joints(spec):
+        p.resetJointState(g, j, w_px / float(spec.px_per_m) / 2, physicsClientId=client)
+    cam = Camera(size=size, px_per_m=float(spec.px_per_m))
+    _, _, _, _, seg = p.getCameraImage(size, size, cam.view_matrix(), cam.projection_matrix(),
+                                       renderer=p.ER_TINY_RENDERER,
+                                       flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+                                       physicsClientId=client)
+    seg = np.asarray(seg).reshape(size, size)
+    fingers_seen = ((seg & 0xFFFFFF) == g) & (((seg >> 24) - 1) >= 1)
+    grid = crop_patch(fingers_seen, cam, 0.0, 0.0, float(spec.px_per_m), size)
+    open_mask = np.asarray(render_pose(spec, theta, w_px, size)[0])
+    iou = (grid & open_mask).sum() / (grid | open_mask).sum()
+    assert iou > 0.93, iou
+    mirrored = np.asarray(render_pose(spec, -theta, w_px, size)[0])
+    assert (grid & mirrored).sum() / (grid | mirrored).sum() < 0.5
+
+
+def test_urdf_has_palm_collision_only_when_spec_has_palm():
+    with_palm = make_gripper([(0, 0, 8, 10), (180, 0, 8, 10)], palm=((0, 0), (10, 30)))
+    assert gu.gripper_urdf(with_palm).count("<collision>") == 3
+    assert gu.gripper_urdf(get_gripper("2f")).count("<collision>") == 2
+    with pytest.raises(ValueError, match="finger_height"):
+        gu.gripper_urdf(get_gripper("2f"), finger_height=0)
+
+
+def test_split_rule_is_id_mod_10():
+    assert [split_of(i) for i in (0, 7, 8, 9, 10, 18, 999)] == [
+        "train", "train", "val", "test", "train", "val", "test"]
+    sizes = {s: len(random_objects(s)) for s in ("train", "val", "test")}
+    assert sizes == {"train": 800, "val": 100, "test": 100}
+    assert all(int(o.name[-3:]) % 10 == 9 for o in random_objects("test"))
+    assert [o.name for o in object_set("random-val")][:2] == ["random_008", "random_018"]
+    with pytest.raises(ValueError):
+        split_of(-1)
+
+
+def test_named_objects_exist_and_load(client):
+    objs = named_objects()
+    assert [o.name for o in objs] == list(NAMED_OBJECTS)
+    for o in objs:
+        assert os.path.isfile(o.path), o.path
+        body = load_object(o, client, (0, 0, 0.2))
+        lo, hi = p.getAABB(body, -1, physicsClientId=client)
+        assert 0.003 < max(np.subtract(hi, lo)) < 0.2, o.name
+    with pytest.raises(ValueError, match="unknown named object"):
+        named_objects(["no_such_thing"])
+
+
+def test_random_objects_are_hull_consistent(client):
+    """The camera sees what collides: mask area equals the hull's footprint."""
+    from hybgrax.sim.trials import Scene, SimParams
+
+    scene = Scene(SimParams())
+    try:
+        obs = scene.setup(random_objects("test")[:1], seed=3)
+        b = obs.target
+        area_img = (obs.frame.seg == b).sum() / obs.camera.px_per_m ** 2
+        v = np.asarray(p.getMeshData(b, physicsClientId=scene.client)[1])
+        pos, orn = p.getBasePositionAndOrientation(b, physicsClientId=scene.client)
+        rot = np.asarray(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        from scipy.spatial import ConvexHull
+        area_hull = ConvexHull((v @ rot.T + pos)[:, :2]).volume
+        assert abs(area_img - area_hull) / area_hull < 0.05
+    finally:
+        scene.close()
+
+
+def test_folder_reports_broken_files(tmp_path, client, monkeypatch):
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    write_box_urdf(str(tmp_path / "good_box.urdf"), (0.04, 0.03, 0.03))
+    (tmp_path / "broken.urdf").write_text("<robot><link name='x'>")
+    (tmp_path / "empty.obj").write_text("# nothing here\n")
+    (tmp_path / "notes.txt").write_text("ignored")
+    objs = folder_objects(str(tmp_path), mesh_scale=0.001)
+    assert [o.name for o in objs] == ["broken", "empty", "good_box"]
+    assert load_object(objs[2], client) >= 0
+    for o in objs[:2]:
+        with pytest.raises(ObjectLoadError, match=os.path.basename(o.path)):
+            load_object(o, client)
+    with pytest.raises(ValueError, match="no .urdf"):
+        folder_objects(str(tmp_path / "cache"))
+
+
+def test_stl_mesh_is_converted_and_scaled(tmp_path, client, monkeypatch):
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    # a 40 mm cube as an ASCII STL, in millimetres
+    v = np.array([[x, y, z] for x in (0, 40) for y in (0, 40) for z in (0, 40)], float)
+    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+             (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+    lines = ["solid cube"] + [s for f in faces for s in (
+        "facet normal 0 0 0", "outer loop", *[f"vertex {a} {b} {c}" for a, b, c in v[list(f)]],
+        "endloop", "endfacet")] + ["endsolid cube"]
+    (tmp_path / "cube.stl").write_text("\n".join(lines))
+    stl_to_obj(str(tmp_path / "cube.stl"), str(tmp_path / "check.obj"))
+    assert sum(line.startswith("f ") for line in open(tmp_path / "check.obj")) == 12
+    (obj,) = [o for o in folder_objects(str(tmp_path), mesh_scale=0.001) if o.name == "cube"]
+    body = load_object(obj, client, (0, 0, 0.2))
+    lo, hi = p.getAABB(body, -1, physicsClientId=client)
+    assert np.allclose(np.subtract(hi, lo), 0.04, atol=0.006)
+
+
+def test_camera_geometry(client):
+    cam = Camera()
+    col, row = cam.world_to_pixel(0.031, -0.017)
+    assert np.allclose(cam.pixel_to_world(col, row), (0.031, -0.017))
+    p.loadURDF(f"{pybullet_data.getDataPath()}/plane.urdf", physicsClientId=client)
+    box = write_box_urdf(f"/tmp/hybgrax-test-cam-{os.getpid()}.urdf", (0.041, 0.021, 0.03))
+    b = p.loadURDF(box, [0.05, -0.03, 0.015], physicsClientId=client)
+    f = render(cam, client)
+    rows, cols = np.nonzero(f.seg == b)
+    x, y = cam.pixel_to_world(cols.mean(), rows.mean())
+    assert abs(x - 0.05) < 0.5 / cam.px_per_m and abs(y + 0.03) < 0.5 / cam.px_per_m
+    assert abs(np.ptp(cols) + 1 - 20.5) <= 1 and abs(np.ptp(rows) + 1 - 10.5) <= 1  # 2 mm/px
+    assert abs(f.height[f.seg == b].mean() - 0.03) < 1e-3
+    assert abs(f.height[f.seg != b].max()) < 1e-3
+    # crop at another scale: 250 px/m halves the box in the patch
+    patch = crop_patch(f.seg == b, cam, 0.05, -0.03, 250.0, 64)
+    r2, c2 = np.nonzero(patch)
+    assert abs(np.ptp(c2) + 1 - 10) <= 1 and abs(c2.mean() - 31.5) <= 0.6

@@ -1,0 +1,187 @@
+"""Grasp trials, methods, the runner and the CLI of hybgrax.sim."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from hybgrax.grippers import get_gripper
+from hybgrax.sim.methods import ParallelModel, RuleBased, get_method, register_method
+from hybgrax.sim.objects import ObjectSpec, named_objects, write_box_urdf
+from hybgrax.sim.runner import evaluate
+from hybgrax.sim.trials import Grasp, Scene, SimParams
+
+BOX = (0.08, 0.035, 0.04)  # the calibration box of trials.py, 0.1 kg
+
+
+@pytest.fixture(scope="module")
+def box_scene(tmp_path_factory):
+    path = write_box_urdf(str(tmp_path_factory.mktemp("box") / "calib_box.urdf"), BOX)
+    scene = Scene(SimParams(drop_region=0.0))
+    specs = [get_gripper(n) for n in ("2f", "3f-v1", "4f-v2")]
+    scene.setup([ObjectSpec("box", path, category="box")], seed=0, grippers=specs)
+    pos, orn = p.getBasePositionAndOrientation(scene.objects[0], physicsClientId=scene.client)
+    yaw = p.getEulerFromQuaternion(orn)[2]
+    yield scene, np.asarray(pos), yaw, path
+    scene.close()
+
+
+def _grasp(pos, yaw, along=0.0, across=0.0, width=0.06, long_axis=False):
+    """A grasp on the box: closing across its narrow axis (or along its long axis)."""
+    th = yaw + (0.0 if long_axis else math.pi / 2)
+    x = pos[0] + along * math.cos(yaw) + across * math.cos(yaw + math.pi / 2)
+    y = pos[1] + along * math.sin(yaw) + across * math.sin(yaw + math.pi / 2)
+    return Grasp(float(x), float(y), th, width)
+
+
+@pytest.mark.parametrize("name", ["2f", "3f-v1"])
+def test_centred_grasp_succeeds_off_centre_fails(box_scene, name):
+    scene, pos, yaw, _ = box_scene
+    spec = get_gripper(name)
+    ok = scene.trial(spec, _grasp(pos, yaw))
+    assert ok.success and ok.cause == "ok" and ok.rise > 0.15, ok
+    off = scene.trial(spec, _grasp(pos, yaw, across=0.03))
+    assert not off.success and off.cause == "collision", off
+    along_long = scene.trial(spec, _grasp(pos, yaw, long_axis=True))
+    assert not along_long.success and along_long.cause == "collision", along_long
+
+
+def test_descent_onto_object_is_collision_and_air_is_empty(box_scene):
+    scene, pos, yaw, _ = box_scene
+    spec = get_gripper("2f")
+    narrow = scene.trial(spec, _grasp(pos, yaw, width=0.025))  # 2.5 cm < 3.5 cm box
+    assert narrow.cause == "collision" and narrow.hit.startswith("object:finger"), narrow
+    assert narrow.steps == 0  # nothing simulated after a collision
+    table = scene.trial(spec, _grasp(pos, yaw), z=-0.01)
+    assert table.cause == "collision" and table.hit.startswith("table"), table
+    air = scene.trial(spec, _grasp(pos, yaw, across=0.15))
+    assert air.cause == "empty" and not air.success, air
+    # a 4-finger radial gripper cannot grasp the box centred across its narrow axis:
+    # its side fingers land on the 8 cm long box
+    radial = scene.trial(get_gripper("4f-v2"), _grasp(pos, yaw))
+    assert radial.cause == "collision", radial
+
+
+def test_width_is_clamped_and_trials_do_not_disturb_each_other(box_scene):
+    scene, pos, yaw, _ = box_scene
+    spec = get_gripper("2f")
+    r = scene.trial(spec, _grasp(pos, yaw, width=0.5))
+    assert abs(r.width - float(spec.width_max) / float(spec.px_per_m)) < 1e-9
+    first = scene.trial(spec, _grasp(pos, yaw, along=0.01))
+    scene.trial(spec, _grasp(pos, yaw, across=0.15))
+    scene.trial(get_gripper("3f-v1"), _grasp(pos, yaw))
+    again = scene.trial(spec, _grasp(pos, yaw, along=0.01))
+    assert first == again._replace(timings=first.timings)
+
+
+def test_determinism_for_a_seed(box_scene):
+    _, _, _, path = box_scene
+    spec = get_gripper("3f-v1")
+    outs = []
+    for _ in range(2):
+        scene = Scene(SimParams())
+        obs = scene.setup(named_objects(["duck_vhacd"]) + [ObjectSpec("box", path)], seed=7,
+                          grippers=[spec])
+        x, y = obs.target_centroid()
+        r = scene.trial(spec, Grasp(x, y, 0.4, 0.07))
+        outs.append((obs.frame.depth.copy(), r._replace(timings=None)))
+        scene.close()
+    assert np.array_equal(outs[0][0], outs[1][0])
+    assert outs[0][1] == outs[1][1]
+    scene = Scene(SimParams())
+    other = scene.setup(named_objects(["duck_vhacd"]), seed=8, grippers=[spec])
+    assert not np.array_equal(other.frame.depth, outs[0][0])
+    scene.close()
+
+
+def test_rule_based_grasps_box_across_and_pm_keeps_angle_and_width(box_scene):
+    scene, pos, yaw, _ = box_scene
+    rule, pm = RuleBased(), ParallelModel()
+    spec = get_gripper("2f")
+    prop = rule.propose(scene.obs, spec, scene.trial)
+    g = prop.grasp
+    assert prop.info["feasible"]
+    assert abs(g.x - pos[0]) < 0.003 and abs(g.y - pos[1]) < 0.003  # mask centroid
+    d = (math.degrees(g.theta - yaw) - 90.0) % 180.0  # closing across the narrow axis
+    assert min(d, 180 - d) < 35, math.degrees(g.theta - yaw)
+    assert scene.trial(spec, g).success
+    p2 = pm.propose(scene.obs, spec, scene.trial)
+    p4 = pm.propose(scene.obs, get_gripper("4f-v2"), scene.trial)
+    assert p2.grasp == p4.grasp and p2.info["verified"]
+    assert scene.trial(get_gripper("4f-v2"), p4.grasp).cause == "collision"
+    r4 = rule.propose(scene.obs, get_gripper("4f-v2"), scene.trial)
+    assert r4.info["feasible"] and scene.trial(get_gripper("4f-v2"), r4.grasp).success
+
+
+def test_runner_counts_broken_objects_and_runs_the_rest(tmp_path, monkeypatch):
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    d = tmp_path / "objs"
+    d.mkdir()
+    write_box_urdf(str(d / "box_a.urdf"), (0.05, 0.03, 0.04))
+    write_box_urdf(str(d / "box_b.urdf"), (0.06, 0.025, 0.03))
+    (d / "broken.obj").write_text("v 0 0 0\nthis is not an obj file\n")
+    from hybgrax.sim.objects import folder_objects
+    rep = evaluate(folder_objects(str(d)), get_gripper("2f"), RuleBased(), trials=6, seed=1)
+    assert list(rep.broken) == ["broken"] and "broken.obj" in rep.broken["broken"]
+    assert rep.trials == 4 and set(rep.by_category) == {"box_a", "box_b"}
+    assert rep.sr > 0.5
+    assert sum(r.get("error") is not None for r in rep.records) == 2
+
+
+def test_method_registry_is_extensible():
+    class Fixed:
+        name = "fixed"
+
+        def extra_grippers(self, spec):
+            return ()
+
+        def propose(self, obs, spec, verify):
+            from hybgrax.sim.methods import Proposal
+            x, y = obs.target_centroid()
+            return Proposal(Grasp(x, y, 0.0, 0.01), {})
+
+    register_method("fixed-test", Fixed)
+    rep = evaluate(named_objects(["cube_small"]), get_gripper("2f"), get_method("fixed-test"),
+                   trials=1)
+    assert rep.trials == 1 and rep.records[0]["cause"] == "collision"  # 2 cm < 5 cm cube
+    with pytest.raises(ValueError, match="unknown method"):
+        get_method("nope")
+
+
+def test_cli_trial_and_eval(tmp_path, capsys):
+    from hybgrax.cli import main
+
+    out = tmp_path / "frames.png"
+    assert main(["sim", "trial", "--gripper", "2f", "--object", "cube_small", "--width", "0.07",
+                 "--theta", "30", "--json", "--out", str(out)]) == 0
+    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert d["success"] and d["cause"] == "ok" and os.path.getsize(out) > 1000
+    assert main(["eval", "sim", "--objects", "named", "--gripper", "4f-v2", "--method", "pm",
+                 "--trials", "3", "--json", "--no-progress"]) == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {"sr", "cfr", "trials", "by_category"} <= set(last) and last["trials"] == 3
+    assert main(["sim", "trial", "--gripper", "nope", "--object", "cube_small",
+                 "--width", "0.05"]) == 2
+
+
+def test_eval_group_accepts_other_subcommands():
+    import argparse
+
+    from hybgrax.commands import eval as ev
+    top = argparse.ArgumentParser()
+    sub = top.add_subparsers(dest="command")
+    ev.eval_subparsers(sub).add_parser("patch").set_defaults(func=lambda a: 0)
+    ev.register(sub)  # after another module: same group
+    assert top.parse_args(["eval", "patch"]).eval_command == "patch"
+
+
+@pytest.mark.slow
+def test_workers_match_single_process():
+    objs = named_objects(["cube_small", "lego", "duck_vhacd"])
+    one = evaluate(objs, get_gripper("3f-v2"), RuleBased(), trials=6, seed=2)
+    two = evaluate(objs, get_gripper("3f-v2"), RuleBased(), trials=6, seed=2, workers=2)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731
+    assert strip(one.records) == strip(two.records)
