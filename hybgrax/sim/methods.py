@@ -22,12 +22,16 @@ Built in:
   best by Q). Grasp point: the target object's mask centroid. (The issue also allows "the best
   physics-verified parallel label's centre"; until the Data issue provides scene labels, the
   centroid is used for every method, so the methods differ only in (θ, w).) The mask is the
-  rendered segmentation of the objects (``mask_source="seg"``; ``"depth"`` uses heights > 5 mm).
+  rendered segmentation of the objects (``mask_source="seg"``; ``"depth"`` uses heights > 5 mm),
+  dilated by ``margin_px = 2`` pixels: Q prefers the smallest feasible width, so its choice puts
+  the fingers right at the mask's edge, and pixel quantisation (up to a pixel on the object's
+  edge and one on the finger's) then makes 57–67 % of undilated choices collide in 3D
+  (random-test, 2f / 3f-v2 / 4f-v2); 1 px: 7 %, 2 px: 0 %.
 * ``pm`` — the parallel-model baseline: parallel-gripper labels for the scene are the rule-based
   ``2f`` candidates at the same grasp point, in Q order; the first of the best ``verify_top``
   (default 3) that succeeds in a physics trial with the ``2f`` gripper is the physics-verified
-  label (the best by Q when none succeeds). It is applied to the gripper under test with its
-  angle and opening unchanged (the width clipped to the gripper's range). Later, GR-ConvNet's
+  label (the best by Q when none succeeds; same mask dilation). It is applied to the gripper
+  under test with its angle and opening unchanged (the width clipped to the gripper's range). Later, GR-ConvNet's
   rectangle will take the labels' place.
 """
 

@@ -17,16 +17,26 @@ grasp)`` restores that state — so many grasps reuse one settle — and runs:
 4. **lift** 20 cm and **hold**; success when an object is still in contact with a finger and
    has risen by at least ``lift_height − success_margin``; otherwise **slipped**.
 
-Calibration (``SimParams`` defaults; evidence from ``tests/test_sim_trials.py`` and
-``experiments/bench_sim.py``, box 8 × 3.5 × 4 cm, 0.1 kg, on ``2f``):
-time step 1/120 s with 20 solver iterations (1/240 gives the same outcomes on the calibration
-cases and is 2× slower); finger force 6 N per finger, finger μ 1.0 × object μ 0.6 (bullet
-multiplies them: μ = 0.6), so the friction cap 2·0.6·6 = 7.2 N is ~7× the weight of a 0.1 kg
-object, enough to lift it straight but little enough that a lever arm matters; object masses
-are the files' (random_urdfs 0.1 kg). Outcomes on the calibration box: a centred grasp across
-the 3.5 cm axis at w = 6 cm succeeds; the same grasp 3 cm off centre along the closing axis
-puts a finger on the box (collision); along the long axis (8 cm > 6 cm opening) the fingers
-land on it (collision); 3 cm off centre along the long axis is reported in the tests' output.
+Calibration (``SimParams`` defaults; evidence: ``python experiments/bench_sim.py --calibration``
+and ``tests/test_sim_trials.py``):
+
+* time step 1/120 s, 20 solver iterations: 1/240 s gives the same outcome on every calibration
+  case and is ~2× slower;
+* finger force 15 N per finger (velocity 0.2 m/s), finger μ 1.0, object μ 1.0 (bullet multiplies
+  them), every object's mass set to 0.1 kg (``object_mass``; the files range from 0.02 kg to
+  1 kg, the mug), 1 mm collision margins;
+* a 6 N / μ 0.6 grip also holds the calibration boxes but let a third of the random-test
+  objects slip out (20 of 60 rule-based ``2f`` trials): their convex-hull sides are wedges (contact normals far from horizontal), so
+  the outcome would be about friction, not about where the fingers go. With 15 N / μ 1.0 slips
+  fall to 1–11 % and the failures that remain are the ones the paper is about.
+
+Outcomes on the calibration box (8 × 3.5 × 4 cm, 0.1 kg, opening 6 cm; ``2f`` and ``3f-v1``):
+centred across the narrow axis: success (rises 20 cm); the same grasp 3 cm off centre along the
+closing axis: collision (a finger lands on the box); closing along the long axis (8 cm > 6 cm):
+collision; 2, 3 and 4 cm off centre *along the long axis*: still success — with flat 2 cm wide
+finger pads and this grip the torque of the offset is held (at 6 N / μ 0.6 the 4 cm case
+slips). Grasp dependence therefore comes from geometry (collisions, empty closes) and from the
+object's shape (slips on wedge-like sides), not from lever arms on flat boxes.
 """
 
 from __future__ import annotations
