@@ -42,7 +42,7 @@ from hybgrax.train import common
 
 __all__ = ["GAdaNextTrainConfig", "PatchData", "load_patch_dirs", "make_mask_bank", "eq7_loss",
            "sample_negatives", "rotate_examples", "make_train_step", "init_state",
-           "patch_success", "train_gadanext", "load_gadanext"]
+           "patch_success", "train_gadanext", "load_gadanext", "evaluate_patch_set"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -203,7 +203,7 @@ def rotate_examples(k, rgb, depth, positives, grid_shape):
 
 
 def init_state(model, tx, key, size: int = 64) -> common.TrainState:
-    params = model.init(key, jnp.zeros((1, size, size, 3), jnp.uint8),
+    params = jax.jit(model.init)(key, jnp.zeros((1, size, size, 3), jnp.uint8),
                         jnp.zeros((1, size, size)), jnp.zeros((1, 1, size, size)))["params"]
     return common.TrainState(step=jnp.zeros((), jnp.int32), params=params, batch_stats={},
                              opt_state=tx.init(params))
@@ -368,3 +368,20 @@ def load_gadanext(path) -> tuple[GAdaNextConfig, dict]:
     finally:
         ckpt.close()
     return cfg.model, state.params
+
+
+def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 2048) -> dict:
+    """Coarse-to-fine results on a patch set (a folder or PatchData), e.g. a left-out gripper.
+
+    Returns:
+      {"gripper": names, "patches": n, "c2f_patch_success": fraction (needs ground-truth
+      masks), "top1_label_hit": fraction}.
+    """
+    if not isinstance(data, PatchData):
+        data = load_patch_dirs([data])
+    idx = np.arange(min(len(data), limit))
+    model = GAdaNext(config)
+    bank = make_mask_bank(data.specs, data.grid, config.size)
+    state = common.TrainState(step=0, params=params, batch_stats={}, opt_state=None)
+    out = _make_evaluate(model, data, idx, bank, data.grid.shape)(state)
+    return {"gripper": [s.name for s in data.specs], "patches": int(len(idx)), **out}

@@ -93,6 +93,8 @@ def synthetic_grasp_images(n: int, *, size: int = 64, max_objects: int = 3, seed
     Returns:
       GraspData (rects (N, max_objects, 5) = x, y, θ, opening, jaw in DESIGN.md conventions).
     """
+    from hybgrax.train.grconvnet import GraspData
+
     rng = np.random.default_rng(seed)
     rgbs, depths, rects, valid = [], [], [], []
     for _ in range(n):

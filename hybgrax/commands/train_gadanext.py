@@ -1,0 +1,71 @@
+"""``hybgrax train gadanext``: train GAdaNext on labelled patch sets (hybgrax.train.gadanext)."""
+
+from __future__ import annotations
+
+import json
+
+
+def register_train(sub) -> None:
+    p = sub.add_parser(
+        "gadanext", help="train GAdaNext (angle-width candidate scorer)",
+        description="Train GAdaNext on patch sets written by `hybgrax label` (one --data per "
+                    "gripper; several train one model for all of them). Rerun the same command "
+                    "on the same --workdir to resume. Metrics: WORKDIR/metrics.jsonl.")
+    p.add_argument("--data", action="append", default=[], metavar="PATCHES_DIR",
+                   help="labelled patch set (repeat for several grippers)")
+    p.add_argument("--test-data", action="append", default=[], metavar="PATCHES_DIR",
+                   help="patch set evaluated after training (e.g. a gripper left out); "
+                        "coarse-to-fine patch success per set goes to metrics.jsonl")
+    p.add_argument("--synthetic", type=int, default=0, metavar="N",
+                   help="instead of --data: N generated patches per --gripper (smoke runs)")
+    p.add_argument("--gripper", action="append", default=[],
+                   help="with --synthetic: preset name or .toml (repeatable; default 2f)")
+    p.add_argument("--workdir", required=True)
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--lr", type=float, default=2e-4)
+    p.add_argument("--n-neg", type=int, default=32, help="sampled negatives per patch")
+    p.add_argument("--dim", type=int, default=32, help="GAdaNext channel width C")
+    p.add_argument("--no-rotate", action="store_true", help="no quarter-turn augmentation")
+    p.add_argument("--val-fraction", type=float, default=0.1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ckpt-every", type=int, default=200)
+    p.add_argument("--log-every", type=int, default=20)
+    p.add_argument("--eval-every", type=int, default=200)
+    p.add_argument("--distributed", action="store_true",
+                   help="multi-host: jax.distributed.initialize() from the environment")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from hybgrax.cli import CLIError
+    from hybgrax.grippers import resolve_gripper
+    from hybgrax.models.gadanext import GAdaNextConfig
+    from hybgrax.train import common
+    from hybgrax.train import gadanext as tg
+
+    if bool(args.data) == bool(args.synthetic):
+        raise CLIError("give either --data PATCHES_DIR (repeatable) or --synthetic N")
+    if args.distributed:
+        common.init_distributed()
+    if args.synthetic:
+        from hybgrax.train.synthetic import synthetic_patches
+        data = synthetic_patches(args.synthetic, [resolve_gripper(g) for g in
+                                                  (args.gripper or ["2f"])], seed=args.seed)
+    else:
+        data = tg.load_patch_dirs(args.data)
+    cfg = tg.GAdaNextTrainConfig(
+        model=GAdaNextConfig(dim=args.dim), lr=args.lr, batch_size=args.batch_size,
+        num_steps=args.steps, n_neg=args.n_neg, rotate=not args.no_rotate,
+        val_fraction=args.val_fraction, seed=args.seed, ckpt_every=args.ckpt_every,
+        log_every=args.log_every, eval_every=args.eval_every)
+    out = tg.train_gadanext(cfg, data, args.workdir, progress=not args.no_progress)
+    last = [r for r in out["log"].read() if r["split"] == "val"][-1:]
+    for d in args.test_data:
+        res = tg.evaluate_patch_set(out["state"].params, cfg.model, d)
+        out["log"].write({"step": cfg.num_steps, "split": "test", "data": d, **res})
+        print(json.dumps({"test": d, **res}))
+    print(json.dumps({"workdir": args.workdir, "steps": cfg.num_steps,
+                      "val": last[0] if last else None}))
+    return 0

@@ -1,0 +1,63 @@
+"""``hybgrax train grconvnet``: train GR-ConvNet on a Jacquard-format dataset."""
+
+from __future__ import annotations
+
+import json
+
+
+def register_train(sub) -> None:
+    p = sub.add_parser(
+        "grconvnet", help="train GR-ConvNet (parallel-gripper grasp maps)",
+        description="Train GR-ConvNet on a Jacquard-format dataset (images resized to --size). "
+                    "Rerun the same command on the same --workdir to resume. Metrics (loss, "
+                    "rectangle-metric accuracy on the validation split): WORKDIR/metrics.jsonl.")
+    p.add_argument("--data", help="Jacquard-format dataset folder")
+    p.add_argument("--synthetic", type=int, default=0, metavar="N",
+                   help="instead of --data: N generated box images (smoke runs)")
+    p.add_argument("--workdir", required=True)
+    p.add_argument("--size", type=int, default=224, help="input side, px (multiple of 4)")
+    p.add_argument("--depth", choices=("perfect", "stereo"), default="perfect")
+    p.add_argument("--limit", type=int, default=None, help="use the first N images only")
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--channels", type=int, default=8, help="channel width C (original: 32)")
+    p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--val-fraction", type=float, default=0.1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ckpt-every", type=int, default=500)
+    p.add_argument("--log-every", type=int, default=50)
+    p.add_argument("--eval-every", type=int, default=500)
+    p.add_argument("--distributed", action="store_true",
+                   help="multi-host: jax.distributed.initialize() from the environment")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from hybgrax.cli import CLIError
+    from hybgrax.models.grconvnet import GRConvNetConfig
+    from hybgrax.train import common
+    from hybgrax.train import grconvnet as tr
+
+    if bool(args.data) == bool(args.synthetic):
+        raise CLIError("give either --data DIR or --synthetic N")
+    if args.size % 4:
+        raise CLIError(f"--size must be a multiple of 4, got {args.size}")
+    if args.distributed:
+        common.init_distributed()
+    if args.synthetic:
+        from hybgrax.train.synthetic import synthetic_grasp_images
+        data = synthetic_grasp_images(args.synthetic, size=args.size, seed=args.seed)
+    else:
+        data = tr.load_jacquard(args.data, size=args.size, depth=args.depth, limit=args.limit)
+    cfg = tr.GRConvNetTrainConfig(
+        model=GRConvNetConfig(channels=args.channels), lr=args.lr, batch_size=args.batch_size,
+        num_steps=args.steps, augment=not args.no_augment, val_fraction=args.val_fraction,
+        seed=args.seed, ckpt_every=args.ckpt_every, log_every=args.log_every,
+        eval_every=args.eval_every)
+    out = tr.train_grconvnet(cfg, data, args.workdir, progress=not args.no_progress)
+    last = [r for r in out["log"].read() if r["split"] == "val"][-1:]
+    print(json.dumps({"workdir": args.workdir, "steps": cfg.num_steps,
+                      "val": last[0] if last else None}))
+    return 0

@@ -1,0 +1,278 @@
+"""Train GR-ConvNet on Jacquard-format grasp datasets (or in-memory ``GraspData``).
+
+Loss: the original's — smooth-L1 on each of the four maps (quality, cos 2θ, sin 2θ, width),
+summed. Targets are built inside the jitted step from the rectangles
+(``hybgrax.models.grconvnet.grasp_targets``). Augmentation, exact on the pixel grid and applied
+to image and target maps together: quarter turns (θ → θ + 90°: cos 2θ and sin 2θ change sign)
+and a horizontal mirror (θ → −θ: sin 2θ changes sign; a parallel gripper is mirror symmetric).
+Images must be square for the turns. Optimizer: Adam, lr 1e-3 (the original's), batch 8.
+Validation: the rectangle metric (``hybgrax.rectangles.rectangle_match``, exact IoU > 0.25 and
+|Δθ| < 30°) of the top-1 grasp.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig, grasp_targets
+from hybgrax.train import common
+
+__all__ = ["GRConvNetTrainConfig", "GraspData", "load_jacquard", "augment_maps", "maps_loss",
+           "make_train_step", "init_state", "train_grconvnet", "load_grconvnet"]
+
+MAPS = ("quality", "cos", "sin", "width")
+
+
+@dataclasses.dataclass(frozen=True)
+class GRConvNetTrainConfig:
+    model: GRConvNetConfig = GRConvNetConfig()
+    lr: float = 1e-3
+    batch_size: int = 8
+    num_steps: int = 5000
+    augment: bool = True
+    val_fraction: float = 0.1
+    val_max: int = 256
+    seed: int = 0
+    ckpt_every: int = 500
+    log_every: int = 50
+    eval_every: int = 500
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GRConvNetTrainConfig":
+        d = dict(d)
+        d["model"] = GRConvNetConfig.from_dict(d["model"])
+        return cls(**d)
+
+
+@dataclasses.dataclass
+class GraspData:
+    """Images with grasp rectangles, in memory.
+
+    Attributes:
+      rgb: (N, H, W, 3) uint8. depth: (N, H, W) float32 metres.
+      rects: (N, R, 5) float32 (x, y, θ, opening, jaw), image px / radians (DESIGN.md), padded.
+      valid: (N, R) bool.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    rects: np.ndarray
+    valid: np.ndarray
+
+    def __post_init__(self):
+        n, h, w = self.rgb.shape[:3]
+        if self.depth.shape != (n, h, w) or self.rects.shape[::2] != (n, 5) or \
+                self.valid.shape != self.rects.shape[:2]:
+            raise ValueError(f"GraspData shapes disagree: rgb {self.rgb.shape}, depth "
+                             f"{self.depth.shape}, rects {self.rects.shape}, valid "
+                             f"{self.valid.shape}")
+
+    def __len__(self) -> int:
+        return int(self.rgb.shape[0])
+
+    def take(self, idx) -> dict:
+        return {"rgb": self.rgb[idx], "depth": self.depth[idx], "rects": self.rects[idx],
+                "valid": self.valid[idx]}
+
+
+def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: int = 64,
+                  limit: int | None = None) -> GraspData:
+    """A Jacquard-format dataset resized to ``size``×``size`` (images must be square).
+
+    Rectangles are scaled with the image; each image keeps at most ``max_rects`` (evenly
+    subsampled) so batches have a static shape.
+    """
+    import cv2
+
+    from hybgrax.data import jacquard
+
+    refs = [r for r in jacquard.scan(root) if not r.missing][:limit]
+    if not refs:
+        raise ValueError(f"no complete Jacquard samples under {root}")
+    part = {"perfect": "perfect_depth", "stereo": "stereo_depth"}[depth]
+    rgbs, depths, rects, valid = [], [], [], []
+    for ref in refs:
+        s = jacquard.read_sample(root, ref, parts=("rgb", part))
+        img, d = s.rgb, getattr(s, part)
+        if img.shape[0] != img.shape[1]:
+            raise ValueError(f"{ref.key}: image {img.shape} is not square")
+        k = size / img.shape[0]
+        rgbs.append(cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA))
+        d = np.nan_to_num(d, nan=float(np.nanmax(d)))
+        depths.append(cv2.resize(d, (size, size), interpolation=cv2.INTER_NEAREST))
+        g = s.grasps.as_array().astype(np.float32)
+        if len(g) > max_rects:
+            g = g[np.linspace(0, len(g) - 1, max_rects).astype(int)]
+        r = np.zeros((max_rects, 5), np.float32)
+        # pixel centres: image px i ↦ (i + 0.5)·k − 0.5
+        g[:, :2] = (g[:, :2] + 0.5) * k - 0.5
+        g[:, 3:] *= k
+        r[:len(g)] = g
+        rects.append(r)
+        valid.append(np.arange(max_rects) < len(g))
+    return GraspData(rgb=np.stack(rgbs), depth=np.stack(depths).astype(np.float32),
+                     rects=np.stack(rects), valid=np.stack(valid))
+
+
+def augment_maps(k, flip, rgb, depth, maps):
+    """Quarter turns (k, CCW as seen) and a horizontal mirror of one image and its maps.
+
+    Args:
+      k: () int32 in [0, 4). flip: () bool. rgb: (S, S, 3). depth: (S, S). maps: dict of
+        (S, S) (quality, cos, sin, width).
+    """
+    def turn(i):
+        def f(args):
+            r, d, m = args
+            rot = lambda a: jnp.rot90(a, i, axes=(0, 1))
+            sign = -1.0 if i % 2 else 1.0
+            return rot(r), rot(d), {"quality": rot(m["quality"]), "cos": sign * rot(m["cos"]),
+                                    "sin": sign * rot(m["sin"]), "width": rot(m["width"])}
+        return f
+
+    rgb, depth, maps = jax.lax.switch(k, [turn(i) for i in range(4)], (rgb, depth, maps))
+    mirror = lambda a: jnp.where(flip, a[:, ::-1], a)
+    maps = {n: mirror(v) for n, v in maps.items()}
+    maps["sin"] = jnp.where(flip, -maps["sin"], maps["sin"])
+    return mirror(rgb), mirror(depth), maps
+
+
+def maps_loss(pred, target):
+    """Sum over the four maps of the mean smooth-L1 (Huber, δ = 1)."""
+    return sum(jnp.mean(optax.huber_loss(pred[n], target[n])) for n in MAPS)
+
+
+def init_state(model, tx, key, size: int = 224) -> common.TrainState:
+    v = jax.jit(model.init)(key, jnp.zeros((1, size, size, 3), jnp.uint8), jnp.zeros((1, size, size)))
+    return common.TrainState(step=jnp.zeros((), jnp.int32), params=v["params"],
+                             batch_stats=v["batch_stats"], opt_state=tx.init(v["params"]))
+
+
+def _targets(batch, shape):
+    return jax.vmap(lambda r, v: grasp_targets(r, v, shape, float(max(shape))))(
+        batch["rects"], batch["valid"])
+
+
+def make_train_step(model, tx, mesh, *, augment: bool):
+    """Jitted data-parallel step ``(state, batch, key) -> (state, metrics)``.
+
+    BatchNorm statistics are those of the global batch (the step is one global computation).
+    """
+    repl, data = NamedSharding(mesh, P()), NamedSharding(mesh, P("data"))
+
+    def step(state, batch, key):
+        rgb, depth = batch["rgb"], batch["depth"]
+        maps = _targets(batch, rgb.shape[1:3])
+        if augment:
+            if rgb.shape[1] != rgb.shape[2]:
+                raise ValueError(f"augmentation needs square images, got {rgb.shape[1:3]}")
+            k_rot, k_flip = jax.random.split(key)
+            ks = jax.random.randint(k_rot, (rgb.shape[0],), 0, 4)
+            flips = jax.random.bernoulli(k_flip, 0.5, (rgb.shape[0],))
+            rgb, depth, maps = jax.vmap(augment_maps)(ks, flips, rgb, depth, maps)
+
+        def loss_fn(params):
+            out, upd = model.apply({"params": params, "batch_stats": state.batch_stats}, rgb,
+                                   depth, train=True, mutable=["batch_stats"])
+            return maps_loss(out, maps), upd["batch_stats"]
+
+        (loss, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        new = state.replace(step=state.step + 1, params=optax.apply_updates(state.params,
+                                                                            updates),
+                            batch_stats=stats, opt_state=opt_state)
+        return new, {"loss": loss}
+
+    return jax.jit(step, in_shardings=(repl, data, repl), out_shardings=(repl, repl),
+                   donate_argnums=0)
+
+
+def _make_evaluate(data: GraspData, val_idx, chunk: int = 8):
+    from hybgrax.predict import localize
+    from hybgrax.rectangles import rectangle_match
+
+    def evaluate(state) -> dict:
+        if len(val_idx) == 0:
+            return {}
+        variables = {"params": jax.device_get(state.params),
+                     "batch_stats": jax.device_get(state.batch_stats)}
+        ok = []
+        for i in range(0, len(val_idx), chunk):
+            b = data.take(val_idx[i:i + chunk])
+            g = jax.device_get(localize(variables, b["rgb"], b["depth"], n=1, threshold=0.0))
+            for j in range(len(b["rgb"])):
+                pred = (g.x[j, 0], g.y[j, 0], g.theta[j, 0], g.width[j, 0], g.height[j, 0])
+                ok.append(bool(g.valid[j, 0]) and rectangle_match(
+                    pred, b["rects"][j][b["valid"][j]]))
+        return {"rect_accuracy": float(np.mean(ok))}
+
+    return evaluate
+
+
+def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh=None,
+                    progress: bool = True, on_step=None, resume: bool = True) -> dict:
+    """Train (or resume) GR-ConvNet; checkpoints and ``metrics.jsonl`` go to ``workdir``."""
+    mesh = mesh or common.make_data_mesh()
+    if cfg.batch_size % mesh.devices.size:
+        raise ValueError(f"batch size {cfg.batch_size} must be a multiple of the "
+                         f"{mesh.devices.size} devices")
+    size = data.rgb.shape[1]
+    model = GRConvNet(cfg.model)
+    tx = optax.adam(cfg.lr)
+    train_idx, val_idx = common.split_groups(np.arange(len(data)), cfg.val_fraction, cfg.seed)
+    val_idx = val_idx[:cfg.val_max]
+    state = common.replicate(mesh, init_state(model, tx, jax.random.key(cfg.seed), size))
+    step = make_train_step(model, tx, mesh, augment=cfg.augment)
+    rows = cfg.batch_size // jax.process_count()
+    lo = jax.process_index() * rows
+
+    def get_batch(s):
+        idx = train_idx[common.batch_indices(s, cfg.batch_size, len(train_idx), cfg.seed)]
+        return common.shard_batch(mesh, data.take(idx[lo:lo + rows]))
+
+    config = {"kind": "grconvnet", "model": cfg.model.to_dict(), "train": cfg.to_dict(),
+              "image_size": int(size)}
+    state, log = common.run_loop(
+        workdir=workdir, state=state, config=config, num_steps=cfg.num_steps, train_step=step,
+        get_batch=get_batch, seed=cfg.seed, ckpt_every=cfg.ckpt_every,
+        log_every=cfg.log_every, eval_every=cfg.eval_every,
+        evaluate=_make_evaluate(data, val_idx), on_step=on_step, progress=progress,
+        resume=resume)
+    return {"state": state, "log": log, "val_idx": val_idx}
+
+
+def load_grconvnet(path) -> tuple[GRConvNetConfig, dict]:
+    """(config, variables {"params", "batch_stats"}) from a training workdir's latest checkpoint."""
+    path = Path(path)
+    workdir = path.parent if path.name == "checkpoints" else path
+    if not (workdir / "checkpoints").is_dir():
+        raise FileNotFoundError(f"GR-ConvNet checkpoint not found: {workdir / 'checkpoints'}")
+    ckpt = common.Checkpointer(workdir)
+    try:
+        if ckpt.latest_step() is None:
+            raise FileNotFoundError(f"GR-ConvNet checkpoint not found in {workdir}")
+        saved = ckpt.read_config()
+        if saved.get("kind") != "grconvnet":
+            raise ValueError(f"{workdir} is a {saved.get('kind')!r} checkpoint, not GR-ConvNet")
+        cfg = GRConvNetTrainConfig.from_dict(saved["train"])
+        like = jax.eval_shape(functools.partial(init_state, GRConvNet(cfg.model),
+                                                optax.adam(cfg.lr), size=saved["image_size"]),
+                              jax.random.key(0))
+        state, _ = ckpt.restore(like)
+    finally:
+        ckpt.close()
+    return cfg.model, {"params": state.params, "batch_stats": state.batch_stats}

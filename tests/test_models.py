@@ -1,0 +1,172 @@
+"""GAdaNext and GR-ConvNet: shapes, parameter counts, late fusion, targets ↔ post-processing."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hybgrax import get_gripper, score_candidates, training_grid
+from hybgrax.models.gadanext import (GAdaNext, GAdaNextConfig, config_from_params,
+                                     count_params, gripper_mask_channel)
+from hybgrax.models.grconvnet import (GRConvNet, GRConvNetConfig, grasp_targets, postprocess,
+                                      rect_mask)
+from hybgrax.models.grconvnet import config_from_params as gr_config
+from hybgrax.render import render_pose
+from hybgrax.train.grconvnet import augment_maps
+
+TINY = GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8))
+
+
+def _gadanext_count(c: GAdaNextConfig) -> int:
+    """Hand count of GAdaNext's parameters (independent of Flax)."""
+    p, d = c.patch, c.dim
+    stem = lambda cin, cout: p * p * cin * cout + cout + 2 * cout  # conv + LayerNorm
+    block = lambda n: c.kernel ** 2 * n + n + 2 * n + (n * c.mlp_ratio * n + c.mlp_ratio * n) \
+        + (c.mlp_ratio * n * n + n) + n
+    h = c.head_hidden
+    n = stem(3, d) + stem(1, d) + c.depths[0] * block(d) + 2 * d + (4 * d * 2 * d + 2 * d)
+    n += c.depths[1] * block(2 * d) + (2 * d * d + d)
+    n += p * p * h[0] + h[0] + 2 * d + d * h[0]
+    n += sum(a * b + b for a, b in zip(h[:-1], h[1:])) + 2 * h[-1] + 1
+    return n
+
+
+def _grconvnet_count(c: GRConvNetConfig) -> int:
+    ch = c.channels
+    cbn = lambda k, i, o: k * k * i * o + o + 2 * o
+    n = cbn(9, 4, ch) + cbn(4, ch, 2 * ch) + cbn(4, 2 * ch, 4 * ch)
+    n += c.res_blocks * 2 * cbn(3, 4 * ch, 4 * ch)
+    n += cbn(4, 4 * ch, 2 * ch) + cbn(4, 2 * ch, ch) + cbn(9, ch, ch) + (4 * ch * 4 + 4)
+    return n
+
+
+def _init_gadanext(cfg, k=3):
+    m = GAdaNext(cfg)
+    v = jax.jit(m.init)(jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8), jnp.zeros((1, 64, 64)),
+               jnp.zeros((1, k, 64, 64)))
+    return m, v["params"]
+
+
+@pytest.mark.parametrize("cfg", [GAdaNextConfig(), TINY])
+def test_gadanext_shapes_and_param_count(cfg):
+    m = GAdaNext(cfg)
+    shapes = jax.eval_shape(m.init, jax.random.key(0), jnp.zeros((2, 64, 64, 3), jnp.uint8),
+                            jnp.zeros((2, 64, 64)), jnp.zeros((2, 5, 64, 64)))
+    assert count_params(shapes["params"]) == _gadanext_count(cfg)
+    out = jax.eval_shape(lambda v: m.apply(v, jnp.zeros((2, 64, 64, 3), jnp.uint8),
+                                           jnp.zeros((2, 64, 64)), jnp.zeros((2, 5, 64, 64))),
+                         shapes)
+    assert out.shape == (2, 5) and out.dtype == jnp.float32
+    assert config_from_params(shapes) == cfg
+    if cfg == GAdaNextConfig():
+        assert count_params(shapes["params"]) == 111041  # the docstring's number
+
+
+@pytest.mark.parametrize("channels,expected", [(32, 1900964), (8, 121772)])
+def test_grconvnet_shapes_and_param_count(channels, expected):
+    cfg = GRConvNetConfig(channels=channels)
+    m = GRConvNet(cfg)
+    v = jax.eval_shape(m.init, jax.random.key(0), jnp.zeros((1, 224, 224, 3), jnp.uint8),
+                       jnp.zeros((1, 224, 224)))
+    assert count_params(v["params"]) == _grconvnet_count(cfg) == expected
+    out = jax.eval_shape(lambda v: m.apply(v, jnp.zeros((1, 224, 224, 3), jnp.uint8),
+                                           jnp.zeros((1, 224, 224))), v)
+    assert {k: o.shape for k, o in out.items()} == {k: (1, 224, 224) for k in
+                                                   ("quality", "cos", "sin", "width")}
+    assert gr_config(v) == cfg
+    with pytest.raises(ValueError, match="multiples of 4"):
+        m.apply(v, jnp.zeros((1, 30, 30, 3)), jnp.zeros((1, 30, 30)))
+
+
+def test_candidates_scored_independently_and_trunk_runs_once():
+    m, params = _init_gadanext(TINY)
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (2, 64, 64, 3), dtype=np.uint8)
+    depth = rng.uniform(0.5, 0.6, (2, 64, 64)).astype(np.float32)
+    masks = (rng.random((2, 6, 64, 64)) < 0.1).astype(np.float32)
+    v = {"params": params}
+    all_k = jax.jit(m.apply)(v, rgb, depth, masks)
+    one_k = jax.jit(jax.vmap(lambda mk: m.apply(v, rgb, depth, mk[:, None])[:, 0],
+                             in_axes=1, out_axes=1))(masks)  # each candidate on its own
+    np.testing.assert_allclose(all_k, one_k, rtol=1e-5, atol=1e-5)
+
+    def flops(k):
+        f = jax.jit(lambda p, mk: m.apply({"params": p}, rgb[:1], depth[:1], mk))
+        ca = f.lower(params, jnp.zeros((1, k, 64, 64))).cost_analysis()
+        ca = ca[0] if isinstance(ca, list) else ca
+        return ca["flops"]
+
+    per_candidate = (flops(17) - flops(1)) / 16
+    trunk = flops(1) - per_candidate
+    assert 0 < per_candidate < trunk / 2  # K candidates ≠ K trunks
+
+
+def test_mask_channel_encoding():
+    spec = get_gripper("3f-v1")
+    o, s = render_pose(spec, 0.3, 21.0)
+    ch = np.asarray(gripper_mask_channel(o, s))
+    assert set(np.unique(ch)) == {0.0, 0.5, 1.0}
+    np.testing.assert_array_equal(ch == 1.0, o)
+    np.testing.assert_array_equal(ch == 0.5, s & ~o)
+
+
+def test_rect_mask_orientation_follows_design():
+    # θ = 45° CCW as seen: the closing axis points up-right, (x+3, y-3) lies along it.
+    m = np.asarray(rect_mask(jnp.array([[30.0, 30.0, np.pi / 4, 20.0, 4.0]]), (64, 64)))[0]
+    assert m[30 - 3, 30 + 3] and not m[30 + 3, 30 + 3]
+    m0 = np.asarray(rect_mask(jnp.array([[30.0, 30.0, 0.0, 30.0, 6.0]]), (64, 64), 1 / 3))[0]
+    assert m0[30, 34] and not m0[34, 30] and m0[32, 30] and not m0[30, 36]
+
+
+def test_targets_round_trip_through_postprocess():
+    rects = jnp.array([[20.0, 22.0, 0.6, 27.0, 13.0], [44.0, 42.0, -1.1, 30.0, 15.0],
+                       [0, 0, 0, 0, 0]], jnp.float32)
+    valid = jnp.array([True, True, False])
+    t = grasp_targets(rects, valid, (64, 64), 64.0)
+    g = postprocess(t, n=3, min_distance=4)
+    assert list(np.asarray(g.valid)) == [True, True, False]
+    got = sorted(zip(np.asarray(g.x[:2]), np.asarray(g.y[:2]), np.asarray(g.theta[:2]),
+                     np.asarray(g.width[:2])))
+    for (x, y, th, w), r in zip(got, np.asarray(rects[:2])):
+        assert (x, y) == (r[0], r[1])
+        assert abs(th - r[2]) < 1e-3
+        assert abs(w - r[3]) < 1.0
+    # de-normalisation uses the map size: the same rectangle scaled ×2 on a 128 map
+    t2 = grasp_targets(rects * jnp.array([2, 2, 1, 2, 2]), valid, (128, 128), 128.0)
+    g2 = postprocess(t2, n=2, min_distance=4)
+    # (on a 128 map the smoothed centre region has a flat top, so the peak is anywhere in it)
+    inside = np.asarray(rect_mask(rects[:2] * jnp.array([2, 2, 1, 2, 2]), (128, 128), 1 / 3))
+    for x, y, w in zip(np.asarray(g2.x), np.asarray(g2.y), np.asarray(g2.width)):
+        r = int(np.flatnonzero(inside[:, int(y), int(x)])[0])
+        assert abs(w - 2 * float(rects[r, 3])) < 1.0
+
+
+@pytest.mark.parametrize("k,flip", [(1, False), (2, False), (3, True), (0, True)])
+def test_map_augmentation_equals_transformed_rectangles(k, flip):
+    s = 48
+    rects = np.array([[20.0, 17.0, 0.4, 23.3, 9.7], [30.0, 33.0, -1.2, 15.3, 7.1]], np.float32)
+    valid = jnp.array([True, True])
+    maps = grasp_targets(rects, valid, (s, s), float(s))
+    rgb = jnp.zeros((s, s, 3))
+    _, _, aug = augment_maps(jnp.int32(k), jnp.bool_(flip), rgb, jnp.zeros((s, s)), maps)
+    r = rects.copy()
+    for _ in range(k):  # np.rot90 (CCW as seen): (x, y) -> (y, S-1-x), θ -> θ + 90°
+        r = np.stack([r[:, 1], s - 1 - r[:, 0], r[:, 2] + np.pi / 2, r[:, 3], r[:, 4]], 1)
+    if flip:
+        r = np.stack([s - 1 - r[:, 0], r[:, 1], -r[:, 2], r[:, 3], r[:, 4]], 1)
+    want = grasp_targets(r, valid, (s, s), float(s))
+    for n in want:
+        np.testing.assert_allclose(aug[n], want[n], atol=1e-5, err_msg=n)
+
+
+def test_quarter_turn_rotates_q_by_a_quarter_of_the_angles():
+    spec = get_gripper("3f-v2")  # asymmetric
+    grid = training_grid(spec)
+    yy, xx = np.mgrid[0:64, 0:64]
+    mask = ((xx - 36) ** 2 / 90 + (yy - 28) ** 2 / 30) <= 1
+    q, f = score_candidates(mask, spec, grid)
+    q90, f90 = score_candidates(np.rot90(mask).copy(), spec, grid)
+    a = grid.shape[0]
+    np.testing.assert_array_equal(np.roll(np.asarray(f), a // 4, axis=0), f90)
+    np.testing.assert_allclose(np.roll(np.asarray(q), a // 4, axis=0), q90, rtol=1e-5,
+                               atol=1e-4)

@@ -1,0 +1,205 @@
+"""Training: Eq. 7, negative sampling, loss goes down, resume after a kill, data parallel."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from hybgrax import get_gripper
+from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig
+from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
+from hybgrax.train import common
+from hybgrax.train import gadanext as tg
+from hybgrax.train import grconvnet as tr
+from hybgrax.train.synthetic import synthetic_grasp_images, synthetic_patches
+
+TINY = GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def patches():
+    return synthetic_patches(16, get_gripper("2f"), seed=0)
+
+
+def test_eq7_hand_worked():
+    ln3 = np.log(3.0)
+    logits = jnp.array([[ln3, 0.0, -ln3, 5.0]])
+    pos = jnp.array([[True, False, False, False]])  # the 4th slot is in neither set
+    neg = jnp.array([[False, True, True, False]])
+    want = -np.log(0.75) - (np.log(0.5) + np.log(0.75)) / 2
+    np.testing.assert_allclose(tg.eq7_loss(logits, pos, neg), want, rtol=1e-6)
+    # means are over the whole batch's sets, not per row
+    logits2 = jnp.array([[ln3, 0.0], [0.0, -ln3]])
+    pos2, neg2 = jnp.array([[True, False], [True, False]]), jnp.array([[False, True],
+                                                                       [False, True]])
+    want2 = -(np.log(0.75) + np.log(0.5)) / 2 - (np.log(0.5) + np.log(0.75)) / 2
+    np.testing.assert_allclose(tg.eq7_loss(logits2, pos2, neg2), want2, rtol=1e-6)
+
+
+def test_negatives_are_distinct_and_never_valid_positives():
+    pos = jnp.array([[0, 1, 2, 3], [5, 6, 7, 8]], jnp.int32)
+    valid = jnp.array([[True, True, True, False], [True, False, True, True]])
+    neg = np.asarray(tg.sample_negatives(jax.random.key(3), pos, valid, 12, 8))
+    assert neg.shape == (2, 8)
+    for row, p, v in zip(neg, np.asarray(pos), np.asarray(valid)):
+        assert len(set(row)) == 8 and set(row) <= set(range(12))
+        assert not set(row) & set(p[v])
+    assert 3 in neg[0] or len(set(range(12)) - {0, 1, 2}) > 8  # invalid slot is a negative
+
+
+def test_rotate_examples_moves_labels_a_quarter_of_the_rows():
+    rgb = jnp.arange(64 * 64 * 3, dtype=jnp.float32).reshape(64, 64, 3)
+    pos = jnp.array([0, 11 * 35 + 10, 11 * 9 + 3], jnp.int32)  # (row, col) on (36, 11)
+    r, d, p = tg.rotate_examples(jnp.int32(1), rgb, rgb[..., 0], pos, (36, 11))
+    np.testing.assert_array_equal(r, np.rot90(np.asarray(rgb)))
+    np.testing.assert_array_equal(p, [9 * 11, 8 * 11 + 10, 18 * 11 + 3])
+
+
+def test_gadanext_steps_lower_the_loss(patches):
+    model, tx = GAdaNext(TINY), optax.adam(3e-3)
+    mesh = common.make_data_mesh()
+    bank = jnp.asarray(tg.make_mask_bank(patches.specs, patches.grid))
+    state = tg.init_state(model, tx, jax.random.key(0))
+    step = tg.make_train_step(model, tx, mesh, n_neg=16, rotate=False,
+                              grid_shape=patches.grid.shape)
+    batch = common.shard_batch(mesh, patches.take(np.arange(16)))
+    losses = []
+    for i in range(12):
+        state, m = step(state, batch, bank, jax.random.key(7))  # same negatives every step
+        losses.append(float(m["loss"]))
+    assert losses[-1] < losses[0] - 0.1, losses
+
+
+def test_grconvnet_steps_lower_the_loss():
+    data = synthetic_grasp_images(8, size=32, seed=1)
+    model, tx = GRConvNet(GRConvNetConfig(channels=4, res_blocks=1)), optax.adam(3e-3)
+    mesh = common.make_data_mesh()
+    state = tr.init_state(model, tx, jax.random.key(0), 32)
+    step = tr.make_train_step(model, tx, mesh, augment=False)
+    batch = common.shard_batch(mesh, data.take(np.arange(8)))
+    losses = []
+    for i in range(10):
+        state, m = step(state, batch, jax.random.key(0))
+        losses.append(float(m["loss"]))
+    assert losses[-1] < 0.7 * losses[0], losses
+
+
+_RESUME = textwrap.dedent("""
+    import os, signal, sys
+    sys.path.insert(0, {root!r})
+    from hybgrax import get_gripper
+    from hybgrax.models.gadanext import GAdaNextConfig
+    from hybgrax.train import gadanext as tg
+    from hybgrax.train.synthetic import synthetic_patches
+    data = synthetic_patches(16, get_gripper("2f"), seed=0)
+    cfg = tg.GAdaNextTrainConfig(model=GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8)),
+                                 batch_size=8, num_steps=6, n_neg=8, ckpt_every=2, log_every=1,
+                                 eval_every=0, val_fraction=0.0, lr=1e-3)
+    def kill(step):
+        if step == {kill_at}:
+            os.kill(os.getpid(), signal.SIGKILL)
+    tg.train_gadanext(cfg, data, sys.argv[1], progress=False, on_step=kill)
+""")
+
+
+def test_checkpoint_kill_and_resume_continues(tmp_path, patches):
+    killed, fresh = tmp_path / "killed", tmp_path / "fresh"
+    script = _RESUME.format(root=ROOT, kill_at=5)
+    r = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True,
+                       text=True, timeout=240)
+    assert r.returncode == -9, r.stderr[-2000:]
+    ck = common.Checkpointer(killed)
+    assert ck.latest_step() == 4  # step 5 ran (and was logged) but was never saved
+    ck.close()
+    assert [rec["step"] for rec in common.MetricsLog(killed / "metrics.jsonl").read()] == \
+        [1, 2, 3, 4, 5]
+    cfg = tg.GAdaNextTrainConfig(model=TINY, batch_size=8, num_steps=6, n_neg=8, ckpt_every=2,
+                                 log_every=1, eval_every=0, val_fraction=0.0, lr=1e-3)
+    started = []
+    out = tg.train_gadanext(cfg, patches, killed, progress=False, on_step=started.append)
+    assert started == [5, 6]  # continued from the saved step 4, did not restart
+    recs = common.MetricsLog(killed / "metrics.jsonl").read()
+    assert [rec["step"] for rec in recs] == [1, 2, 3, 4, 5, 6]
+    ref = tg.train_gadanext(cfg, patches, fresh, progress=False)
+    for a, b in zip(jax.tree.leaves(out["state"].params), jax.tree.leaves(ref["state"].params)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    cfg_loaded, params = tg.load_gadanext(killed)
+    assert cfg_loaded == TINY
+    np.testing.assert_array_equal(jax.tree.leaves(params)[0],
+                                  jax.tree.leaves(out["state"].params)[0])
+
+
+_PARALLEL = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, {root!r})
+    import jax, jax.numpy as jnp, numpy as np, optax
+    from hybgrax import get_gripper
+    from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig
+    from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
+    from hybgrax.train import common, gadanext as tg, grconvnet as tr
+    from hybgrax.train.synthetic import synthetic_grasp_images, synthetic_patches
+    assert len(jax.devices()) == 8, jax.devices()
+    patches = synthetic_patches(8, get_gripper("3f-v1"), seed=2)
+    images = synthetic_grasp_images(8, size=32, seed=2)
+    bank = jnp.asarray(tg.make_mask_bank(patches.specs, patches.grid))
+    which = sys.argv[1].split(",")
+    out = {{}}
+    for n in (1, 8):
+      out[n] = {{}}
+      if "gadanext" in which:
+        mesh = common.make_data_mesh(jax.devices()[:n])
+        out[n]["devices"] = mesh.devices.size
+        model, tx = GAdaNext(GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8))), optax.adam(1e-3)
+        st = common.replicate(mesh, tg.init_state(model, tx, jax.random.key(0)))
+        step = tg.make_train_step(model, tx, mesh, n_neg=8, rotate=True, grid_shape=patches.grid.shape)
+        b = common.shard_batch(mesh, patches.take(np.arange(8)))
+        ga = []
+        for i in range(2):
+            st, m = step(st, b, common.replicate(mesh, bank), common.step_key(0, i))
+            ga.append(float(m["loss"]))
+        out[n]["gadanext"] = ga
+        out[n]["sharded_over"] = len(b["rgb"].sharding.device_set)
+      if "grconvnet" in which:
+        mesh = common.make_data_mesh(jax.devices()[:n])
+        model, tx = GRConvNet(GRConvNetConfig(channels=4, res_blocks=1)), optax.adam(1e-3)
+        st2 = common.replicate(mesh, tr.init_state(model, tx, jax.random.key(0), 32))
+        step2 = tr.make_train_step(model, tx, mesh, augment=True)
+        b2 = common.shard_batch(mesh, images.take(np.arange(8)))
+        gr = []
+        for i in range(2):
+            st2, m = step2(st2, b2, common.step_key(0, i))
+            gr.append(float(m["loss"]))
+        out[n]["grconvnet"] = gr
+        out[n]["sharded_over"] = len(b2["rgb"].sharding.device_set)
+    print(json.dumps(out))
+""")
+
+
+def _parallel(which):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8",
+               JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", _PARALLEL.format(root=ROOT), which],
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["8"]["sharded_over"] == 8 and out["1"]["sharded_over"] == 1
+    for k in which.split(","):
+        np.testing.assert_allclose(out["8"][k], out["1"][k], rtol=1e-4, err_msg=k)
+        assert out["8"][k][1] != out["8"][k][0]  # the second step saw updated params
+
+
+def test_eight_devices_equal_one_device():
+    _parallel("gadanext")
+
+
+@pytest.mark.slow
+def test_eight_devices_equal_one_device_grconvnet():
+    _parallel("grconvnet")
