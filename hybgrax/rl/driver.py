@@ -11,6 +11,8 @@ with the same key (tested).
 
 from __future__ import annotations
 
+import collections
+import functools
 import json
 import os
 import time
@@ -73,6 +75,28 @@ def _write_metrics(workdir: str, rows: list[dict]) -> None:
     os.replace(tmp, path)
 
 
+@functools.lru_cache(maxsize=8)
+def _jitted(config: PPOConfig):
+    """(jitted vmapped init, k → jitted vmapped run of k updates), cached per config."""
+    trainer = make_trainer(config)
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)))
+
+    @functools.lru_cache(maxsize=4)
+    def run_k(k: int):
+        return jax.jit(jax.vmap(lambda r, h, e: trainer.run(r, h, e, k), in_axes=(0, 0, None)))
+
+    return init, run_k
+
+
+_COMPILED: dict = collections.defaultdict(dict)  # config → {(k, signature): executable}
+
+
+def _signature(tree) -> tuple:
+    leaves, treedef = jax.tree.flatten(tree)
+    return (str(treedef),) + tuple((np.shape(x), str(np.asarray(x).dtype) if not hasattr(
+        x, "dtype") else str(x.dtype)) for x in leaves)
+
+
 def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, seeds: int = 1,
                   seed: int = 0, hparams: PPOHParams | None = None, chunk: int = 10,
                   progress: bool = True, resume: bool = True, max_chunks: int | None = None,
@@ -92,11 +116,10 @@ def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, see
     if chunk < 1 or seeds < 1:
         raise ValueError(f"chunk and seeds must be ≥ 1, got chunk={chunk}, seeds={seeds}")
     os.makedirs(workdir, exist_ok=True)
-    trainer = make_trainer(config)
+    init, run_k = _jitted(config)
     hp = hparams if hparams is not None and np.ndim(jax.tree.leaves(hparams)[0]) == 1 \
         else broadcast_hparams(hparams, seeds)
     t_start = time.perf_counter()
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, 0, None)))
     runner = init(seed_keys(seed, seeds), hp, env_params)
     ckpt_dir = os.path.join(workdir, CKPT_DIR)
     resumed = latest_step(ckpt_dir) if resume else None
@@ -105,17 +128,16 @@ def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, see
     rows = read_metrics(workdir, upto=resumed - 1 if resumed is not None else -1)
     done = int(np.asarray(runner.update)[0])
 
-    compiled: dict[int, Any] = {}
     compile_s = 0.0
 
     def chunk_fn(k: int):
         nonlocal compile_s
-        if k not in compiled:
+        sig = (k, _signature((runner, hp, env_params)))
+        if sig not in _COMPILED[config]:
             t = time.perf_counter()
-            fn = jax.jit(jax.vmap(lambda r, h, e: trainer.run(r, h, e, k), in_axes=(0, 0, None)))
-            compiled[k] = fn.lower(runner, hp, env_params).compile()
+            _COMPILED[config][sig] = run_k(k).lower(runner, hp, env_params).compile()
             compile_s += time.perf_counter() - t
-        return compiled[k]
+        return _COMPILED[config][sig]
 
     bar = None
     if progress:

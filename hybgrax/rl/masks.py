@@ -91,8 +91,10 @@ def shape_bank(key, n: int, size: int = 64) -> np.ndarray:
     """``n`` generated masks, (n, S, S) bool (NumPy), a pure function of ``key``."""
     if n < 1:
         raise ValueError(f"need at least one mask, got n={n}")
-    fn = jax.jit(jax.vmap(lambda k: shape_mask(k, size)))
-    return np.asarray(fn(jax.random.split(key, n)))
+    return np.asarray(_bank(jax.random.split(key, n), size))
+
+
+_bank = jax.jit(jax.vmap(shape_mask, in_axes=(0, None)), static_argnums=1)
 
 
 class MaskSet(NamedTuple):

@@ -1,0 +1,149 @@
+"""A plain NumPy port of the DRLR environment: the reference for tests and the SB3 baseline.
+
+Same dynamics, observation and reward as ``hybgrax.rl.env`` (see its docstring), written the way
+a NumPy/gym implementation would be: one environment, float64 rendering of each finger's
+rectangle, counts by ``np.count_nonzero``. No JAX, no gymnasium import (the benchmark wraps it in
+a ``gymnasium.Env``). Initial poses are drawn with a ``numpy.random.Generator`` (so they differ
+from the JAX environment's draws); ``reset_to`` starts from a given pose, which is how the tests
+compare the two step for step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["NumpyRefineEnv", "render_pose_np", "quality_np"]
+
+_SNAP = 1024.0
+
+
+def _snap(v):
+    return np.round(v * _SNAP) / _SNAP
+
+
+def _coords(size):
+    c = (size - 1) / 2.0
+    idx = np.arange(size, dtype=np.float64) - c
+    return np.broadcast_to(idx[None, :], (size, size)), np.broadcast_to(-idx[:, None],
+                                                                        (size, size))
+
+
+def render_pose_np(spec_np: dict, theta: float, width: float, size: int = 64):
+    """(open, sweep) (S, S) bool for one pose; ``spec_np`` from ``NumpyRefineEnv.spec_dict``."""
+    x, y = _coords(size)
+    open_mask = np.zeros((size, size), bool)
+    sweep = np.zeros((size, size), bool)
+    for ang, off, length, thick in spec_np["fingers"]:
+        a = ang + theta
+        s = _snap(x * math.cos(a) + y * math.sin(a))
+        lat = _snap(y * math.cos(a) - x * math.sin(a))
+        lat = np.abs(lat - off) <= thick / 2
+        outer = width / 2 + length
+        open_mask |= lat & (s >= width / 2) & (s < outer)
+        sweep |= lat & (s >= spec_np["close_distance"]) & (s < outer)
+    if spec_np["palm"] is not None:
+        cx, cy, sx, sy = spec_np["palm"]
+        px = _snap(x * math.cos(theta) + y * math.sin(theta))
+        py = _snap(y * math.cos(theta) - x * math.sin(theta))
+        open_mask |= (np.abs(px - cx) <= sx / 2) & (np.abs(py - cy) <= sy / 2)
+    return open_mask, sweep
+
+
+def quality_np(mask, open_mask, sweep, width, q: dict):
+    """(Q, feasible) with the weights in ``q`` (lam1..lam4, r1)."""
+    size = mask.shape[0]
+    c = (size - 1) / 2.0
+    collide = np.count_nonzero(open_mask & mask) > 0
+    hit = sweep & mask
+    n = np.count_nonzero(hit)
+    if n:
+        rows, cols = np.nonzero(hit)
+        r3 = -((cols.mean() - c) ** 2 + (rows.mean() - c) ** 2)
+    else:
+        r3 = -2.0 * c * c
+    r1 = -q["r1"] if collide else q["r1"]
+    val = q["lam1"] * r1 + q["lam2"] * n + q["lam3"] * r3 - q["lam4"] * width
+    return float(val), bool(not collide and n > 0)
+
+
+class NumpyRefineEnv:
+    """One refinement environment in NumPy, built from a JAX ``EnvParams`` (converted once).
+
+    ``reset(rng) -> obs``, ``reset_to(mask_idx, theta, width) -> obs``,
+    ``step(action) -> (obs, reward, terminated, truncated, info)`` — *without* auto-reset (a
+    gym VecEnv resets on ``terminated or truncated``). obs: (S, S, 3) uint8.
+    """
+
+    def __init__(self, env_params):
+        p = env_params
+        self.masks = np.asarray(p.masks, bool)
+        self.init_thetas = np.asarray(p.init_thetas, np.float64)
+        self.init_widths = np.asarray(p.init_widths, np.float64)
+        self.init_valid = np.asarray(p.init_valid, bool)
+        self.spec_np = self.spec_dict(p.spec)
+        self.q = {k: float(getattr(p.q_params, k)) for k in ("lam1", "lam2", "lam3", "lam4",
+                                                              "r1")}
+        f = lambda v: float(np.asarray(v))  # noqa: E731
+        self.dtheta, self.dw = f(p.dtheta), f(p.dw)
+        self.wmin, self.wmax = f(p.width_min), f(p.width_max)
+        self.sigma_theta, self.sigma_w = f(p.sigma_theta), f(p.sigma_w)
+        self.uniform_prob, self.reward_scale = f(p.uniform_prob), f(p.reward_scale)
+        self.max_steps = int(np.asarray(p.max_steps_in_episode))
+        self.size = self.masks.shape[1]
+
+    @staticmethod
+    def spec_dict(spec) -> dict:
+        fingers = list(zip(*(np.asarray(v, np.float64).tolist() for v in (
+            spec.finger_angle, spec.finger_offset, spec.finger_length, spec.finger_thickness))))
+        palm = None
+        if np.all(np.asarray(spec.palm_size) > 0):
+            palm = tuple(np.asarray(spec.palm_center, np.float64)) + tuple(
+                np.asarray(spec.palm_size, np.float64))
+        return {"fingers": fingers, "palm": palm,
+                "close_distance": float(np.asarray(spec.close_distance))}
+
+    def _render(self):
+        mask = self.masks[self.mask_idx]
+        o, s = render_pose_np(self.spec_np, self.theta, self.width, self.size)
+        q, feas = quality_np(mask, o, s, self.width, self.q)
+        frame = mask.astype(np.uint8) + 2 * o.astype(np.uint8)
+        return frame, q, feas
+
+    def reset_to(self, mask_idx: int, theta: float, width: float):
+        self.mask_idx, self.theta, self.width = int(mask_idx), float(theta), float(width)
+        frame, self.qv, self.feasible = self._render()
+        self.frames = np.repeat(frame[..., None], 3, axis=-1)
+        self.t = 0
+        return self.frames.copy()
+
+    def reset(self, rng: np.random.Generator):
+        idx = int(rng.integers(len(self.masks)))
+        valid = np.flatnonzero(self.init_valid[idx])
+        if valid.size == 0 or rng.random() < self.uniform_prob:
+            theta = rng.uniform(0, 2 * math.pi)
+            width = rng.uniform(self.wmin, self.wmax)
+        else:
+            slot = valid[rng.integers(valid.size)]
+            theta = self.init_thetas[idx, slot] + self.sigma_theta * rng.normal()
+            width = self.init_widths[idx, slot] + self.sigma_w * rng.normal()
+        return self.reset_to(idx, math.fmod(theta, 2 * math.pi) % (2 * math.pi),
+                             min(max(width, self.wmin), self.wmax))
+
+    def step(self, action: int):
+        action = int(action)
+        dt = (self.dtheta, -self.dtheta, 0.0, 0.0)[action]
+        dw = (0.0, 0.0, self.dw, -self.dw)[action]
+        # float32 like the JAX env, so that poses agree to the last bit after many steps.
+        th = np.float32(np.float32(self.theta) + np.float32(dt))
+        self.theta = float(np.mod(th, np.float32(2 * math.pi)))
+        self.width = float(np.clip(np.float32(self.width) + np.float32(dw), self.wmin,
+                                   self.wmax))
+        frame, q, feas = self._render()
+        reward = self.reward_scale * (q - self.qv)
+        self.qv, self.feasible = q, feas
+        self.frames = np.concatenate([self.frames[..., 1:], frame[..., None]], axis=-1)
+        self.t += 1
+        truncated = self.t >= self.max_steps
+        return self.frames.copy(), reward, False, truncated, {"q": q, "feasible": feas}

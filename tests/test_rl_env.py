@@ -1,0 +1,129 @@
+"""DRLR environment: step for step against the NumPy port, auto-reset, truncation, starts."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from reference import q_np, random_blob_masks, render_pose_np, spec_to_np
+
+from hybgrax.grippers import get_gripper
+from hybgrax.quality import QParams, score_pose
+from hybgrax.rl.env import (RefineEnv, make_env_params, pose_frame, pose_frame_and_terms,
+                            sample_initial_pose)
+from hybgrax.rl.masks import shape_bank
+from hybgrax.rl.np_env import NumpyRefineEnv
+
+MAX_STEPS = 12
+
+
+@pytest.fixture(scope="module")
+def masks():
+    return shape_bank(jax.random.key(3), 24)
+
+
+@pytest.mark.parametrize("gripper", ["2f", "3f-v2"])
+def test_step_matches_numpy_reference(masks, gripper):
+    spec = get_gripper(gripper)
+    params = make_env_params(masks, spec, max_steps_in_episode=MAX_STEPS, uniform_prob=0.3)
+    env = RefineEnv()
+    ref = NumpyRefineEnv(params)
+    step = jax.jit(env.step)
+    obs, state = jax.jit(env.reset)(jax.random.key(11), params)
+    ref_obs = ref.reset_to(int(state.mask_idx), float(state.theta), float(state.width))
+    np.testing.assert_array_equal(np.asarray(obs), ref_obs)
+    actions = np.random.default_rng(0).integers(0, 4, 2 * MAX_STEPS + 5)
+    keys = jax.random.split(jax.random.key(12), len(actions))
+    resets = 0
+    for t, (a, k) in enumerate(zip(actions, keys)):
+        obs, state, reward, term, trunc, info = step(k, state, int(a), params)
+        r_obs, r_reward, r_term, r_trunc, r_info = ref.step(int(a))
+        assert bool(term) is False and bool(trunc) == r_trunc, t
+        np.testing.assert_allclose(float(reward), r_reward, atol=2e-4, err_msg=f"step {t}")
+        assert bool(info["feasible"]) == r_info["feasible"]
+        np.testing.assert_allclose(float(info["q"]), r_info["q"], atol=1e-3)
+        np.testing.assert_array_equal(np.asarray(info["final_observation"]), r_obs)
+        if r_trunc:  # auto-reset: a fresh episode at a new start, frames all equal
+            resets += 1
+            assert int(state.time) == 0
+            f = np.asarray(obs)
+            assert (f[..., 0] == f[..., 2]).all() and (f[..., 1] == f[..., 2]).all()
+            r_obs = ref.reset_to(int(state.mask_idx), float(state.theta), float(state.width))
+            np.testing.assert_array_equal(np.asarray(obs), r_obs)
+        else:
+            assert int(state.time) == ref.t
+            np.testing.assert_allclose(float(state.theta), ref.theta, atol=1e-6)
+            assert float(state.width) == ref.width
+            np.testing.assert_array_equal(np.asarray(obs), r_obs)
+    assert resets == 2
+
+
+def test_frame_and_q_match_score_pose_and_reference():
+    masks = random_blob_masks(6, 64, seed=5)
+    spec = get_gripper("4f-v1")
+    fingers, palm, close = spec_to_np(spec)
+    rng = np.random.default_rng(1)
+    for m in masks:
+        th, w = float(rng.uniform(0, 2 * math.pi)), float(rng.uniform(9, 49))
+        frame, terms = pose_frame_and_terms(jnp.asarray(m), spec, th, w, QParams())
+        direct = score_pose(m, spec, th, w)
+        assert float(terms.q) == pytest.approx(float(direct.q), abs=1e-4)
+        assert bool(terms.feasible) == bool(direct.feasible)
+        np.testing.assert_array_equal(np.asarray(frame), np.asarray(pose_frame(m, spec, th, w)))
+        o, s = render_pose_np(fingers, palm, close, th, w)
+        q, feas, *_ = q_np(m, o, s, w)
+        assert float(terms.q) == pytest.approx(q, abs=1e-3) and bool(terms.feasible) == feas
+        np.testing.assert_array_equal(np.asarray(frame), m.astype(np.uint8) + 2 * o)
+
+
+def test_truncation_at_episode_limit_under_vmap(masks):
+    params = make_env_params(masks, get_gripper("2f"), max_steps_in_episode=5)
+    env = RefineEnv()
+    n = 8
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(0), n),
+                                                        params)
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    truncs = []
+    for t in range(11):
+        obs, state, r, term, trunc, _ = step(jax.random.split(jax.random.key(t), n), state,
+                                             jnp.full(n, t % 4), params)
+        truncs.append(np.asarray(trunc))
+        assert not np.asarray(term).any()
+    truncs = np.stack(truncs)
+    np.testing.assert_array_equal(truncs.any(axis=1), [t in (4, 9) for t in range(11)])
+    assert truncs[[4, 9]].all()
+    assert (np.asarray(state.time) == 1).all()
+
+
+def test_initial_pose_distribution(masks):
+    spec = get_gripper("2f")
+    base = make_env_params(masks, spec, sigma_theta=0.0, sigma_w=0.0)
+    keys = jax.random.split(jax.random.key(1), 256)
+    idx = jnp.arange(256) % masks.shape[0]
+    draw = jax.jit(jax.vmap(sample_initial_pose, in_axes=(0, None, 0)))
+    th, w = (np.asarray(v) for v in draw(keys, base, idx))
+    lab_t, lab_w = np.asarray(base.init_thetas), np.asarray(base.init_widths)
+    valid = np.asarray(base.init_valid)
+    for i, (t, ww) in enumerate(zip(th, w)):  # without noise: exactly one of the valid labels
+        j = int(idx[i])
+        hits = valid[j] & np.isclose(lab_t[j], t, atol=1e-5) & np.isclose(lab_w[j], ww)
+        assert hits.any() or not valid[j].any()
+    uni = base.replace(uniform_prob=1.0)
+    th, w = (np.asarray(v) for v in draw(keys, uni, idx))
+    assert th.min() >= 0 and th.max() < 2 * math.pi and abs(th.mean() - math.pi) < 0.4
+    assert w.min() >= 9 and w.max() <= 49 and w.std() > 8
+    noisy = make_env_params(masks, spec)
+    th, w = (np.asarray(v) for v in draw(keys, noisy, idx))
+    assert 9 <= w.min() and w.max() <= 49 and len(np.unique(th)) > 200
+
+
+def test_gymnax_api_and_spaces():
+    env = RefineEnv()
+    params = env.default_params
+    obs, state = env.reset(jax.random.key(0), params)
+    assert obs.shape == (64, 64, 3) and obs.dtype == jnp.uint8
+    assert env.observation_space(params).contains(obs)
+    assert env.num_actions == 4 and env.action_space(params).n == 4
+    out = env.step(jax.random.key(1), state, 2, params)
+    assert len(out) == 6 and {"q", "feasible", "final_observation"} <= set(out[5])

@@ -1,0 +1,135 @@
+"""In-JAX PPO: GAE, compile-once, learning on a trivial variant, seeds under vmap, chunked resume."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hybgrax.grippers import get_gripper
+from hybgrax.rl.driver import broadcast_hparams, seed_keys, train_chunked
+from hybgrax.rl.env import make_env_params
+from hybgrax.rl.masks import shape_bank
+from hybgrax.rl.ppo import PPOConfig, PPOHParams, compute_gae, make_train, stack_hparams
+
+TINY = (("embed", 8), ("hidden", 32))
+
+
+def test_gae_matches_numpy_loop():
+    rng = np.random.default_rng(0)
+    t, b, gamma, lam = 7, 3, 0.9, 0.8
+    r, v = rng.normal(size=(t, b)), rng.normal(size=(t, b))
+    d = rng.random((t, b)) < 0.3
+    last = rng.normal(size=b)
+    adv, ret = compute_gae(jnp.asarray(r, jnp.float32), jnp.asarray(v, jnp.float32),
+                           jnp.asarray(d), jnp.asarray(last, jnp.float32), gamma, lam)
+    ref = np.zeros((t, b))
+    gae, nv = np.zeros(b), last
+    for i in reversed(range(t)):
+        nt = 1.0 - d[i]
+        delta = r[i] + gamma * nv * nt - v[i]
+        gae = delta + gamma * lam * nt * gae
+        ref[i], nv = gae, v[i]
+    np.testing.assert_allclose(np.asarray(adv), ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(ret), ref + v, rtol=1e-5, atol=1e-5)
+
+
+def _disc_params(episode=10):
+    """Trivially learnable: one disc of radius 8 at the centre, every start at w = 9 (the
+    fingers collide); opening (+dw) three times frees them, anything else keeps colliding."""
+    size = 64
+    c = (size - 1) / 2
+    yy, xx = np.mgrid[:size, :size]
+    disc = ((xx - c) ** 2 + (yy - c) ** 2 <= 8 ** 2)[None]
+    return make_env_params(disc, get_gripper("2f"), init_thetas=np.zeros((1, 1)),
+                           init_widths=np.full((1, 1), 9.0), sigma_theta=0.3, sigma_w=0.0,
+                           dw=4.0, max_steps_in_episode=episode)
+
+
+@pytest.fixture(scope="module")
+def disc():
+    """The trivial variant's config, env and jitted train functions (compiled once each)."""
+    params = _disc_params()
+    cfg = PPOConfig(num_envs=16, num_steps=10, num_updates=25, update_epochs=2,
+                    num_minibatches=2, net_kwargs=TINY)
+    traces = []
+    train = make_train(cfg)
+
+    @jax.jit
+    def single(key, hp, env_params):
+        traces.append(1)
+        return train(key, hp, env_params)
+
+    vtrain = jax.jit(jax.vmap(train, in_axes=(0, 0, None)))
+    return cfg, params, single, vtrain, traces
+
+
+HP = PPOHParams(lr=3e-3, ent_coef=0.0)
+
+
+def test_train_compiles_once_and_learns_trivial_variant(disc):
+    cfg, params, single, _, traces = disc
+    _, m = single(jax.random.key(0), HP, params)
+    _, m2 = single(jax.random.key(1), HP, params)
+    assert len(traces) == 1
+    for metrics in (m, m2):
+        ret = np.asarray(metrics["episode_return"])
+        assert np.asarray(metrics["episodes"]).min() == 16  # one episode per env per update
+        assert ret[-5:].mean() > ret[0] + 0.4, ret  # random policy ≈ 1.2, optimum ≈ 2
+        assert np.asarray(metrics["feasible"])[-3:].mean() > 0.6
+
+
+def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc):
+    cfg, params, single, vtrain, traces = disc
+    keys = seed_keys(0, 2)
+    hp = broadcast_hparams(HP, 2)
+    r1, m1 = vtrain(keys, hp, params)
+    r2, _ = vtrain(keys, hp, params)
+    leaves1, leaves2 = jax.tree.leaves(r1.params), jax.tree.leaves(r2.params)
+    assert all(np.array_equal(a, b) for a, b in zip(leaves1, leaves2))
+    assert any(not np.allclose(a[0], a[1]) for a in leaves1)
+    # Each seed alone gives its vmapped result (vmap batches the matmuls differently, so the
+    # float32 rounding differs slightly and grows over 25 updates: allclose, not equal).
+    for i in range(2):
+        ri, mi = single(keys[i], HP, params)
+        for a, b in zip(jax.tree.leaves(ri.params), leaves1):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=1e-2, atol=3e-4)
+        np.testing.assert_allclose(np.asarray(mi["q"]), np.asarray(m1["q"])[i], atol=0.05)
+    assert len(traces) == 1
+
+
+def test_stack_hparams_outer_product():
+    hp, shape = stack_hparams(lr=[1e-4, 1e-2], ent_coef=[0.0, 0.1, 0.2])
+    assert shape == (2, 3) and hp.lr.shape == (6,) and hp.gamma.shape == (6,)
+    np.testing.assert_allclose(hp.lr, [1e-4] * 3 + [1e-2] * 3, rtol=1e-6)
+    np.testing.assert_allclose(hp.ent_coef, [0.0, 0.1, 0.2] * 2, rtol=1e-6)
+    with pytest.raises(ValueError, match="unknown hyperparameter"):
+        stack_hparams(learning_rate=[1.0])
+
+
+def test_vmap_over_hyperparameters_changes_the_result(disc):
+    cfg, params, _, vtrain, _ = disc
+    hp, _ = stack_hparams(lr=[1e-5, 3e-3], ent_coef=[0.0])
+    same_key = jnp.stack([jax.random.key(5)] * 2)
+    runner, m = vtrain(same_key, hp, params)
+    assert np.asarray(runner.update).tolist() == [cfg.num_updates] * 2
+    ret = np.asarray(m["episode_return"])
+    assert ret[1, -5:].mean() > ret[0, -5:].mean() + 0.2  # same key: only the lr differs
+
+
+def test_chunked_resume_equals_uninterrupted(disc, tmp_path):
+    cfg, params, _, _, _ = disc
+    cfg = dataclasses.replace(cfg, num_updates=10)
+    kw = dict(seeds=2, hparams=HP, chunk=5, progress=False)
+    a = train_chunked(cfg, params, str(tmp_path / "a"), max_chunks=1, **kw)  # "interrupted"
+    assert int(np.asarray(a.runner.update)[0]) == 5
+    resumed = train_chunked(cfg, params, str(tmp_path / "a"), **kw)
+    assert resumed.resumed_from == 5 and resumed.metrics["q"].shape == (10, 2)
+    straight = train_chunked(cfg, params, str(tmp_path / "b"), **kw)
+    assert straight.resumed_from is None
+    for x, y in zip(jax.tree.leaves(resumed.runner), jax.tree.leaves(straight.runner)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    for k in straight.metrics:
+        np.testing.assert_array_equal(resumed.metrics[k], straight.metrics[k])
+    assert not np.array_equal(resumed.metrics["q"][:, 0], resumed.metrics["q"][:, 1])

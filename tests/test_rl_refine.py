@@ -1,0 +1,109 @@
+"""DRLR masks (generator, loader), refine, policy save/load, CLI wiring."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hybgrax.grippers import get_gripper
+from hybgrax.quality import QParams, score_pose
+from hybgrax.rl.checkpointing import load_policy, save_policy
+from hybgrax.rl.env import apply_action, pose_frame_and_terms
+from hybgrax.rl.masks import load_mask_set, shape_bank, split_indices
+from hybgrax.rl.networks import make_network
+from hybgrax.rl.refine import refine
+
+
+def test_shape_bank_is_deterministic_and_varied():
+    a = shape_bank(jax.random.key(7), 16)
+    b = shape_bank(jax.random.key(7), 16)
+    c = shape_bank(jax.random.key(8), 16)
+    assert a.shape == (16, 64, 64) and a.dtype == bool
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    area = a.reshape(16, -1).mean(axis=1)
+    assert area.min() > 0.005 and area.max() < 0.6 and len(np.unique(area)) > 10
+
+
+def test_load_mask_set_dir_and_schema(tmp_path):
+    m = shape_bank(jax.random.key(0), 5)
+    np.save(tmp_path / "a.npy", m[0])
+    np.savez(tmp_path / "b.npz", masks=m[1:3], label_thetas=np.zeros((2, 3), np.float32),
+             label_widths=np.full((2, 3), 20.0, np.float32), label_valid=np.ones((2, 3), bool))
+    np.savez(tmp_path / "c.npz", x=m[3:5].astype(np.uint8))
+    s = load_mask_set(str(tmp_path))
+    np.testing.assert_array_equal(s.masks, m[[0, 1, 2, 3, 4]])
+    assert s.label_thetas is None  # not every file carries labels
+    one = load_mask_set(str(tmp_path / "b.npz"), gripper="2f")
+    assert one.label_widths.shape == (2, 3) and one.label_valid.all()
+    np.save(tmp_path / "bad.npy", np.full((64, 64), 3, np.uint8))
+    with pytest.raises(ValueError, match="bool or 0/1"):
+        load_mask_set(str(tmp_path))
+    with pytest.raises(FileNotFoundError):
+        load_mask_set(str(tmp_path / "nope"))
+    tr, te = split_indices(50, 0.1, seed=1)
+    assert len(te) == 5 and not set(tr) & set(te) and sorted([*tr, *te]) == list(range(50))
+
+
+@pytest.fixture(scope="module")
+def policy():
+    net = make_network("patch", embed=8, hidden=16)
+    params = net.init(jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8))
+    return net, params
+
+
+@pytest.mark.parametrize("select", ["best", "last"])
+def test_refine_returns_best_or_last_visited_pose(policy, select):
+    net, params = policy
+    spec = get_gripper("3f-v1")
+    masks = jnp.asarray(shape_bank(jax.random.key(1), 6))
+    th0 = jnp.linspace(0, 3, 6)
+    w0 = jnp.full(6, 15.0)
+    steps = 7
+    res = refine(params, masks, spec, th0, w0, network=net, steps=steps, select=select)
+    # Replay the greedy rollout by hand.
+    frames0 = jax.vmap(pose_frame_and_terms, in_axes=(0, None, 0, 0, None))(
+        masks, spec, th0, w0, QParams())[0]
+    frames = jnp.repeat(frames0[..., None], 3, -1)
+    th, w = th0, w0
+    qs = [np.asarray(jax.vmap(lambda m, t, ww: score_pose(m, spec, t, ww).q)(masks, th, w))]
+    poses = [(np.asarray(th), np.asarray(w))]
+    for _ in range(steps):
+        a = jnp.argmax(net.apply(params, frames)[0], -1)
+        th, w = apply_action(th, w, a, np.radians(5.0), 2.0, 9.0, 49.0)
+        f = jax.vmap(pose_frame_and_terms, in_axes=(0, None, 0, 0, None))(
+            masks, spec, th, w, QParams())[0]
+        frames = jnp.concatenate([frames[..., 1:], f[..., None]], -1)
+        qs.append(np.asarray(jax.vmap(lambda m, t, ww: score_pose(m, spec, t, ww).q)(masks, th,
+                                                                                     w)))
+        poses.append((np.asarray(th), np.asarray(w)))
+    qs = np.stack(qs)
+    pick = np.argmax(qs, axis=0) if select == "best" else np.full(6, steps)
+    for i in range(6):
+        assert float(res.theta[i]) == pytest.approx(poses[pick[i]][0][i], abs=1e-5)
+        assert float(res.width[i]) == pytest.approx(poses[pick[i]][1][i])
+        assert float(res.q[i]) == pytest.approx(qs[pick[i], i], abs=1e-3)
+    if select == "best":
+        assert (np.asarray(res.q) >= np.asarray(res.q0)).all()
+
+
+def test_policy_roundtrip(tmp_path, policy):
+    net, params = policy
+    meta = {"network": "patch", "net_kwargs": {"embed": 8, "hidden": 16}, "dtheta_deg": 5.0,
+            "dw": 2.0, "q_params": {"lam1": 1.0, "lam2": 0.002, "lam3": 0.02, "lam4": 0.1,
+                                    "r1": 50.0}, "max_steps_in_episode": 100, "gripper": "2f"}
+    save_policy(str(tmp_path), params, meta)
+    pol = load_policy(str(tmp_path))
+    for a, b in zip(jax.tree.leaves(pol.params), jax.tree.leaves(params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert pol.network == net and pol.steps == 100 and pol.dw == 2.0
+    with pytest.raises(ValueError, match="lacks"):
+        save_policy(str(tmp_path), params, {"network": "patch"})
+
+
+def test_cli_has_train_drlr():
+    from hybgrax.cli import build_parser
+
+    args = build_parser().parse_args(["train", "drlr", "--gripper", "2f", "--workdir", "w",
+                                      "--seeds", "3"])
+    assert args.model == "drlr" and args.seeds == 3 and args.data == "shapes"
