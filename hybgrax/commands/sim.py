@@ -117,8 +117,8 @@ def register(sub) -> None:
     simsub.required = True
     t = simsub.add_parser("trial", help="one grasp trial on one object")
     t.add_argument("--gripper", required=True, help="preset name or FILE.toml")
-    _object_args(t, flag="--object", help_="a named object (e.g. duck_vhacd), random-NNN is "
-                 "not accepted: give a URDF/OBJ/STL path or a named object")
+    _object_args(t, flag="--object", help_="a named object (e.g. duck_vhacd), a random object "
+                 "(random_019) or a URDF/OBJ/STL file")
     t.add_argument("--x", type=float, default=0.0, help="grasp centre x, metres (table centre 0)")
     t.add_argument("--y", type=float, default=0.0, help="grasp centre y, metres")
     t.add_argument("--theta", type=float, default=0.0,

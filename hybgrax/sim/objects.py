@@ -131,7 +131,11 @@ def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0
 
 
 def object_set(name_or_dir: str, **folder_kwargs) -> list[ObjectSpec]:
-    """``random-test`` (etc.), ``named``, a single named object, a URDF/mesh file, or a folder."""
+    """``random-test`` (etc.), ``named``, one named object, one random object (``random_019``), a
+    URDF/mesh file, or a folder."""
+    m = re.fullmatch(r"random_(\d{3})", name_or_dir)
+    if m:
+        return [o for o in random_objects() if o.name == name_or_dir]
     if name_or_dir.startswith("random"):
         split = {"random": None}.get(name_or_dir, name_or_dir.removeprefix("random-"))
         return random_objects(split)
