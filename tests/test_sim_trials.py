@@ -185,3 +185,17 @@ def test_workers_match_single_process():
     two = evaluate(objs, get_gripper("3f-v2"), RuleBased(), trials=6, seed=2, workers=2)
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731
     assert strip(one.records) == strip(two.records)
+
+
+def test_clutter_scenes_hold_several_objects():
+    objs = named_objects(["cube_small", "lego", "duck_vhacd"])
+    rep = evaluate(objs, get_gripper("2f"), RuleBased(), trials=3, seed=0, clutter=3)
+    assert rep.trials + len(rep.unsettled) == 3
+    assert [r["object"] for r in rep.records if "error" not in r] == \
+        [o.name for o in objs][:rep.trials]
+    scene = Scene(SimParams(drop_region=0.08))
+    obs = scene.setup(objs, seed=1)
+    assert len(obs.object_ids) == 3 and obs.object_mask().sum() > (obs.frame.seg == obs.target).sum()
+    scene.close()
+    with pytest.raises(ValueError, match="clutter"):
+        evaluate(objs, get_gripper("2f"), RuleBased(), trials=1, clutter=0)

@@ -75,14 +75,17 @@ def _eval_sim(args) -> int:
 
     spec = resolve_gripper(args.gripper)
     objs = _objects(args)
-    method = get_method(args.method)
+    opts = {} if args.mask is None else dict(mask_source=args.mask)
+    method = get_method(args.method, **opts)
     rep = evaluate(objs, spec, method, trials=args.trials, seed=args.seed, workers=args.workers,
-                   progress=not args.no_progress)
+                   clutter=args.clutter, progress=not args.no_progress)
     for name, msg in sorted(rep.broken.items()):
         print(f"skipped {name}: {msg}", file=sys.stderr)
-    if rep.broken:
-        print(f"skipped {len(rep.broken)} broken object(s); "
-              f"{rep.trials} trial(s) graded", file=sys.stderr)
+    for name, msg in sorted(rep.unsettled.items()):
+        print(f"skipped a scene with {name}: {msg}", file=sys.stderr)
+    if rep.broken or rep.unsettled:
+        print(f"skipped {len(rep.broken)} broken object(s) and {len(rep.unsettled)} unsettled "
+              f"scene object(s); {rep.trials} trial(s) graded", file=sys.stderr)
     if not args.json:
         print(f"{method.name} / {spec.name} on {args.objects}: {rep.trials} trials, "
               f"SR {100 * rep.sr:.1f}%, CFR {100 * rep.cfr:.1f}% ({rep.seconds:.1f} s)")
@@ -97,7 +100,8 @@ def _eval_sim(args) -> int:
         write_records(args.records, rep)
     if args.json:
         d = rep.to_json()
-        d.update(method=method.name, gripper=spec.name, objects=args.objects, seed=args.seed)
+        d.update(method=method.name, gripper=spec.name, objects=args.objects, seed=args.seed,
+                 clutter=args.clutter)
         print(json.dumps(d))
     return 0
 
@@ -138,6 +142,11 @@ def register(sub) -> None:
     e.add_argument("--trials", type=int, help="number of trials (default: one per object)")
     e.add_argument("--workers", type=int, default=1, help="worker processes")
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--clutter", type=int, default=1,
+                   help="objects per scene (the first is the target; any lifted one counts)")
+    e.add_argument("--mask", choices=("seg", "depth"),
+                   help="object mask the rule/pm methods score on: rendered segmentation "
+                        "(default) or depth heights > 5 mm")
     e.add_argument("--records", help="write every trial's record as JSON lines to this file")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--json", action="store_true",

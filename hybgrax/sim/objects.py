@@ -35,7 +35,7 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
-__all__ = ["ObjectSpec", "ObjectLoadError", "split_of", "random_objects", "named_objects",
+__all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects", "named_objects",
            "folder_objects", "object_set", "load_object", "size_category", "NAMED_OBJECTS",
            "OBJECT_SETS", "stl_to_obj", "write_box_urdf"]
 
@@ -60,7 +60,14 @@ OBJECT_SETS = ("random-train", "random-val", "random-test", "random", "named")
 
 
 class ObjectLoadError(ValueError):
-    """An object file that cannot be used; the message names the file."""
+    """An object file that cannot be used; the message names the file. ``object_name`` is set
+    by ``Scene.setup`` to the ObjectSpec's name."""
+
+    object_name: str | None = None
+
+
+class SettleError(ObjectLoadError):
+    """A scene whose objects did not come to rest on the table (pushed off, fell through)."""
 
 
 class ObjectSpec(NamedTuple):

@@ -3,10 +3,17 @@
 Trial ``i`` uses object ``objects[i % len(objects)]`` on a scene seeded ``seed * 1_000_003 + i``
 (so a run is deterministic for a seed, whatever the number of workers): settle, observe,
 ``method.propose``, one graded trial. Objects that cannot be loaded or do not settle are reported
-by name and counted in ``EvalReport.broken``; their trials are left out of SR and CFR.
+by name and counted in ``EvalReport.broken`` (load errors) or ``EvalReport.unsettled`` (scenes
+that did not settle: an object fell or was pushed off the table); those trials are left out of
+SR and CFR.
 
 SR = successes / graded trials. CFR = collision failures / failures (the paper's "collision fail
 rate"; 0 when there is no failure).
+
+Clutter (``clutter=K > 1``): each scene holds the trial's object (the target, whose mask centroid
+the methods grasp at) and K − 1 others drawn from the set with the scene's seed, dropped within
+±(4 + 2(K − 1)) cm; a trial succeeds when *any* object is lifted (the bin-picking criterion), and
+any contact during the descent, with any object, is a collision.
 
 Workers are ``multiprocessing`` *spawn* processes (JAX must not be forked), each with its own
 ``Scene`` (pybullet DIRECT) and its own copy of the method; ``workers=1`` runs in this process.
@@ -19,7 +26,7 @@ import time
 from typing import NamedTuple
 
 from hybgrax.grippers import GripperSpec
-from hybgrax.sim.objects import ObjectLoadError, ObjectSpec
+from hybgrax.sim.objects import ObjectLoadError, ObjectSpec, SettleError
 from hybgrax.sim.trials import Scene, SimParams
 
 __all__ = ["EvalReport", "evaluate", "run_task", "summarize", "write_records"]
@@ -27,19 +34,21 @@ __all__ = ["EvalReport", "evaluate", "run_task", "summarize", "write_records"]
 
 class EvalReport(NamedTuple):
     """sr, cfr: floats in [0, 1]; trials: graded trials; by_category: {cat: {sr, cfr, trials}};
-    broken: {object name: message}; records: one dict per trial; seconds: wall time."""
+    broken: {object name: message}; unsettled: {object name: message} of scenes that did not
+    settle; records: one dict per trial; seconds: wall time."""
 
     sr: float
     cfr: float
     trials: int
     by_category: dict
     broken: dict
+    unsettled: dict
     records: list
     seconds: float
 
     def to_json(self) -> dict:
         return dict(sr=self.sr, cfr=self.cfr, trials=self.trials, by_category=self.by_category,
-                    broken=self.broken, seconds=round(self.seconds, 2))
+                    broken=self.broken, unsettled=self.unsettled, seconds=round(self.seconds, 2))
 
 
 _WORKER: dict = {}
@@ -49,14 +58,18 @@ def _init(spec, method, params):
     _WORKER.update(scene=Scene(params), spec=spec, method=method)
 
 
-def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpec,
+def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpec | list,
              seed: int) -> dict:
-    """One trial: settle ``obj`` with ``seed``, let ``method`` propose, grade it. A dict record."""
+    """One trial: settle ``obj`` (or a list, the first being the target) with ``seed``, let
+    ``method`` propose, grade it. A dict record."""
     t0 = time.perf_counter()
+    objs = [obj] if isinstance(obj, ObjectSpec) else list(obj)
+    obj = objs[0]
     try:
-        obs = scene.setup([obj], seed, grippers=(spec,) + tuple(method.extra_grippers(spec)))
+        obs = scene.setup(objs, seed, grippers=(spec,) + tuple(method.extra_grippers(spec)))
     except ObjectLoadError as e:
-        return dict(index=index, object=obj.name, error=str(e))
+        return dict(index=index, object=e.object_name or obj.name, error=str(e),
+                    error_kind="settle" if isinstance(e, SettleError) else "load")
     t1 = time.perf_counter()
     prop = method.propose(obs, spec, scene.trial)
     t2 = time.perf_counter()
@@ -88,18 +101,28 @@ def _rates(recs):
 def summarize(records: list, seconds: float = 0.0) -> EvalReport:
     """Aggregate trial records (from ``run_task``) into an EvalReport."""
     graded = [r for r in records if "error" not in r]
-    broken = {r["object"]: r["error"] for r in records if "error" in r}
+    broken = {r["object"]: r["error"] for r in records if r.get("error_kind") == "load"}
+    unsettled = {r["object"]: r["error"] for r in records if r.get("error_kind") == "settle"}
     cats = sorted({r["category"] for r in graded})
     by_cat = {c: _rates([r for r in graded if r["category"] == c]) for c in cats}
     tot = _rates(graded)
     return EvalReport(sr=tot["sr"], cfr=tot["cfr"], trials=tot["trials"], by_category=by_cat,
-                      broken=broken, records=sorted(records, key=lambda r: r["index"]),
+                      broken=broken, unsettled=unsettled, records=sorted(records, key=lambda r: r["index"]),
                       seconds=seconds)
+
+
+def _scene_objects(objects, i, seed, clutter):
+    if clutter == 1:
+        return objects[i % len(objects)]
+    import numpy as np
+    rng = np.random.default_rng([seed, 11])
+    others = rng.choice(len(objects), size=clutter - 1, replace=len(objects) < clutter)
+    return [objects[i % len(objects)]] + [objects[int(k)] for k in others]
 
 
 def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: int | None = None,
              seed: int = 0, workers: int = 1, params: SimParams = SimParams(),
-             progress: bool = False) -> EvalReport:
+             clutter: int = 1, progress: bool = False) -> EvalReport:
     """Run ``trials`` trials (default: one per object) and summarise them.
 
     Args:
@@ -110,6 +133,7 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
       seed: integer seed of the run.
       workers: worker processes (1: in this process).
       params: simulation parameters.
+      clutter: objects per scene (see module docstring).
       progress: show a tqdm progress bar (stderr).
     """
     if not objects:
@@ -117,7 +141,13 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
     n = len(objects) if trials is None else int(trials)
     if n < 1 or workers < 1:
         raise ValueError(f"trials and workers must be >= 1, got {n}, {workers}")
-    tasks = [(i, objects[i % len(objects)], seed * 1_000_003 + i) for i in range(n)]
+    if clutter < 1:
+        raise ValueError(f"clutter must be >= 1, got {clutter}")
+    if clutter > 1:
+        import dataclasses
+        params = dataclasses.replace(params, drop_region=params.drop_region + 0.02 * (clutter - 1))
+    tasks = [(i, _scene_objects(objects, i, seed * 1_000_003 + i, clutter), seed * 1_000_003 + i)
+             for i in range(n)]
     bar = None
     if progress:
         from tqdm import tqdm

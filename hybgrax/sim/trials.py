@@ -52,7 +52,8 @@ import pybullet as p
 from hybgrax.grippers import GripperSpec
 import hybgrax.sim.gripper_urdf as gu
 from hybgrax.sim.camera import RGBD, Camera, render
-from hybgrax.sim.objects import ObjectLoadError, ObjectSpec, load_object, size_category
+from hybgrax.sim.objects import (ObjectLoadError, ObjectSpec, SettleError, load_object,
+                                 size_category)
 
 __all__ = ["SimParams", "Grasp", "TrialResult", "Observation", "Scene", "CAUSES"]
 
@@ -199,7 +200,8 @@ class Scene:
           grippers: every GripperSpec the trials on this scene will use.
 
         Raises:
-          ObjectLoadError: an object cannot be loaded, is degenerate, or does not settle.
+          ObjectLoadError: an object cannot be loaded or is degenerate; its subclass
+            SettleError: the objects did not settle (``object_name`` says which).
         """
         if not objects:
             raise ValueError("a scene needs at least one object")
@@ -213,7 +215,11 @@ class Scene:
             xy = rng.uniform(-prm.drop_region, prm.drop_region, 2)
             yaw = rng.uniform(-math.pi, math.pi)
             orn = p.getQuaternionFromEuler([0, 0, yaw])
-            body = load_object(obj, c, [xy[0], xy[1], 0.5], orn)
+            try:
+                body = load_object(obj, c, [xy[0], xy[1], 0.5], orn)
+            except ObjectLoadError as e:
+                e.object_name = obj.name
+                raise
             lo, hi = p.getAABB(body, -1, physicsClientId=c)
             z0 = 0.5 - lo[2] + 0.005 + 0.1 * len(self.objects)
             p.resetBasePositionAndOrientation(body, [xy[0], xy[1], z0], orn, physicsClientId=c)
@@ -251,8 +257,10 @@ class Scene:
         for b, spec in zip(self.objects, self.specs):
             pos = p.getBasePositionAndOrientation(b, physicsClientId=c)[0]
             if abs(pos[0]) > 0.15 or abs(pos[1]) > 0.15 or pos[2] < -0.01:
-                raise ObjectLoadError(f"{spec.path}: object does not settle on the table "
-                                      f"(ended at {np.round(pos, 3).tolist()})")
+                err = SettleError(f"{spec.path}: object does not settle on the table "
+                                  f"(ended at {np.round(pos, 3).tolist()})")
+                err.object_name = spec.name
+                raise err
         for b in self.objects:  # start trials from rest
             p.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0], physicsClientId=c)
 
