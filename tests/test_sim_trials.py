@@ -165,6 +165,9 @@ def test_cli_trial_and_eval(tmp_path, capsys):
     assert {"sr", "cfr", "trials", "by_category"} <= set(last) and last["trials"] == 3
     assert main(["sim", "trial", "--gripper", "nope", "--object", "cube_small",
                  "--width", "0.05"]) == 2
+    urdf = tmp_path / "g.urdf"
+    assert main(["sim", "urdf", "--gripper", "4f-v1", "--out", str(urdf)]) == 0
+    assert urdf.read_text().count('type="prismatic"') == 5
 
 
 def test_eval_group_accepts_other_subcommands():
@@ -185,6 +188,14 @@ def test_workers_match_single_process():
     two = evaluate(objs, get_gripper("3f-v2"), RuleBased(), trials=6, seed=2, workers=2)
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731
     assert strip(one.records) == strip(two.records)
+
+
+def test_same_name_different_grippers_is_an_error(box_scene):
+    from hybgrax.grippers import make_gripper
+    scene, _, _, path = box_scene
+    fake = make_gripper([(0, 0, 8, 4), (180, 0, 8, 4)], name="2f")
+    with pytest.raises(ValueError, match="both named"):
+        Scene(SimParams()).setup([ObjectSpec("box", path)], 0, grippers=[get_gripper("2f"), fake])
 
 
 def test_clutter_scenes_hold_several_objects():

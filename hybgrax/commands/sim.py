@@ -1,4 +1,5 @@
-"""``hybgrax sim trial`` (one pybullet grasp trial) and ``hybgrax eval sim`` (SR / CFR runs)."""
+"""``hybgrax sim trial`` (one pybullet grasp trial), ``hybgrax sim urdf`` (export a gripper's
+URDF) and ``hybgrax eval sim`` (SR / CFR runs)."""
 
 from __future__ import annotations
 
@@ -57,6 +58,18 @@ def _trial(args) -> int:
               f"{sum(r.timings.values()) * 1000:.1f} ms")
         if args.out:
             print(f"frames (top view, descended, closed, lifted) written to {args.out}")
+    return 0
+
+
+def _urdf(args) -> int:
+    from hybgrax.grippers import resolve_gripper
+    from hybgrax.sim.gripper_urdf import write_gripper_urdf
+
+    spec = resolve_gripper(args.gripper)
+    path = write_gripper_urdf(spec, args.out, finger_height=args.finger_height)
+    print(f"{spec.name}: {spec.num_fingers} fingers, opening "
+          f"{float(spec.width_min) / float(spec.px_per_m) * 100:.1f}–"
+          f"{float(spec.width_max) / float(spec.px_per_m) * 100:.1f} cm → {path}")
     return 0
 
 
@@ -132,6 +145,12 @@ def register(sub) -> None:
     t.add_argument("--out", help="write frames (top view, descended, closed, lifted) as PNG")
     t.add_argument("--json", action="store_true", help="print one JSON object")
     t.set_defaults(func=_trial)
+
+    u = simsub.add_parser("urdf", help="write the URDF the trials build from a gripper spec")
+    u.add_argument("--gripper", required=True, help="preset name or FILE.toml")
+    u.add_argument("--out", required=True, help="URDF file to write")
+    u.add_argument("--finger-height", type=float, default=0.05, help="metres")
+    u.set_defaults(func=_urdf)
 
     e = eval_subparsers(sub).add_parser("sim", help="SR and CFR of a method in pybullet")
     _object_args(e, flag="--objects",

@@ -207,7 +207,15 @@ class Scene:
             raise ValueError("a scene needs at least one object")
         self._reset_world()
         c, prm = self.client, self.params
-        for i, spec in enumerate(grippers):
+        from hybgrax.grippers import gripper_to_dict
+        seen = {}
+        for spec in grippers:
+            d = gripper_to_dict(spec)
+            if spec.name in seen and seen[spec.name] != d:
+                raise ValueError(f"two different grippers are both named {spec.name!r}; "
+                                 f"give them distinct names")
+            seen[spec.name] = d
+        for i, spec in enumerate({s.name: s for s in grippers}.values()):
             self._grippers[spec.name] = (self._add_gripper(spec, i), spec)
         rng = np.random.default_rng(seed)
         self.objects, self.specs, self.categories = [], list(objects), []
@@ -339,13 +347,13 @@ class Scene:
         steps = 0
         n_close = int(((half - lo) / prm.finger_velocity + 0.15) / prm.time_step)
         still = 0
-        for _ in range(n_close):
+        for k in range(n_close):
             p.stepSimulation(physicsClientId=c)
             steps += 1
             q = p.getJointState(g, fj[0], physicsClientId=c)
             if q[0] <= lo + 1e-3:
                 break
-            still = still + 1 if abs(q[1]) < 0.01 else 0
+            still = still + 1 if abs(q[1]) < 0.01 and k >= 3 else 0  # stopped by contact
             if still >= 4:
                 break
         t2 = time.perf_counter()
