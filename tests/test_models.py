@@ -15,6 +15,9 @@ from hybgrax.render import render_pose
 from hybgrax.train.grconvnet import augment_maps
 
 TINY = GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8))
+_targets = jax.jit(grasp_targets, static_argnums=(2, 3))
+_post = jax.jit(postprocess, static_argnames=("n", "min_distance"))
+_augment = jax.jit(augment_maps)
 
 
 def _gadanext_count(c: GAdaNextConfig) -> int:
@@ -42,7 +45,7 @@ def _grconvnet_count(c: GRConvNetConfig) -> int:
 
 def _init_gadanext(cfg, k=3):
     m = GAdaNext(cfg)
-    v = jax.jit(m.init)(jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8), jnp.zeros((1, 64, 64)),
+    v = jax.jit(m.init)(jax.random.key(0, impl="rbg"), jnp.zeros((1, 64, 64, 3), jnp.uint8), jnp.zeros((1, 64, 64)),
                jnp.zeros((1, k, 64, 64)))
     return m, v["params"]
 
@@ -122,8 +125,8 @@ def test_targets_round_trip_through_postprocess():
     rects = jnp.array([[20.0, 22.0, 0.6, 27.0, 13.0], [44.0, 42.0, -1.1, 30.0, 15.0],
                        [0, 0, 0, 0, 0]], jnp.float32)
     valid = jnp.array([True, True, False])
-    t = grasp_targets(rects, valid, (64, 64), 64.0)
-    g = postprocess(t, n=3, min_distance=4)
+    t = _targets(rects, valid, (64, 64), 64.0)
+    g = _post(t, n=3, min_distance=4)
     assert list(np.asarray(g.valid)) == [True, True, False]
     got = sorted(zip(np.asarray(g.x[:2]), np.asarray(g.y[:2]), np.asarray(g.theta[:2]),
                      np.asarray(g.width[:2])))
@@ -132,8 +135,8 @@ def test_targets_round_trip_through_postprocess():
         assert abs(th - r[2]) < 1e-3
         assert abs(w - r[3]) < 1.0
     # de-normalisation uses the map size: the same rectangle scaled ×2 on a 128 map
-    t2 = grasp_targets(rects * jnp.array([2, 2, 1, 2, 2]), valid, (128, 128), 128.0)
-    g2 = postprocess(t2, n=2, min_distance=4)
+    t2 = _targets(rects * jnp.array([2, 2, 1, 2, 2]), valid, (128, 128), 128.0)
+    g2 = _post(t2, n=2, min_distance=4)
     # (on a 128 map the smoothed centre region has a flat top, so the peak is anywhere in it)
     inside = np.asarray(rect_mask(rects[:2] * jnp.array([2, 2, 1, 2, 2]), (128, 128), 1 / 3))
     for x, y, w in zip(np.asarray(g2.x), np.asarray(g2.y), np.asarray(g2.width)):
@@ -146,15 +149,15 @@ def test_map_augmentation_equals_transformed_rectangles(k, flip):
     s = 48
     rects = np.array([[20.0, 17.0, 0.4, 23.3, 9.7], [30.0, 33.0, -1.2, 15.3, 7.1]], np.float32)
     valid = jnp.array([True, True])
-    maps = grasp_targets(rects, valid, (s, s), float(s))
+    maps = _targets(rects, valid, (s, s), float(s))
     rgb = jnp.zeros((s, s, 3))
-    _, _, aug = augment_maps(jnp.int32(k), jnp.bool_(flip), rgb, jnp.zeros((s, s)), maps)
+    _, _, aug = _augment(jnp.int32(k), jnp.bool_(flip), rgb, jnp.zeros((s, s)), maps)
     r = rects.copy()
     for _ in range(k):  # np.rot90 (CCW as seen): (x, y) -> (y, S-1-x), θ -> θ + 90°
         r = np.stack([r[:, 1], s - 1 - r[:, 0], r[:, 2] + np.pi / 2, r[:, 3], r[:, 4]], 1)
     if flip:
         r = np.stack([s - 1 - r[:, 0], r[:, 1], -r[:, 2], r[:, 3], r[:, 4]], 1)
-    want = grasp_targets(r, valid, (s, s), float(s))
+    want = _targets(r, valid, (s, s), float(s))
     for n in want:
         np.testing.assert_allclose(aug[n], want[n], atol=1e-5, err_msg=n)
 

@@ -64,16 +64,16 @@ def test_rotate_examples_moves_labels_a_quarter_of_the_rows():
 
 
 def test_gadanext_steps_lower_the_loss(patches):
-    model, tx = GAdaNext(TINY), optax.adam(3e-3)
     mesh = common.make_data_mesh()
+    # the setting of the resume test below, so both share one compiled step
+    model, tx, step = tg.cached_train_step(TINY, 3e-3, mesh, n_neg=8, rotate=True,
+                                           grid_shape=patches.grid.shape)
     bank = jnp.asarray(tg.make_mask_bank(patches.specs, patches.grid))
-    state = tg.init_state(model, tx, jax.random.key(0))
-    step = tg.make_train_step(model, tx, mesh, n_neg=16, rotate=False,
-                              grid_shape=patches.grid.shape)
-    batch = common.shard_batch(mesh, patches.take(np.arange(16)))
+    state = common.replicate(mesh, tg.init_state(model, tx, 0))
+    batch = common.shard_batch(mesh, patches.take(np.arange(8)))
     losses = []
     for i in range(12):
-        state, m = step(state, batch, bank, jax.random.key(7))  # same negatives every step
+        state, m = step(state, batch, bank, jax.random.key(7))  # same negatives, same turns
         losses.append(float(m["loss"]))
     assert losses[-1] < losses[0] - 0.1, losses
 
@@ -82,7 +82,7 @@ def test_grconvnet_steps_lower_the_loss():
     data = synthetic_grasp_images(8, size=32, seed=1)
     model, tx = GRConvNet(GRConvNetConfig(channels=4, res_blocks=1)), optax.adam(3e-3)
     mesh = common.make_data_mesh()
-    state = tr.init_state(model, tx, jax.random.key(0), 32)
+    state = tr.init_state(model, tx, 0, 32)
     step = tr.make_train_step(model, tx, mesh, augment=False)
     batch = common.shard_batch(mesh, data.take(np.arange(8)))
     losses = []
@@ -98,11 +98,14 @@ _RESUME = textwrap.dedent("""
     from hybgrax import get_gripper
     from hybgrax.models.gadanext import GAdaNextConfig
     from hybgrax.train import gadanext as tg
-    from hybgrax.train.synthetic import synthetic_patches
-    data = synthetic_patches(16, get_gripper("2f"), seed=0)
+    import numpy as np
+    a = np.load(sys.argv[2])
+    data = tg.PatchData(rgb=a["rgb"], depth=a["depth"], positives=a["positives"],
+                        valid=a["valid"], gripper=a["gripper"], group=a["group"],
+                        specs=[get_gripper("2f")], grid=tg.training_grid())
     cfg = tg.GAdaNextTrainConfig(model=GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8)),
                                  batch_size=8, num_steps=6, n_neg=8, ckpt_every=2, log_every=1,
-                                 eval_every=0, val_fraction=0.0, lr=1e-3)
+                                 eval_every=0, val_fraction=0.0, lr=3e-3)
     def kill(step):
         if step == {kill_at}:
             os.kill(os.getpid(), signal.SIGKILL)
@@ -113,8 +116,11 @@ _RESUME = textwrap.dedent("""
 def test_checkpoint_kill_and_resume_continues(tmp_path, patches):
     killed, fresh = tmp_path / "killed", tmp_path / "fresh"
     script = _RESUME.format(root=ROOT, kill_at=5)
-    r = subprocess.run([sys.executable, "-c", script, str(killed)], capture_output=True,
-                       text=True, timeout=240)
+    npz = tmp_path / "patches.npz"
+    np.savez(npz, **{k: getattr(patches, k) for k in ("rgb", "depth", "positives", "valid",
+                                                       "gripper", "group")})
+    r = subprocess.run([sys.executable, "-c", script, str(killed), str(npz)],
+                       capture_output=True, text=True, timeout=240)
     assert r.returncode == -9, r.stderr[-2000:]
     ck = common.Checkpointer(killed)
     assert ck.latest_step() == 4  # step 5 ran (and was logged) but was never saved
@@ -122,7 +128,7 @@ def test_checkpoint_kill_and_resume_continues(tmp_path, patches):
     assert [rec["step"] for rec in common.MetricsLog(killed / "metrics.jsonl").read()] == \
         [1, 2, 3, 4, 5]
     cfg = tg.GAdaNextTrainConfig(model=TINY, batch_size=8, num_steps=6, n_neg=8, ckpt_every=2,
-                                 log_every=1, eval_every=0, val_fraction=0.0, lr=1e-3)
+                                 log_every=1, eval_every=0, val_fraction=0.0, lr=3e-3)
     started = []
     out = tg.train_gadanext(cfg, patches, killed, progress=False, on_step=started.append)
     assert started == [5, 6]  # continued from the saved step 4, did not restart
@@ -158,7 +164,7 @@ _PARALLEL = textwrap.dedent("""
         mesh = common.make_data_mesh(jax.devices()[:n])
         out[n]["devices"] = mesh.devices.size
         model, tx = GAdaNext(GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8))), optax.adam(1e-3)
-        st = common.replicate(mesh, tg.init_state(model, tx, jax.random.key(0)))
+        st = common.replicate(mesh, tg.init_state(model, tx, 0))
         step = tg.make_train_step(model, tx, mesh, n_neg=8, rotate=True, grid_shape=patches.grid.shape)
         b = common.shard_batch(mesh, patches.take(np.arange(8)))
         ga = []
@@ -170,7 +176,7 @@ _PARALLEL = textwrap.dedent("""
       if "grconvnet" in which:
         mesh = common.make_data_mesh(jax.devices()[:n])
         model, tx = GRConvNet(GRConvNetConfig(channels=4, res_blocks=1)), optax.adam(1e-3)
-        st2 = common.replicate(mesh, tr.init_state(model, tx, jax.random.key(0), 32))
+        st2 = common.replicate(mesh, tr.init_state(model, tx, 0, 32))
         step2 = tr.make_train_step(model, tx, mesh, augment=True)
         b2 = common.shard_batch(mesh, images.take(np.arange(8)))
         gr = []

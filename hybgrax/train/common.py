@@ -32,7 +32,12 @@ from flax import struct
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-__all__ = ["TrainState", "make_data_mesh", "init_distributed", "replicate", "shard_batch",
+INIT_PRNG_NOTE = """Parameters are initialised from an ``rbg`` PRNG key made from the integer seed:
+on this CPU a jitted Flax init with the default threefry keys compiles for 10-20 s (threefry is
+unrolled per parameter), with ``rbg`` in 3-5 s. Training-step keys stay threefry
+(``step_key``), whose values do not depend on how the batch is sharded."""
+
+__all__ = ["INIT_PRNG_NOTE", "TrainState", "make_data_mesh", "init_distributed", "replicate", "shard_batch",
            "batch_indices", "split_groups", "Checkpointer", "MetricsLog", "run_loop",
            "step_key"]
 

@@ -42,7 +42,7 @@ from hybgrax.train import common
 
 __all__ = ["GAdaNextTrainConfig", "PatchData", "load_patch_dirs", "make_mask_bank", "eq7_loss",
            "sample_negatives", "rotate_examples", "make_train_step", "init_state",
-           "patch_success", "train_gadanext", "load_gadanext", "evaluate_patch_set"]
+           "patch_success", "cached_train_step", "train_gadanext", "load_gadanext", "evaluate_patch_set"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,16 +146,16 @@ def load_patch_dirs(dirs) -> PatchData:
                      mask=cat("mask_gt") if has_mask else None)
 
 
+@functools.partial(jax.jit, static_argnums=3)
+def _render_bank(spec, thetas, widths, size):
+    o, s = jax.vmap(render_pose, in_axes=(None, 0, 0, None))(spec, thetas, widths, size)
+    return (2 * o + (s & ~o)).astype(jnp.uint8)
+
+
 def make_mask_bank(specs, grid: CandidateGrid, size: int = 64) -> np.ndarray:
     """(G, K, S, S) uint8 gripper masks of every grid candidate: 2 = open, 1 = sweep only."""
     th, wd = grid.flat()
-
-    @jax.jit
-    def one(spec):
-        o, s = jax.vmap(render_pose, in_axes=(None, 0, 0, None))(spec, th, wd, size)
-        return (2 * o + (s & ~o)).astype(jnp.uint8)
-
-    return np.stack([np.asarray(one(s)) for s in specs])
+    return np.stack([np.asarray(_render_bank(s, th, wd, size)) for s in specs])
 
 
 def eq7_loss(logits, pos, neg):
@@ -202,9 +202,16 @@ def rotate_examples(k, rgb, depth, positives, grid_shape):
     return rgb, depth, (row * w + positives % w).astype(jnp.int32)
 
 
-def init_state(model, tx, key, size: int = 64) -> common.TrainState:
-    params = jax.jit(model.init)(key, jnp.zeros((1, size, size, 3), jnp.uint8),
-                        jnp.zeros((1, size, size)), jnp.zeros((1, 1, size, size)))["params"]
+@functools.lru_cache(maxsize=8)
+def _jitted_init(model):
+    return jax.jit(model.init)
+
+
+def init_state(model, tx, seed: int, size: int = 64) -> common.TrainState:
+    key = jax.random.key(seed, impl="rbg")  # see common.INIT_PRNG_NOTE
+    params = _jitted_init(model)(key, jnp.zeros((1, size, size, 3), jnp.uint8),
+                                 jnp.zeros((1, size, size)), jnp.zeros((1, 1, size, size)))
+    params = params["params"]
     return common.TrainState(step=jnp.zeros((), jnp.int32), params=params, batch_stats={},
                              opt_state=tx.init(params))
 
@@ -250,6 +257,17 @@ def make_train_step(model, tx, mesh, *, n_neg: int, rotate: bool, grid_shape):
 
     return jax.jit(step, in_shardings=(repl, data, repl, repl), out_shardings=(repl, repl),
                    donate_argnums=0)
+
+
+@functools.lru_cache(maxsize=8)
+def cached_train_step(model_config: GAdaNextConfig, lr: float, mesh, *, n_neg: int,
+                      rotate: bool, grid_shape: tuple):
+    """``make_train_step`` for ``GAdaNext(model_config)`` and ``optax.adam(lr)``, built once per
+    setting, so repeated runs in one process (resume, leave-one-out loops, tests) reuse the
+    compiled step. Returns (model, tx, step)."""
+    model, tx = GAdaNext(model_config), optax.adam(lr)
+    return model, tx, make_train_step(model, tx, mesh, n_neg=n_neg, rotate=rotate,
+                                      grid_shape=tuple(grid_shape))
 
 
 def patch_success(theta, width, mask, spec: GripperSpec):
@@ -318,16 +336,14 @@ def train_gadanext(cfg: GAdaNextTrainConfig, data: PatchData, workdir, *, mesh=N
         raise ValueError(f"batch size {cfg.batch_size} must be a multiple of the {n_dev} devices")
     if data.rgb.shape[1] != cfg.model.size:
         raise ValueError(f"patches are {data.rgb.shape[1]} px, model expects {cfg.model.size}")
-    model = GAdaNext(cfg.model)
-    tx = optax.adam(cfg.lr)
+    model, tx, step = cached_train_step(cfg.model, cfg.lr, mesh, n_neg=cfg.n_neg,
+                                        rotate=cfg.rotate, grid_shape=data.grid.shape)
     bank_np = make_mask_bank(data.specs, data.grid, cfg.model.size)
     bank = common.replicate(mesh, jnp.asarray(bank_np))
     train_idx, val_idx = common.split_groups(data.group, cfg.val_fraction, cfg.seed)
     val_idx = val_idx[:cfg.val_max]
-    state = common.replicate(mesh, init_state(model, tx, jax.random.key(cfg.seed),
+    state = common.replicate(mesh, init_state(model, tx, cfg.seed,
                                               cfg.model.size))
-    step = make_train_step(model, tx, mesh, n_neg=cfg.n_neg, rotate=cfg.rotate,
-                           grid_shape=data.grid.shape)
     rows = cfg.batch_size // jax.process_count()
     lo = jax.process_index() * rows
 
@@ -362,8 +378,8 @@ def load_gadanext(path) -> tuple[GAdaNextConfig, dict]:
             raise ValueError(f"{workdir} is a {saved.get('kind')!r} checkpoint, not GAdaNext")
         cfg = GAdaNextTrainConfig.from_dict(saved["train"])
         tx = optax.adam(cfg.lr)
-        like = jax.eval_shape(functools.partial(init_state, GAdaNext(cfg.model), tx,
-                                                size=cfg.model.size), jax.random.key(0))
+        like = jax.eval_shape(functools.partial(init_state, GAdaNext(cfg.model), tx, 0,
+                                                size=cfg.model.size))
         state, _ = ckpt.restore(like)
     finally:
         ckpt.close()

@@ -156,8 +156,14 @@ def maps_loss(pred, target):
     return sum(jnp.mean(optax.huber_loss(pred[n], target[n])) for n in MAPS)
 
 
-def init_state(model, tx, key, size: int = 224) -> common.TrainState:
-    v = jax.jit(model.init)(key, jnp.zeros((1, size, size, 3), jnp.uint8), jnp.zeros((1, size, size)))
+@functools.lru_cache(maxsize=8)
+def _jitted_init(model):
+    return jax.jit(model.init)
+
+
+def init_state(model, tx, seed: int, size: int = 224) -> common.TrainState:
+    key = jax.random.key(seed, impl="rbg")  # see common.INIT_PRNG_NOTE
+    v = _jitted_init(model)(key, jnp.zeros((1, size, size, 3), jnp.uint8), jnp.zeros((1, size, size)))
     return common.TrainState(step=jnp.zeros((), jnp.int32), params=v["params"],
                              batch_stats=v["batch_stats"], opt_state=tx.init(v["params"]))
 
@@ -235,7 +241,7 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
     tx = optax.adam(cfg.lr)
     train_idx, val_idx = common.split_groups(np.arange(len(data)), cfg.val_fraction, cfg.seed)
     val_idx = val_idx[:cfg.val_max]
-    state = common.replicate(mesh, init_state(model, tx, jax.random.key(cfg.seed), size))
+    state = common.replicate(mesh, init_state(model, tx, cfg.seed, size))
     step = make_train_step(model, tx, mesh, augment=cfg.augment)
     rows = cfg.batch_size // jax.process_count()
     lo = jax.process_index() * rows
@@ -270,8 +276,8 @@ def load_grconvnet(path) -> tuple[GRConvNetConfig, dict]:
             raise ValueError(f"{workdir} is a {saved.get('kind')!r} checkpoint, not GR-ConvNet")
         cfg = GRConvNetTrainConfig.from_dict(saved["train"])
         like = jax.eval_shape(functools.partial(init_state, GRConvNet(cfg.model),
-                                                optax.adam(cfg.lr), size=saved["image_size"]),
-                              jax.random.key(0))
+                                                optax.adam(cfg.lr), 0,
+                                                size=saved["image_size"]))
         state, _ = ckpt.restore(like)
     finally:
         ckpt.close()
