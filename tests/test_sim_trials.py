@@ -210,3 +210,20 @@ def test_clutter_scenes_hold_several_objects():
     scene.close()
     with pytest.raises(ValueError, match="clutter"):
         evaluate(objs, get_gripper("2f"), RuleBased(), trials=1, clutter=0)
+
+
+def test_antipodal_pm_is_verified_and_deterministic(box_scene):
+    _, pos, yaw, path = box_scene
+    m = get_method("pm-antipodal")
+    scene = Scene(SimParams(drop_region=0.0))
+    spec = get_gripper("2f")
+    scene.setup([ObjectSpec("box", path)], seed=0, grippers=(spec,) + m.extra_grippers(spec))
+    a = m.propose(scene.obs, get_gripper("2f"), scene.trial)
+    b = m.propose(scene.obs, get_gripper("2f"), scene.trial)
+    assert a == b and a.info["verified"]
+    d = (math.degrees(a.grasp.theta - yaw) - 90.0) % 180.0
+    d = min(d, 180 - d)  # 0: across the 3.5 cm axis, 90: along the 8 cm one
+    chord = 0.035 if d <= 31 else 0.08
+    assert d <= 31 or d >= 59, d  # antipodal on a box: one of its two axes
+    assert abs(a.grasp.width - (chord / math.cos(math.radians(min(d, 90 - d))) + 0.02)) < 0.006
+    scene.close()

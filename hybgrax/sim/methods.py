@@ -46,8 +46,8 @@ from hybgrax.grippers import GripperSpec, get_gripper
 from hybgrax.sim.camera import crop_patch
 from hybgrax.sim.trials import Grasp, Observation, TrialResult
 
-__all__ = ["Method", "Proposal", "RuleBased", "ParallelModel", "get_method", "register_method",
-           "METHODS", "patch_at"]
+__all__ = ["Method", "Proposal", "RuleBased", "ParallelModel", "AntipodalParallelModel",
+           "get_method", "register_method", "METHODS", "patch_at"]
 
 PATCH = 64
 
@@ -171,7 +171,60 @@ class ParallelModel:
         return Proposal(Grasp(x, y, float(th[chosen]), float(w[chosen]) / ppm), info)
 
 
-METHODS: dict[str, Callable[..., Method]] = {"rule": RuleBased, "pm": ParallelModel}
+class AntipodalParallelModel:
+    """PM with Jacquard-style labels: antipodal candidates verified by a parallel-jaw trial.
+
+    The candidates are ``hybgrax.data.synth.antipodal_candidates`` of the target's mask (the
+    labels our synthetic Jacquard data carry: opening = chord + 2 cm), tried nearest to the mask
+    centroid first with the 2 cm-jaw gripper of the data generator; the first success (or the
+    nearest candidate when none succeeds within ``verify_top``) is applied to the gripper under
+    test unchanged: its centre, angle and opening. The candidates' random draws are seeded from
+    the mask itself, so the method is deterministic for a scene.
+    """
+
+    name = "pm-antipodal"
+
+    def __init__(self, candidates: int = 24, verify_top: int = 8, jaw: float = 0.02):
+        self.candidates, self.verify_top, self.jaw = int(candidates), int(verify_top), jaw
+
+    def extra_grippers(self, spec):
+        from hybgrax.data.synth import jaw_gripper
+        return (jaw_gripper(self.jaw, float(spec.px_per_m)),)
+
+    def propose(self, obs, spec, verify):
+        import zlib
+
+        from hybgrax.data.synth import antipodal_candidates, jaw_gripper
+
+        par = jaw_gripper(self.jaw, float(spec.px_per_m))
+        cam = obs.camera
+        mask = obs.frame.seg == obs.target
+        rng = np.random.default_rng(zlib.crc32(np.packbits(mask).tobytes()))
+        cands = antipodal_candidates(mask, self.candidates, rng,
+                                     max_chord_px=0.10 * cam.px_per_m)
+        x0, y0 = obs.target_centroid()
+        if len(cands) == 0:
+            return Proposal(Grasp(x0, y0, 0.0, float(spec.width_max) / float(spec.px_per_m)),
+                            dict(verified=False, candidates=0))
+        col0, row0 = cam.world_to_pixel(x0, y0)
+        order = np.argsort(np.hypot(cands[:, 0] - col0, cands[:, 1] - row0), kind="stable")
+        grasps = []
+        for k in order:
+            col, row, th, chord = cands[k]
+            x, y = cam.pixel_to_world(col, row)
+            grasps.append(Grasp(float(x), float(y), float(th), chord / cam.px_per_m + 0.02))
+        chosen, verified = grasps[0], False
+        for g in grasps[:self.verify_top]:
+            if verify(par, g).success:
+                chosen, verified = g, True
+                break
+        return Proposal(chosen, dict(verified=verified, candidates=len(cands),
+                                     theta_deg=float(np.degrees(chosen.theta)),
+                                     width_m=float(chosen.width)))
+
+
+METHODS: dict[str, Callable[..., Method]] = {"rule": RuleBased, "pm": ParallelModel,
+                                             "pm-antipodal": AntipodalParallelModel}
 
 
 def register_method(name: str, factory: Callable[..., Method]) -> None:
