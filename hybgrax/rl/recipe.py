@@ -29,7 +29,7 @@ from hybgrax.rl.masks import MaskSet, load_mask_set, shape_bank, split_indices
 from hybgrax.rl.ppo import PPOConfig, PPOHParams
 from hybgrax.rl.refine import evaluate_refinement
 
-__all__ = ["load_masks", "split_env_params", "train_drlr"]
+__all__ = ["load_masks", "split_env_params", "evaluate_policy", "train_drlr"]
 
 DEFAULT_SHAPES = 4096
 
@@ -61,13 +61,28 @@ def split_env_params(mask_set: MaskSet, spec: GripperSpec, *, test_fraction: flo
     return part(tr), part(te)
 
 
-def _evaluate(params, network, test: EnvParams, key, starts: int) -> dict:
-    k_w, k_u = jax.random.split(key)
-    weak = evaluate_refinement(params, network, test, k_w, starts_per_mask=starts,
-                               steps=int(test.max_steps_in_episode))
-    uni = evaluate_refinement(params, network, test.replace(uniform_prob=1.0), k_u,
-                              starts_per_mask=starts, steps=int(test.max_steps_in_episode))
-    return {"weak_labels": weak, "uniform": uni}
+def evaluate_policy(params, network, test: EnvParams, key, starts: int = 4) -> dict:
+    """Held-out patch success before/after refinement, with the two controls that separate
+    what the policy learned from what best-by-Q selection alone gives.
+
+    Starts: perturbed weak labels (the env's label starts) and uniform. For each: the trained
+    policy returning the best visited pose (what ``refine`` does), the trained policy's last
+    pose, and an untrained (freshly initialised) policy with best-by-Q selection.
+    """
+    steps = int(test.max_steps_in_episode)
+    size = test.masks.shape[-1]
+    untrained = network.init(jax.random.key(12345), np.zeros((1, size, size, 3), np.uint8))
+    out = {}
+    for name, p in (("weak_labels", test), ("uniform", test.replace(uniform_prob=1.0))):
+        k = jax.random.fold_in(key, len(out))  # same starts for the three rows of one kind
+        out[name] = evaluate_refinement(params, network, p, k, starts_per_mask=starts,
+                                        steps=steps)
+        out[name]["success_after_last_pose"] = evaluate_refinement(
+            params, network, p, k, starts_per_mask=starts, steps=steps,
+            select="last")["success_after"]
+        out[name]["success_after_untrained_policy"] = evaluate_refinement(
+            untrained, network, p, k, starts_per_mask=starts, steps=steps)["success_after"]
+    return out
 
 
 def train_drlr(mask_set: MaskSet, spec: GripperSpec, workdir: str, config: PPOConfig, *,
@@ -87,7 +102,8 @@ def train_drlr(mask_set: MaskSet, spec: GripperSpec, workdir: str, config: PPOCo
     tail = max(1, q.shape[0] // 10)
     best = int(np.argmax(q[-tail:].mean(axis=0)))
     params = jax.tree.map(lambda v: v[best], res.runner.params)
-    ev = _evaluate(params, config.make_network(), test_p, jax.random.key(seed + 1), eval_starts)
+    ev = evaluate_policy(params, config.make_network(), test_p, jax.random.key(seed + 1),
+                         eval_starts)
     net_kwargs = {k: list(v) if isinstance(v, tuple) else v for k, v in config.net_kwargs}
     hp = PPOHParams() if hparams is None else hparams
     card = {
