@@ -227,3 +227,12 @@ def test_antipodal_pm_is_verified_and_deterministic(box_scene):
     assert d <= 31 or d >= 59, d  # antipodal on a box: one of its two axes
     assert abs(a.grasp.width - (chord / math.cos(math.radians(min(d, 90 - d))) + 0.02)) < 0.006
     scene.close()
+
+
+def test_rule_label_grasps_at_a_verified_label_centre():
+    m = get_method("rule-label")
+    assert m.name == "rule-label" and m.extra_grippers(get_gripper("2f"))
+    rep = evaluate(named_objects(["cube_small", "lego"]), get_gripper("3f-v1"), m, trials=2)
+    assert rep.sr == 1.0
+    with pytest.raises(ValueError, match="point"):
+        RuleBased(point="middle")

@@ -157,7 +157,8 @@ def register(sub) -> None:
                  help_="random-test, random-val, random-train, random, named, a named object, "
                        "or a folder of URDF/OBJ/STL files")
     e.add_argument("--gripper", required=True, help="preset name or FILE.toml")
-    e.add_argument("--method", default="rule", help="rule, pm, or a registered method")
+    e.add_argument("--method", default="rule",
+                   help="rule, rule-label, pm, pm-antipodal, or a registered method")
     e.add_argument("--trials", type=int, help="number of trials (default: one per object)")
     e.add_argument("--workers", type=int, default=1, help="worker processes")
     e.add_argument("--seed", type=int, default=0)

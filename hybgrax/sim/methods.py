@@ -19,9 +19,10 @@ Built in:
 * ``rule`` — the paper's rule-based baseline: the exhaustive (1°, 20 px) grid scored with Q on
   the object mask of a 64×64 patch around the grasp point (``make_candidate_bank`` once per
   gripper, ``score_bank`` per patch); the best feasible candidate (or, when none is feasible, the
-  best by Q). Grasp point: the target object's mask centroid. (The issue also allows "the best
-  physics-verified parallel label's centre"; until the Data issue provides scene labels, the
-  centroid is used for every method, so the methods differ only in (θ, w).) The mask is the
+  best by Q). Grasp point: the target object's mask centroid (default: ``rule`` and ``pm`` then
+  differ only in (θ, w)), or with ``point="label"`` (method ``rule-label``) the centre of the
+  scene's best physics-verified parallel label (``verified_parallel_label``; the centroid when
+  none verifies). The mask is the
   rendered segmentation of the objects (``mask_source="seg"``; ``"depth"`` uses heights > 5 mm),
   dilated by ``margin_px = 2`` pixels: Q prefers the smallest feasible width, so its choice puts
   the fingers right at the mask's edge, and pixel quantisation (up to a pixel on the object's
@@ -47,7 +48,7 @@ from hybgrax.sim.camera import crop_patch
 from hybgrax.sim.trials import Grasp, Observation, TrialResult
 
 __all__ = ["Method", "Proposal", "RuleBased", "ParallelModel", "AntipodalParallelModel",
-           "get_method", "register_method", "METHODS", "patch_at"]
+           "get_method", "register_method", "METHODS", "patch_at", "verified_parallel_label"]
 
 PATCH = 64
 
@@ -119,16 +120,27 @@ class RuleBased:
 
     name = "rule"
 
-    def __init__(self, mask_source: str = "seg", margin_px: int = 2):
+    def __init__(self, mask_source: str = "seg", margin_px: int = 2, point: str = "centroid"):
+        if point not in ("centroid", "label"):
+            raise ValueError(f"point must be 'centroid' or 'label', got {point!r}")
         self.mask_source = mask_source
         self.margin_px = int(margin_px)
+        self.point = point
+        self.name = "rule" if point == "centroid" else "rule-label"
         self._scorer = _Scorer()
 
     def extra_grippers(self, spec):
-        return ()
+        if self.point == "centroid":
+            return ()
+        from hybgrax.data.synth import jaw_gripper
+        return (jaw_gripper(0.02, float(spec.px_per_m)),)
 
     def propose(self, obs, spec, verify):
         x, y = obs.target_centroid()
+        if self.point == "label":
+            g, verified, _ = verified_parallel_label(obs, verify, px_per_m=float(spec.px_per_m))
+            if g is not None and verified:
+                x, y = g.x, g.y
         patch = patch_at(obs, x, y, spec, self.mask_source, margin_px=self.margin_px)
         th, w, q, feas = self._scorer.rank(patch, spec)
         ppm = float(spec.px_per_m)
@@ -171,6 +183,42 @@ class ParallelModel:
         return Proposal(Grasp(x, y, float(th[chosen]), float(w[chosen]) / ppm), info)
 
 
+def verified_parallel_label(obs: Observation, verify: Verify, *, px_per_m: float = 500.0,
+                            candidates: int = 24, verify_top: int = 8, jaw: float = 0.02):
+    """The scene's best physics-verified parallel label, Jacquard-style.
+
+    Antipodal candidates of the target's mask (``hybgrax.data.synth.antipodal_candidates``,
+    seeded from the mask so the result is deterministic for a scene), nearest to the mask
+    centroid first, each tried with the ``jaw``-metre parallel gripper until one succeeds.
+
+    Returns:
+      (grasp, verified, n_candidates): the first verified grasp (opening = chord + 2 cm), or the
+      nearest candidate with ``verified=False``, or ``None`` when there is no candidate.
+    """
+    import zlib
+
+    from hybgrax.data.synth import antipodal_candidates, jaw_gripper
+
+    par = jaw_gripper(jaw, px_per_m)
+    cam = obs.camera
+    mask = obs.frame.seg == obs.target
+    rng = np.random.default_rng(zlib.crc32(np.packbits(mask).tobytes()))
+    cands = antipodal_candidates(mask, candidates, rng, max_chord_px=0.10 * cam.px_per_m)
+    if len(cands) == 0:
+        return None, False, 0
+    col0, row0 = cam.world_to_pixel(*obs.target_centroid())
+    order = np.argsort(np.hypot(cands[:, 0] - col0, cands[:, 1] - row0), kind="stable")
+    grasps = []
+    for k in order:
+        col, row, th, chord = cands[k]
+        x, y = cam.pixel_to_world(col, row)
+        grasps.append(Grasp(float(x), float(y), float(th), chord / cam.px_per_m + 0.02))
+    for g in grasps[:verify_top]:
+        if verify(par, g).success:
+            return g, True, len(cands)
+    return grasps[0], False, len(cands)
+
+
 class AntipodalParallelModel:
     """PM with Jacquard-style labels: antipodal candidates verified by a parallel-jaw trial.
 
@@ -192,39 +240,20 @@ class AntipodalParallelModel:
         return (jaw_gripper(self.jaw, float(spec.px_per_m)),)
 
     def propose(self, obs, spec, verify):
-        import zlib
-
-        from hybgrax.data.synth import antipodal_candidates, jaw_gripper
-
-        par = jaw_gripper(self.jaw, float(spec.px_per_m))
-        cam = obs.camera
-        mask = obs.frame.seg == obs.target
-        rng = np.random.default_rng(zlib.crc32(np.packbits(mask).tobytes()))
-        cands = antipodal_candidates(mask, self.candidates, rng,
-                                     max_chord_px=0.10 * cam.px_per_m)
-        x0, y0 = obs.target_centroid()
-        if len(cands) == 0:
-            return Proposal(Grasp(x0, y0, 0.0, float(spec.width_max) / float(spec.px_per_m)),
-                            dict(verified=False, candidates=0))
-        col0, row0 = cam.world_to_pixel(x0, y0)
-        order = np.argsort(np.hypot(cands[:, 0] - col0, cands[:, 1] - row0), kind="stable")
-        grasps = []
-        for k in order:
-            col, row, th, chord = cands[k]
-            x, y = cam.pixel_to_world(col, row)
-            grasps.append(Grasp(float(x), float(y), float(th), chord / cam.px_per_m + 0.02))
-        chosen, verified = grasps[0], False
-        for g in grasps[:self.verify_top]:
-            if verify(par, g).success:
-                chosen, verified = g, True
-                break
-        return Proposal(chosen, dict(verified=verified, candidates=len(cands),
-                                     theta_deg=float(np.degrees(chosen.theta)),
-                                     width_m=float(chosen.width)))
+        g, verified, n = verified_parallel_label(obs, verify, px_per_m=float(spec.px_per_m),
+                                                 candidates=self.candidates,
+                                                 verify_top=self.verify_top, jaw=self.jaw)
+        if g is None:
+            x0, y0 = obs.target_centroid()
+            g = Grasp(x0, y0, 0.0, float(spec.width_max) / float(spec.px_per_m))
+        return Proposal(g, dict(verified=verified, candidates=n,
+                                theta_deg=float(np.degrees(g.theta)), width_m=float(g.width)))
 
 
-METHODS: dict[str, Callable[..., Method]] = {"rule": RuleBased, "pm": ParallelModel,
-                                             "pm-antipodal": AntipodalParallelModel}
+METHODS: dict[str, Callable[..., Method]] = {
+    "rule": RuleBased, "pm": ParallelModel, "pm-antipodal": AntipodalParallelModel,
+    "rule-label": lambda **kw: RuleBased(point="label", **kw),
+}
 
 
 def register_method(name: str, factory: Callable[..., Method]) -> None:
