@@ -12,7 +12,7 @@ from hybgrax.grippers import PRESETS, get_gripper, make_gripper
 from hybgrax.render import render_pose
 from hybgrax.sim import gripper_urdf as gu
 from hybgrax.sim.camera import Camera, crop_patch, render
-from hybgrax.sim.objects import (NAMED_OBJECTS, ObjectLoadError, ObjectSpec, folder_objects,
+from hybgrax.sim.objects import (NAMED_OBJECTS, ObjectLoadError, folder_objects,
                                  load_object, named_objects, object_set, random_objects, split_of,
                                  stl_to_obj, write_box_urdf)
 
@@ -27,7 +27,8 @@ def client():
 
 
 def _drive(client, g, joints, target, steps=150):
-    p.setJointMotorControlArray(g, joints, p.POSITION_CONTROL, targetPositions=[target] * len(joints),
+    p.setJointMotorControlArray(g, joints, p.POSITION_CONTROL,
+                                targetPositions=[target] * len(joints),
                                 forces=[20.0] * len(joints), physicsClientId=client)
     for _ in range(steps):
         p.stepSimulation(physicsClientId=client)

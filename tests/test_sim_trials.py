@@ -206,7 +206,8 @@ def test_clutter_scenes_hold_several_objects():
         [o.name for o in objs][:rep.trials]
     scene = Scene(SimParams(drop_region=0.08))
     obs = scene.setup(objs, seed=1)
-    assert len(obs.object_ids) == 3 and obs.object_mask().sum() > (obs.frame.seg == obs.target).sum()
+    assert len(obs.object_ids) == 3
+    assert obs.object_mask().sum() > (obs.frame.seg == obs.target).sum()
     scene.close()
     with pytest.raises(ValueError, match="clutter"):
         evaluate(objs, get_gripper("2f"), RuleBased(), trials=1, clutter=0)

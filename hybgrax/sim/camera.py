@@ -8,7 +8,8 @@ world −y: the image's math frame (x right, y up) is the world's xy frame and a
 Intrinsics: a pinhole with focal length ``f = px_per_m · height`` pixels and the principal point
 at column S/2, row S/2 − 1 in pixel-centre coordinates (not the geometric centre (S−1)/2:
 pybullet's TinyRenderer samples pixels at their corners and flips rows, which shifts the image by
-half a pixel right and up; measured with a centred box in ``tests/test_sim.py``), so one image pixel covers exactly
+half a pixel right and up; measured with a centred box in ``tests/test_sim.py``), so one image
+pixel covers exactly
 ``1 / px_per_m`` metres *on the table plane* (default 500 px/m = 2 mm, the presets' patch scale).
 A 64×64 crop around the grasp point therefore covers 64 / px_per_m metres (12.8 cm) and, for a
 gripper with the same ``px_per_m``, image pixels and patch pixels are 1:1; for another scale the

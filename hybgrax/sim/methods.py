@@ -32,8 +32,8 @@ Built in:
   ``2f`` candidates at the same grasp point, in Q order; the first of the best ``verify_top``
   (default 3) that succeeds in a physics trial with the ``2f`` gripper is the physics-verified
   label (the best by Q when none succeeds; same mask dilation). It is applied to the gripper
-  under test with its angle and opening unchanged (the width clipped to the gripper's range). Later, GR-ConvNet's
-  rectangle will take the labels' place.
+  under test with its angle and opening unchanged (the width clipped to the gripper's range).
+  Later, GR-ConvNet's rectangle will take the labels' place.
 """
 
 from __future__ import annotations

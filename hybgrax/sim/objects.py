@@ -1,11 +1,18 @@
-"""Object sets for the trials: ``pybullet_data`` random objects, named tabletop objects, user folders.
+"""Object sets for the trials: ``pybullet_data`` random and named objects, user folders.
 
-* ``random-train`` / ``random-val`` / ``random-test`` / ``random``: ``pybullet_data/random_urdfs/NNN``
+* ``random-train`` / ``random-val`` / ``random-test`` / ``random``:
+  ``pybullet_data/random_urdfs/NNN``
   (NNN = 000..999) at half their URDF scale (``RANDOM_SCALE``: 3–9 cm instead of 6–18 cm, the
-  size of tabletop objects and within the grippers' 9.8 cm opening), split by object id with ``split_of`` (the ONE rule; the Data issue reuses it):
+  size of tabletop objects and within the grippers' 9.8 cm opening), split by object id with
+  ``split_of`` (the ONE rule; the Data issue reuses it):
   ``id % 10`` in 0..7 → train, 8 → val, 9 → test (800 / 100 / 100 objects). Category: a size
-  class from the object's largest horizontal extent after loading, ``random-small`` (< 4 cm),
-  ``random-medium`` (4–7 cm), ``random-large`` (≥ 7 cm).
+  class from the object's largest extent in the rendered image after settling,
+  ``random-small`` (< 4 cm), ``random-medium`` (4–7 cm), ``random-large`` (≥ 7 cm). pybullet
+  collides an URDF's ``.obj`` mesh as its convex hull while the camera would see the concave
+  visual mesh, so the 2D mask would miss the hull's filled concavities and planned grasps would
+  collide with invisible geometry; these objects are therefore loaded *hull-consistent* (kind
+  ``"hull"``): collision and visual are both the convex hull of the mesh (scipy), at the URDF's
+  scale and colour.
 * ``named``: the tabletop objects that ship with ``pybullet_data`` (``NAMED_OBJECTS``); each is its
   own category. ``teddy_vhacd`` is loaded at half size (full size is 25 cm, wider than any
   gripper opens) and ``mug`` at 0.8 (its body is 10 cm wide).
@@ -14,7 +21,8 @@
   ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded with
   ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg. V-HACD runs
   in a subprocess because pybullet 3.2.7's ``p.vhacd`` segfaults on some meshes (e.g.
-  ``random_urdfs/009``); when it fails the mesh is used hull-consistent and the runner says so.
+  ``random_urdfs/009``); when it fails the mesh is used hull-consistent, with a warning naming
+  the file.
 
 Files that cannot be loaded or are degenerate (an extent under 3 mm or over 40 cm after scaling)
 raise ``ObjectLoadError``; the trial runner reports them by name and counts them, never silently.
@@ -29,13 +37,15 @@ import re
 import struct as _struct
 import subprocess
 import sys
+import warnings
 from typing import NamedTuple
 
 import numpy as np
 import pybullet as p
 import pybullet_data
 
-__all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects", "named_objects",
+__all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects",
+           "named_objects",
            "folder_objects", "object_set", "load_object", "size_category", "NAMED_OBJECTS",
            "OBJECT_SETS", "stl_to_obj", "write_box_urdf"]
 
@@ -324,6 +334,8 @@ def load_object(obj: ObjectSpec, client: int, position=(0, 0, 0.1), orientation=
         else:
             visual, col = convex_decomposition(obj.path, client)
             if col is None:  # V-HACD failed: hull-consistent
+                warnings.warn(f"{obj.path}: V-HACD failed; using the mesh's convex hull",
+                              stacklevel=2)
                 return _check_size(obj, client, _hull_body(
                     visual, [obj.scale] * 3, obj.mass, [0.2, 0.5, 0.8, 1], client, position,
                     orientation))

@@ -107,7 +107,8 @@ def summarize(records: list, seconds: float = 0.0) -> EvalReport:
     by_cat = {c: _rates([r for r in graded if r["category"] == c]) for c in cats}
     tot = _rates(graded)
     return EvalReport(sr=tot["sr"], cfr=tot["cfr"], trials=tot["trials"], by_category=by_cat,
-                      broken=broken, unsettled=unsettled, records=sorted(records, key=lambda r: r["index"]),
+                      broken=broken, unsettled=unsettled,
+                      records=sorted(records, key=lambda r: r["index"]),
                       seconds=seconds)
 
 

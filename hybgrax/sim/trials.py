@@ -26,7 +26,8 @@ and ``tests/test_sim_trials.py``):
   them), every object's mass set to 0.1 kg (``object_mass``; the files range from 0.02 kg to
   1 kg, the mug), 1 mm collision margins;
 * a 6 N / μ 0.6 grip also holds the calibration boxes but let a third of the random-test
-  objects slip out (20 of 60 rule-based ``2f`` trials): their convex-hull sides are wedges (contact normals far from horizontal), so
+  objects slip out (20 of 60 rule-based ``2f`` trials): their convex-hull sides are wedges
+  (contact normals far from horizontal), so
   the outcome would be about friction, not about where the fingers go. With 15 N / μ 1.0 slips
   fall to 1–11 % and the failures that remain are the ones the paper is about.
 
