@@ -195,3 +195,16 @@ def test_camera_geometry(client):
     patch = crop_patch(f.seg == b, cam, 0.05, -0.03, 250.0, 64)
     r2, c2 = np.nonzero(patch)
     assert abs(np.ptp(c2) + 1 - 10) <= 1 and abs(c2.mean() - 31.5) <= 0.6
+
+
+def test_vhacd_crash_falls_back_to_hull_with_a_warning(tmp_path, client, monkeypatch):
+    """pybullet 3.2.7's p.vhacd segfaults on random_urdfs/009.obj; it runs in a subprocess."""
+    import shutil
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    src = os.path.join(pybullet_data.getDataPath(), "random_urdfs", "009", "009.obj")
+    shutil.copy(src, tmp_path / "blob.obj")
+    (obj,) = folder_objects(str(tmp_path), mesh_scale=0.01)
+    with pytest.warns(UserWarning, match="blob.obj: V-HACD failed"):
+        body = load_object(obj, client, (0, 0, 0.2))
+    assert body >= 0
+    assert list((tmp_path / "cache" / "vhacd").glob("*.failed"))  # not retried next time
