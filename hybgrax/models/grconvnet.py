@@ -17,6 +17,7 @@ centre third along the closing axis (|a| ≤ w/6, |b| ≤ h/2) get quality 1, co
 w / width_scale; where rectangles overlap the later one wins (as in the original).
 ``postprocess`` smooths the maps (Gaussian σ = 2 on quality and angle, 1 on width), takes local
 maxima of quality at least ``min_distance`` apart and above ``threshold``, and ranks them.
+The rectangle metric for evaluation is ``hybgrax.rectangles.rectangle_match`` (exact IoU).
 
 Conventions (DESIGN.md): x = column, y = row (down); θ in radians, counter-clockwise as seen in
 the image, the closing axis of a parallel gripper; a grasp is symmetric under θ → θ + π, hence
@@ -40,7 +41,7 @@ import numpy as np
 from flax import struct
 
 __all__ = ["GRConvNetConfig", "GRConvNet", "preprocess_image", "Grasps", "rect_mask",
-           "grasp_targets", "postprocess", "rect_iou", "rectangle_match", "config_from_params"]
+           "grasp_targets", "postprocess", "config_from_params"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,21 +231,3 @@ def postprocess(maps, *, n: int = 5, min_distance: int = 5, threshold: float = 0
     return Grasps(x=xx.astype(jnp.float32), y=yy.astype(jnp.float32), theta=theta, width=width,
                   height=width / 2, quality=q.reshape(-1)[flat], valid=jnp.isfinite(score))
 
-
-def rect_iou(a, b, shape):
-    """Rasterised IoU of two rectangles (5,) on an (H, W) pixel grid (pixel-centre exact)."""
-    m = rect_mask(jnp.stack([a, b]), shape)
-    inter = jnp.sum(m[0] & m[1])
-    union = jnp.sum(m[0] | m[1])
-    return inter / jnp.maximum(union, 1)
-
-
-def rectangle_match(pred, gts, valid, shape, iou_min=0.25, angle_max_deg=30.0):
-    """The rectangle metric: does ``pred`` (5,) match any valid ground truth ``gts`` (R, 5)?
-
-    IoU > ``iou_min`` (rasterised at pixel centres) and |Δθ| < ``angle_max_deg`` modulo 180°.
-    """
-    iou = jax.vmap(lambda g: rect_iou(pred, g, shape))(gts)
-    d = jnp.mod(pred[2] - gts[:, 2] + jnp.pi / 2, jnp.pi) - jnp.pi / 2
-    ok = (iou > iou_min) & (jnp.abs(d) < jnp.deg2rad(angle_max_deg)) & valid
-    return jnp.any(ok)

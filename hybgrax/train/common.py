@@ -53,8 +53,11 @@ class TrainState:
 
 
 def init_distributed() -> None:
-    """``jax.distributed.initialize()`` (cluster settings from the environment), once."""
-    if jax.process_count() == 1 and not getattr(init_distributed, "done", False):
+    """``jax.distributed.initialize()`` (cluster settings from the environment), once.
+
+    Must run before any other JAX call (the CLI calls it first thing with ``--distributed``).
+    """
+    if not getattr(init_distributed, "done", False):
         jax.distributed.initialize()
         init_distributed.done = True
 

@@ -1,0 +1,5 @@
+"""Training: shared machinery (``common``), ``grconvnet``, ``gadanext``, ``synthetic`` data.
+
+Entry points: ``hybgrax.train.grconvnet.train_grconvnet`` and
+``hybgrax.train.gadanext.train_gadanext`` (CLI: ``hybgrax train grconvnet|gadanext``).
+"""
