@@ -168,13 +168,16 @@ def main() -> None:
     ap.add_argument("--num-steps", type=int, default=64)
     ap.add_argument("--jax-updates", type=int, default=None)
     ap.add_argument("--sb3-updates", type=int, default=None)
+    ap.add_argument("--embed", type=int, default=32, help="network size (both trainers)")
+    ap.add_argument("--hidden", type=int, default=256, help="network size (both trainers)")
     a = ap.parse_args()
     jax_updates = a.jax_updates or (8 if a.quick else 40)
     sb3_updates = a.sb3_updates or (1 if a.quick else 4)
     masks = shape_bank(jax.random.key(0), 512)
     params = make_env_params(masks, get_gripper(a.gripper))
     cfg = PPOConfig(num_envs=a.num_envs, num_steps=a.num_steps, num_updates=jax_updates,
-                    update_epochs=4, num_minibatches=4)
+                    update_epochs=4, num_minibatches=4,
+                    net_kwargs=(("embed", a.embed), ("hidden", a.hidden)))
     net = cfg.make_network()
     hp = PPOHParams()
     n_jax = count_params(net.init(jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8)))
@@ -184,7 +187,7 @@ def main() -> None:
     j = bench_jax(params, cfg, hp)
     print(f"jax : {j['steps']:8d} env steps in {j['wall_s']:6.1f} s → {j['sps']:8.0f} steps/s "
           f"(compile {j['compile_s']:.1f} s, not counted; {n_jax} params)")
-    s = bench_sb3(params, cfg, hp, sb3_updates, embed=32, hidden=256)
+    s = bench_sb3(params, cfg, hp, sb3_updates, embed=a.embed, hidden=a.hidden)
     print(f"sb3 : {s['steps']:8d} env steps in {s['wall_s']:6.1f} s → {s['sps']:8.0f} steps/s "
           f"({s['params']} params, torch threads {s['threads']})")
     print(f"ratio jax/sb3: {j['sps'] / s['sps']:.1f}×")
