@@ -22,6 +22,10 @@ def _trial(args) -> int:
     from hybgrax.sim.trials import Grasp, Scene
 
     spec = resolve_gripper(args.gripper)
+    lo_m, hi_m = (float(v) / float(spec.px_per_m) for v in (spec.width_min, spec.width_max))
+    if not lo_m - 1e-9 <= args.width <= hi_m + 1e-9:
+        raise ValueError(f"--width {args.width:g} m is outside {spec.name}'s range "
+                         f"[{lo_m:.4f}, {hi_m:.4f}] m")
     objs = _objects(argparse_ns(args, objects=args.object))
     if len(objs) != 1:
         raise ValueError(f"--object must name one object, got {len(objs)} ({args.object})")
