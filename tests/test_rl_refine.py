@@ -107,3 +107,20 @@ def test_cli_has_train_drlr():
     args = build_parser().parse_args(["train", "drlr", "--gripper", "2f", "--workdir", "w",
                                       "--seeds", "3"])
     assert args.model == "drlr" and args.seeds == 3 and args.data == "shapes"
+
+
+@pytest.mark.slow
+def test_cli_train_drlr_tiny_run(tmp_path):
+    from hybgrax.cli import main
+
+    wd = tmp_path / "w"
+    argv = ["train", "drlr", "--data", "shapes:40", "--gripper", "2f", "--workdir", str(wd),
+            "--updates", "2", "--num-envs", "8", "--num-steps", "8", "--epochs", "1",
+            "--minibatches", "2", "--chunk", "1", "--embed", "8", "--hidden", "16",
+            "--eval-starts", "1", "--no-progress"]
+    assert main(argv) == 0
+    pol = load_policy(str(wd / "policy"))
+    assert pol.meta["card"]["eval"]["weak_labels"]["n"] == 4
+    assert main(argv) == 0  # resumes: nothing left to train, evaluates again
+    assert main(["train", "drlr", "--data", str(tmp_path / "none"), "--gripper", "2f",
+                 "--workdir", str(wd)]) == 2
