@@ -61,21 +61,18 @@ def test_refine_returns_best_or_last_visited_pose(policy, select):
     w0 = jnp.full(6, 15.0)
     steps = 7
     res = refine(params, masks, spec, th0, w0, network=net, steps=steps, select=select)
-    # Replay the greedy rollout by hand.
-    frames0 = jax.vmap(pose_frame_and_terms, in_axes=(0, None, 0, 0, None))(
-        masks, spec, th0, w0, QParams())[0]
-    frames = jnp.repeat(frames0[..., None], 3, -1)
+    # Replay the greedy rollout by hand, one jitted step at a time.
+    frame = jax.jit(jax.vmap(lambda m, t, ww: pose_frame_and_terms(m, spec, t, ww, QParams())[0]))
+    q_of = jax.jit(jax.vmap(lambda m, t, ww: score_pose(m, spec, t, ww).q))
+    act = jax.jit(lambda f: jnp.argmax(net.apply(params, f)[0], -1))
+    frames = jnp.repeat(frame(masks, th0, w0)[..., None], 3, -1)
     th, w = th0, w0
-    qs = [np.asarray(jax.vmap(lambda m, t, ww: score_pose(m, spec, t, ww).q)(masks, th, w))]
+    qs = [np.asarray(q_of(masks, th, w))]
     poses = [(np.asarray(th), np.asarray(w))]
     for _ in range(steps):
-        a = jnp.argmax(net.apply(params, frames)[0], -1)
-        th, w = apply_action(th, w, a, np.radians(5.0), 2.0, 9.0, 49.0)
-        f = jax.vmap(pose_frame_and_terms, in_axes=(0, None, 0, 0, None))(
-            masks, spec, th, w, QParams())[0]
-        frames = jnp.concatenate([frames[..., 1:], f[..., None]], -1)
-        qs.append(np.asarray(jax.vmap(lambda m, t, ww: score_pose(m, spec, t, ww).q)(masks, th,
-                                                                                     w)))
+        th, w = apply_action(th, w, act(frames), np.radians(5.0), 2.0, 9.0, 49.0)
+        frames = jnp.concatenate([frames[..., 1:], frame(masks, th, w)[..., None]], -1)
+        qs.append(np.asarray(q_of(masks, th, w)))
         poses.append((np.asarray(th), np.asarray(w)))
     qs = np.stack(qs)
     pick = np.argmax(qs, axis=0) if select == "best" else np.full(6, steps)
@@ -124,3 +121,8 @@ def test_cli_train_drlr_tiny_run(tmp_path):
     assert main(argv) == 0  # resumes: nothing left to train, evaluates again
     assert main(["train", "drlr", "--data", str(tmp_path / "none"), "--gripper", "2f",
                  "--workdir", str(wd)]) == 2
+
+
+def test_shape_bank_prefix_stable():
+    np.testing.assert_array_equal(shape_bank(jax.random.key(2), 70)[:5],
+                                  shape_bank(jax.random.key(2), 5))

@@ -31,6 +31,7 @@ valid labels (weak labels, or GAdaNext outputs put in the same arrays) plus Gaus
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Any
 
 import jax
@@ -244,26 +245,35 @@ class RefineEnv(environment.Environment[EnvState, EnvParams]):
         return spaces.Box(0, 3, (self.size, self.size, 3), jnp.uint8)
 
 
+@partial(jax.jit, static_argnames=("n",))
+def _label_batch(masks, spec: GripperSpec, grid, q_params: QParams, n: int):
+    def one(mask):
+        q, feas = score_candidates(mask, spec, grid, q_params)
+        lb = weak_labels(q, feas, grid, n)
+        return lb.thetas, lb.widths, lb.valid
+
+    return jax.vmap(one)(masks)
+
+
 def compute_weak_labels(masks, spec: GripperSpec, q_params: QParams = QParams(), n: int = 10,
                         batch: int = 256):
-    """Weak labels (training grid, top ``n`` feasible) for every mask, in batches.
+    """Weak labels (training grid, top ``n`` feasible) for every mask.
+
+    Masks go through one jitted function in fixed batches of ``batch`` (the last one padded),
+    so any number of masks compiles once per gripper.
 
     Returns:
       thetas, widths: (N, n) float32; valid: (N, n) bool (NumPy).
     """
     grid = training_grid((float(spec.width_min), float(spec.width_max)))
-
-    @jax.jit
-    def label(m):
-        def one(mask):
-            q, feas = score_candidates(mask, spec, grid, q_params)
-            lb = weak_labels(q, feas, grid, n)
-            return lb.thetas, lb.widths, lb.valid
-        return jax.vmap(one)(m)
-
     masks = np.asarray(masks, bool)
-    outs = [label(jnp.asarray(masks[i:i + batch])) for i in range(0, len(masks), batch)]
-    return tuple(np.concatenate([np.asarray(o[j]) for o in outs]) for j in range(3))
+    outs = []
+    for i in range(0, len(masks), batch):
+        chunk = masks[i:i + batch]
+        pad = np.zeros((batch - len(chunk),) + masks.shape[1:], bool)
+        res = _label_batch(jnp.asarray(np.concatenate([chunk, pad])), spec, grid, q_params, n)
+        outs.append([np.asarray(r)[:len(chunk)] for r in res])
+    return tuple(np.concatenate([o[j] for o in outs]) for j in range(3))
 
 
 def make_env_params(masks, spec: GripperSpec, *, init_thetas=None, init_widths=None,

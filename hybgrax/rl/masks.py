@@ -88,13 +88,21 @@ def shape_mask(key, size: int = 64):
 
 
 def shape_bank(key, n: int, size: int = 64) -> np.ndarray:
-    """``n`` generated masks, (n, S, S) bool (NumPy), a pure function of ``key``."""
+    """``n`` generated masks, (n, S, S) bool (NumPy): mask i is
+    ``shape_mask(jax.random.fold_in(key, i))``, so a bank is a prefix of any larger one.
+
+    Generated in blocks of 64 through one jitted function (any n compiles once per size).
+    """
     if n < 1:
         raise ValueError(f"need at least one mask, got n={n}")
-    return np.asarray(_bank(jax.random.split(key, n), size))
+    blocks = [np.asarray(_bank(key, jnp.arange(i, i + _BLOCK), size))
+              for i in range(0, n, _BLOCK)]
+    return np.concatenate(blocks)[:n]
 
 
-_bank = jax.jit(jax.vmap(shape_mask, in_axes=(0, None)), static_argnums=1)
+_BLOCK = 64
+_bank = jax.jit(jax.vmap(lambda key, i, size: shape_mask(jax.random.fold_in(key, i), size),
+                         in_axes=(None, 0, None)), static_argnums=2)
 
 
 class MaskSet(NamedTuple):
