@@ -2,8 +2,8 @@
 
 * ``synthetic_patches``: 64×64 RGB-D patches of one random object (ellipse or box) on a table,
   labelled by the real weak labeller (Q on the ground-truth mask, top-10 feasible).
-* ``synthetic_grasp_images``: images with a few random boxes on a table and one parallel grasp
-  rectangle across the short side of each box.
+* ``synthetic_grasp_images``: images with a few random boxes on a table and parallel grasp
+  rectangles across the short side of each box, spread along it.
 """
 
 from __future__ import annotations
@@ -87,19 +87,25 @@ def synthetic_patches(n: int, specs, *, seed: int = 0, size: int = 64):
                      mask=cat("mask"))
 
 
-def synthetic_grasp_images(n: int, *, size: int = 64, max_objects: int = 3, seed: int = 0):
-    """``n`` images with 1..max_objects boxes; one rectangle per box across its short side.
+def synthetic_grasp_images(n: int, *, size: int = 64, max_objects: int = 3,
+                           grasps_per_object: int = 5, seed: int = 0):
+    """``n`` images with 1..max_objects boxes, each with ``grasps_per_object`` rectangles.
+
+    Like Jacquard, an object has many grasps: rectangles across the box's short side, spread
+    along its long axis (opening = short side + margin, jaw = a third of the long half-axis).
 
     Returns:
-      GraspData (rects (N, max_objects, 5) = x, y, θ, opening, jaw in DESIGN.md conventions).
+      GraspData (rects (N, max_objects·grasps_per_object, 5) = x, y, θ, opening, jaw in
+      DESIGN.md conventions).
     """
     from hybgrax.train.grconvnet import GraspData
 
     rng = np.random.default_rng(seed)
+    g = grasps_per_object
     rgbs, depths, rects, valid = [], [], [], []
     for _ in range(n):
         k = int(rng.integers(1, max_objects + 1))
-        masks, r = [], np.zeros((max_objects, 5), np.float32)
+        masks, r = [], np.zeros((max_objects * g, 5), np.float32)
         occupied = np.zeros((size, size), bool)
         for j in range(k):
             a, b = rng.uniform(0.12, 0.22) * size, rng.uniform(0.05, 0.09) * size
@@ -110,13 +116,19 @@ def synthetic_grasp_images(n: int, *, size: int = 64, max_objects: int = 3, seed
                 continue
             occupied |= m
             masks.append(m)
-            theta = np.mod(phi + np.pi / 2 + np.pi / 2, np.pi) - np.pi / 2  # across: φ + 90°
-            r[len(masks) - 1] = (cx, cy, theta, 2 * b + 0.1 * size, 0.5 * b + 2)
+            theta = np.mod(phi, np.pi) - np.pi / 2  # across the long axis: φ + 90° (mod π)
+            along = np.linspace(-0.6, 0.6, g) * a  # centres along the long axis (x, y down)
+            i0 = (len(masks) - 1) * g
+            r[i0:i0 + g, 0] = cx + along * np.cos(phi)
+            r[i0:i0 + g, 1] = cy - along * np.sin(phi)
+            r[i0:i0 + g, 2] = theta
+            r[i0:i0 + g, 3] = 2 * b + 0.1 * size
+            r[i0:i0 + g, 4] = a / 3
         rgb, depth = _paint(rng, masks, rng.uniform(0.03, 0.08, len(masks)), size)
         rgbs.append(rgb)
         depths.append(depth)
         rects.append(r)
-        valid.append(np.arange(max_objects) < len(masks))
+        valid.append(np.arange(max_objects * g) < len(masks) * g)
     return GraspData(rgb=np.stack(rgbs), depth=np.stack(depths), rects=np.stack(rects),
                      valid=np.stack(valid))
 
