@@ -49,4 +49,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the imported module's main, so CLIError is the class commands raise (not __main__'s).
+    from hybgrax.cli import main as _main
+
+    sys.exit(_main())

@@ -1,0 +1,7 @@
+"""``python -m hybgrax ...`` is the ``hybgrax`` command."""
+
+import sys
+
+from hybgrax.cli import main
+
+sys.exit(main())
