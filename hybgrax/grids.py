@@ -104,9 +104,12 @@ def fine_grid(theta_center, width_center, width_range=(9.0, 49.0), *, theta_step
 
     Args:
       theta_center: () radians. width_center: () px.
-      width_range: (min, max) px or a GripperSpec.
+      width_range: (min, max) px, or a GripperSpec (which may be traced, e.g. under jit/vmap).
     """
-    lo, hi = _width_range(width_range)
+    if hasattr(width_range, "width_min"):  # a GripperSpec, possibly traced
+        lo, hi = width_range.width_min, width_range.width_max
+    else:
+        lo, hi = _width_range(width_range)
     n_t = int(round(theta_span_deg / theta_step_deg))
     n_w = int(round(width_span / width_step))
     dt = np.deg2rad(np.arange(-n_t, n_t + 1) * theta_step_deg).astype(np.float32)

@@ -26,6 +26,9 @@ def test_grid_sizes():
     assert f.shape == (5, 5)
     np.testing.assert_allclose(np.rad2deg(f.thetas), [30, 35, 40, 45, 50], atol=1e-4)
     np.testing.assert_allclose(f.widths, [43, 45, 47, 49, 49])
+    spec = get_gripper("robotiq-2f-85")
+    traced = jax.jit(lambda s, t, w: fine_grid(t, w, s).widths)(spec, 0.0, 42.0)
+    np.testing.assert_allclose(traced, [38, 40, 42, 42.5, 42.5])
     with pytest.raises(ValueError, match="unknown grid"):
         named_grid("medium")
     with pytest.raises(ValueError, match="positive"):
