@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from hybgrax.grippers import get_gripper
-from hybgrax.rl.driver import broadcast_hparams, seed_keys, train_chunked
+from hybgrax.rl.driver import broadcast_hparams, train_chunked
 from hybgrax.rl.env import make_env_params
-from hybgrax.rl.masks import shape_bank
 from hybgrax.rl.ppo import PPOConfig, PPOHParams, compute_gae, make_train, stack_hparams
 
 TINY = (("embed", 8), ("hidden", 32))
@@ -66,23 +65,28 @@ def disc():
 
 
 HP = PPOHParams(lr=3e-3, ent_coef=0.0)
+KEYS = (0, 1)
 
 
-def test_train_compiles_once_and_learns_trivial_variant(disc):
-    cfg, params, single, _, traces = disc
-    _, m = single(jax.random.key(0), HP, params)
-    _, m2 = single(jax.random.key(1), HP, params)
+@pytest.fixture(scope="module")
+def single_runs(disc):
+    _, params, single, _, _ = disc
+    return [single(jax.random.key(k), HP, params) for k in KEYS]
+
+
+def test_train_compiles_once_and_learns_trivial_variant(disc, single_runs):
+    traces = disc[4]
     assert len(traces) == 1
-    for metrics in (m, m2):
+    for _, metrics in single_runs:
         ret = np.asarray(metrics["episode_return"])
         assert np.asarray(metrics["episodes"]).min() == 16  # one episode per env per update
         assert ret[-5:].mean() > ret[0] + 0.4, ret  # random policy ≈ 1.2, optimum ≈ 2
         assert np.asarray(metrics["feasible"])[-3:].mean() > 0.6
 
 
-def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc):
+def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc, single_runs):
     cfg, params, single, vtrain, traces = disc
-    keys = seed_keys(0, 2)
+    keys = jnp.stack([jax.random.key(k) for k in KEYS])
     hp = broadcast_hparams(HP, 2)
     r1, m1 = vtrain(keys, hp, params)
     r2, _ = vtrain(keys, hp, params)
@@ -91,8 +95,7 @@ def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc):
     assert any(not np.allclose(a[0], a[1]) for a in leaves1)
     # Each seed alone gives its vmapped result (vmap batches the matmuls differently, so the
     # float32 rounding differs slightly and grows over 25 updates: allclose, not equal).
-    for i in range(2):
-        ri, mi = single(keys[i], HP, params)
+    for i, (ri, mi) in enumerate(single_runs):
         for a, b in zip(jax.tree.leaves(ri.params), leaves1):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=1e-2, atol=3e-4)
         np.testing.assert_allclose(np.asarray(mi["q"]), np.asarray(m1["q"])[i], atol=0.05)

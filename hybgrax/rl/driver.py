@@ -16,7 +16,7 @@ import functools
 import json
 import os
 import time
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

@@ -13,7 +13,6 @@ The patch net: 8-row strips → Dense (per strip, shared) → flatten → Dense 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 
 import flax.linen as nn
 import jax.numpy as jnp
