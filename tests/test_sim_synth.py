@@ -57,7 +57,7 @@ def test_stereo_noise_model():
 def test_synth_is_deterministic_resumable_and_shardable(tmp_path):
     cfg = SynthConfig(split="val", seed=3, named=False, **TINY)
     a = synthesize(tmp_path / "a", 2, cfg)
-    b = synthesize(tmp_path / "b", 2, cfg)
+    synthesize(tmp_path / "b", 2, cfg)
     assert a["scenes"] == 2 and a["failed"] == 0 and a["median_grasps"] > 0
     for ref in scan(tmp_path / "a"):
         for suffix in ("RGB.png", "perfect_depth.tiff", "stereo_depth.tiff", "mask.png",

@@ -13,7 +13,7 @@ import optax
 import pytest
 
 from hybgrax import get_gripper
-from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig
+from hybgrax.models.gadanext import GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
 from hybgrax.train import common
 from hybgrax.train import gadanext as tg

@@ -34,7 +34,6 @@ import functools
 
 import cv2
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from hybgrax.data.jacquard import Camera, Grasps

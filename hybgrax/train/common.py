@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Callable
@@ -50,6 +51,24 @@ class TrainState:
     params: Any
     batch_stats: Any
     opt_state: Any
+
+
+
+class NestedModelConfig:
+    """``to_dict``/``from_dict`` for a frozen training-config dataclass whose ``model`` field is
+    a model config with its own ``to_dict``/``from_dict`` (shared by the two trainers)."""
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict):
+        d = dict(d)
+        model_cls = type(cls.__dataclass_fields__["model"].default)
+        d["model"] = model_cls.from_dict(d["model"])
+        return cls(**d)
 
 
 def init_distributed() -> None:

@@ -34,9 +34,9 @@ import optax
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from hybgrax.grids import CandidateGrid, named_grid, training_grid
+from hybgrax.grids import CandidateGrid, named_grid
 from hybgrax.grippers import GripperSpec, gripper_from_dict
-from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig, gripper_mask_channel
+from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig
 from hybgrax.render import render_pose
 from hybgrax.train import common
 
@@ -46,7 +46,7 @@ __all__ = ["GAdaNextTrainConfig", "PatchData", "load_patch_dirs", "make_mask_ban
 
 
 @dataclasses.dataclass(frozen=True)
-class GAdaNextTrainConfig:
+class GAdaNextTrainConfig(common.NestedModelConfig):
     model: GAdaNextConfig = GAdaNextConfig()
     lr: float = 2e-4
     batch_size: int = 128
@@ -59,17 +59,6 @@ class GAdaNextTrainConfig:
     ckpt_every: int = 200
     log_every: int = 20
     eval_every: int = 200
-
-    def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["model"] = self.model.to_dict()
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "GAdaNextTrainConfig":
-        d = dict(d)
-        d["model"] = GAdaNextConfig.from_dict(d["model"])
-        return cls(**d)
 
 
 @dataclasses.dataclass

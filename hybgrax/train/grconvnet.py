@@ -33,7 +33,7 @@ MAPS = ("quality", "cos", "sin", "width")
 
 
 @dataclasses.dataclass(frozen=True)
-class GRConvNetTrainConfig:
+class GRConvNetTrainConfig(common.NestedModelConfig):
     model: GRConvNetConfig = GRConvNetConfig()
     lr: float = 1e-3
     batch_size: int = 8
@@ -45,17 +45,6 @@ class GRConvNetTrainConfig:
     ckpt_every: int = 500
     log_every: int = 50
     eval_every: int = 500
-
-    def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["model"] = self.model.to_dict()
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "GRConvNetTrainConfig":
-        d = dict(d)
-        d["model"] = GRConvNetConfig.from_dict(d["model"])
-        return cls(**d)
 
 
 @dataclasses.dataclass

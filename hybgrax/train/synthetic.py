@@ -16,7 +16,7 @@ import numpy as np
 from hybgrax.grids import training_grid
 from hybgrax.quality import make_candidate_bank, score_bank, weak_labels
 
-__all__ = ["synthetic_patches", "synthetic_grasp_images", "GraspData"]
+__all__ = ["synthetic_patches", "synthetic_grasp_images"]
 
 TABLE_DEPTH = 0.6
 
