@@ -100,3 +100,16 @@ def test_two_workers_same_hash(dataset, tmp_path, capsys):
     assert _label(dataset, tmp_path / "two", "--json", "--workers", "2") == 0
     h2 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["content_hash"]
     assert h1 == h2
+
+
+def test_patch_set_feeds_drlr_mask_loader(dataset, tmp_path):
+    from hybgrax.rl.masks import load_mask_set
+
+    assert _label(dataset, tmp_path / "p") == 0
+    ps = load_patch_set(tmp_path / "p")
+    ref = ps.get(range(len(ps)))
+    ms = load_mask_set(str(tmp_path / "p"), "2f")
+    assert (ms.masks == ref["mask"]).all()
+    np.testing.assert_array_equal(ms.label_thetas, ref["label_theta"])
+    assert (ms.label_valid == ref["label_valid"]).all()
+    assert load_mask_set(str(tmp_path / "p"), "3f-v1").label_thetas is None

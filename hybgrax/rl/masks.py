@@ -157,6 +157,18 @@ def _load_file(path: str):
         return np.concatenate(stacks), None
 
 
+def _load_patch_set(path: str, gripper: str | None) -> MaskSet:
+    """A labelled patch set written by ``hybgrax label`` (``hybgrax.data.shards``): the
+    depth-derived object masks, and its weak labels when they are for ``gripper``."""
+    from hybgrax.data.shards import load_patch_set
+
+    ps = load_patch_set(path)
+    d = ps.get(np.arange(len(ps)), ["mask", "label_theta", "label_width", "label_valid"])
+    if gripper is not None and ps.manifest["config"]["gripper"]["name"] != gripper:
+        return MaskSet(d["mask"], source=f"{path} (labels for another gripper dropped)")
+    return MaskSet(d["mask"], d["label_theta"], d["label_width"], d["label_valid"], source=path)
+
+
 def load_mask_set(path: str, gripper: str | None = None) -> MaskSet:
     """Load masks (and labels, when present) from a directory or a file. See the module doc.
 
@@ -170,6 +182,8 @@ def load_mask_set(path: str, gripper: str | None = None) -> MaskSet:
     for accepts, load in _LOADERS:
         if accepts(path):
             return load(path)
+    if os.path.isfile(os.path.join(path, "manifest.json")):
+        return _load_patch_set(path, gripper)
     if not os.path.exists(path):
         raise FileNotFoundError(f"no such mask file or directory: {path}")
     if os.path.isdir(path):
