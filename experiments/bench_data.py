@@ -1,7 +1,15 @@
-"""Benchmark: labelled patches/s of ``hybgrax label``, on 1 and 2 workers, I/O included.
+"""Benchmark: scenes/s of ``hybgrax synth`` and labelled patches/s of ``hybgrax label``.
 
-    python experiments/bench_data.py                       # 48 images 1024², 20 centres each
-    python experiments/bench_data.py --images 96 --centres 20 --workers 1 2 --gripper 3f-v1
+    python experiments/bench_data.py                       # synth 30 scenes; label 48 fixtures
+    python experiments/bench_data.py --only label --images 96 --centres 20 --gripper 3f-v1
+    python experiments/bench_data.py --only label --dataset DATA/synth/test   # a real dataset
+    python experiments/bench_data.py --only synth --synth 60
+
+``synth`` part: ``--synth`` N train-split scenes with physics-verified labels
+(``hybgrax.data.synth.synthesize``) into a temp folder, on each worker count; wall time
+includes process start-up. Target (issue 4): ≥ 1 scene/s, median ≥ 20 verified grasps/scene.
+
+``label`` part:
 
 It writes a Jacquard-format dataset of fixture scenes (``tests/data_fixtures.py``: boxes and
 ellipses on a table, 1024×1024 like Jacquard, per-sample intrinsics so the metric scale rule
@@ -16,8 +24,10 @@ Two figures per worker count:
 * ``warm`` (1 worker only): the same call again into another folder in the same process, the
   labeller already compiled (what a long run converges to).
 
-Target (issue 4): ≥ 1000 labelled patches/s including I/O. The ``synth`` part of this
-benchmark belongs to ``hybgrax.data.synth`` (physics) and is not here.
+``--dataset DIR`` labels an existing Jacquard-format dataset instead of fixtures (e.g. our
+synthetic test split: 224² images, ~40 grasp centres each).
+
+Target (issue 4): ≥ 1000 labelled patches/s including I/O.
 """
 
 from __future__ import annotations
@@ -48,6 +58,20 @@ def make_dataset(root, n_images: int, size: int, centres: int, seed: int = 0) ->
         write_sample(root, JacquardSample(**{**s.__dict__, "grasps": Grasps.from_array(rows)}))
 
 
+def bench_synth(n: int, workers) -> None:
+    from hybgrax.data.synth import SynthConfig, synthesize
+
+    for w in workers:
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            r = synthesize(d, n, SynthConfig(split="train", seed=0), workers=w, progress=False)
+            wall = time.perf_counter() - t0
+        print(f"synth workers={w}: {r['scenes']} scenes in {wall:.1f} s wall incl. start-up, "
+              f"{r['scenes'] / wall:.2f} scenes/s, median {r['median_grasps']:.0f} verified "
+              f"grasps/scene, {r['zero_grasp_scenes']} with none, {r['trials']} trials, "
+              f"{r['failed']} failed", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=int, default=48)
@@ -56,18 +80,31 @@ def main() -> None:
     ap.add_argument("--gripper", default="2f")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--images-per-shard", type=int, default=8)
+    ap.add_argument("--dataset", help="label this Jacquard-format dataset instead of fixtures")
+    ap.add_argument("--synth", type=int, default=30, help="scenes for the synth part")
+    ap.add_argument("--only", choices=("synth", "label"), help="run one part")
     args = ap.parse_args()
+    if args.only != "label":
+        bench_synth(args.synth, args.workers)
+    if args.only == "synth":
+        return
 
     from hybgrax.data.label import LabelConfig, label_dataset
     from hybgrax.grippers import resolve_gripper
 
     tmp = tempfile.mkdtemp(prefix="bench_data_")
     try:
-        ds = os.path.join(tmp, "ds")
-        t = time.perf_counter()
-        make_dataset(ds, args.images, args.size, args.centres)
-        print(f"dataset: {args.images} images {args.size}², {args.centres} centres each, "
-              f"written in {time.perf_counter() - t:.1f} s")
+        if args.dataset:
+            ds = args.dataset
+            from hybgrax.data.jacquard import scan
+            args.images = sum(1 for _ in scan(ds))
+            print(f"dataset: {ds}, {args.images} images")
+        else:
+            ds = os.path.join(tmp, "ds")
+            t = time.perf_counter()
+            make_dataset(ds, args.images, args.size, args.centres)
+            print(f"dataset: {args.images} images {args.size}², {args.centres} centres each, "
+                  f"written in {time.perf_counter() - t:.1f} s")
         cfg = LabelConfig(gripper=resolve_gripper(args.gripper),
                           images_per_shard=args.images_per_shard)
         print(f"gripper {args.gripper}, grid train 36×11, batch {cfg.batch_size}, "

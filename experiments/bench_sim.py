@@ -13,8 +13,7 @@ object's mask centroid, random angle, random width in the gripper's range. Repor
 
 Usage: ``python experiments/bench_sim.py [--gripper 3f-v1] [--scenes 20] [--grasps 20]``.
 
-``--synth N`` instead times ``hybgrax.data.synth`` (issue 4's target: ≥ 1 scene/s with a median
-of ≥ 20 verified grasps per scene): N train scenes on 1 and on 2 workers, into temp folders.
+The ``hybgrax synth`` benchmark (scenes/s with verified labels) is in ``bench_data.py``.
 
 ``--calibration`` instead prints the calibration evidence quoted in ``hybgrax/sim/trials.py``:
 outcomes of hand-placed grasps on the calibration box (8 × 3.5 × 4 cm, 0.1 kg) and a bar
@@ -134,32 +133,13 @@ def calibration():
             scene.close()
 
 
-def synth(n: int):
-    import tempfile
-
-    from hybgrax.data.synth import SynthConfig, synthesize
-
-    for w in (1, 2):
-        with tempfile.TemporaryDirectory() as d:
-            t0 = time.perf_counter()
-            r = synthesize(d, n, SynthConfig(split="train", seed=0), workers=w)
-            wall = time.perf_counter() - t0
-        print(f"synth, {w} worker(s): {r['scenes']} scenes in {wall:.1f} s wall incl. start-up "
-              f"({r['scenes'] / wall:.2f} scenes/s), median {r['median_grasps']:.0f} verified "
-              f"grasps/scene, {r['zero_grasp_scenes']} with none, {r['trials']} trials, "
-              f"{r['lines']} grasps.txt lines, {r['failed']} failed")
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--gripper", default="3f-v1")
     ap.add_argument("--scenes", type=int, default=20)
     ap.add_argument("--grasps", type=int, default=20)
     ap.add_argument("--calibration", action="store_true", help="print the calibration cases")
-    ap.add_argument("--synth", type=int, default=0, help="time N synth scenes instead")
     args = ap.parse_args()
-    if args.synth:
-        return synth(args.synth)
     if args.calibration:
         return calibration()
     print(f"gripper {args.gripper}, {args.scenes} scenes x {args.grasps} grasps (random-test)")

@@ -113,3 +113,23 @@ def test_patch_set_feeds_drlr_mask_loader(dataset, tmp_path):
     np.testing.assert_array_equal(ms.label_thetas, ref["label_theta"])
     assert (ms.label_valid == ref["label_valid"]).all()
     assert load_mask_set(str(tmp_path / "p"), "3f-v1").label_thetas is None
+
+
+def test_gadanext_loader_shares_images_across_grippers(dataset, tmp_path):
+    from hybgrax.train.gadanext import load_patch_dirs
+
+    for g in ("2f", "3f-v1"):
+        assert main(["label", "--dataset", str(dataset), "--gripper", g, "--out",
+                     str(tmp_path / g), "--images-per-shard", "2", "--no-progress"]) == 0
+    both = load_patch_dirs([tmp_path / "2f", tmp_path / "3f-v1"])
+    assert len(both) == 36 and both.rgb.shape[0] == 18  # one copy of the 18 patches
+    for gi, g in enumerate(("2f", "3f-v1")):
+        alone = load_patch_dirs([tmp_path / g])
+        assert alone.rows is None
+        sel = np.nonzero(both.gripper == gi)[0]
+        a, b = both.take(sel), alone.take(np.arange(len(alone)))
+        for k in ("rgb", "depth", "positives", "valid"):
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        np.testing.assert_array_equal(both.masks(sel), alone.mask)
+    ref = load_patch_set(tmp_path / "3f-v1").get(range(18), ["label_index"])["label_index"]
+    np.testing.assert_array_equal(both.positives[18:], ref)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from pathlib import Path
 
 import jax
@@ -72,6 +73,9 @@ class PatchData:
       group: (N,) int64 source-image id (the validation split never splits a group).
       mask: (N, S, S) bool ground-truth object mask, or None (enables patch success).
       specs: the grippers. grid: the training grid (shared by all grippers).
+      rows: (N,) int index into the first axis of rgb/depth/mask, or None (identity). Label
+        sets of several grippers over the same images share one copy of them this way
+        (five grippers' train sets: 2.6 GB instead of 13 GB).
     """
 
     rgb: np.ndarray
@@ -83,23 +87,40 @@ class PatchData:
     specs: list
     grid: CandidateGrid
     mask: np.ndarray | None = None
+    rows: np.ndarray | None = None
 
     def __post_init__(self):
-        n, s = self.rgb.shape[0], self.rgb.shape[1]
-        shapes = {"rgb": (n, s, s, 3), "depth": (n, s, s), "positives": (n,
+        n, m, s = self.positives.shape[0], self.rgb.shape[0], self.rgb.shape[1]
+        shapes = {"rgb": (m, s, s, 3), "depth": (m, s, s), "positives": (n,
                   self.positives.shape[1]), "valid": self.positives.shape, "gripper": (n,),
                   "group": (n,)}
+        if self.rows is None and m != n:
+            raise ValueError(f"PatchData has {m} images for {n} label rows and no `rows` index")
         for k, shp in shapes.items():
             if np.shape(getattr(self, k)) != shp:
                 raise ValueError(f"PatchData.{k} must be {shp}, got {np.shape(getattr(self, k))}")
-        if self.mask is not None and np.shape(self.mask) != (n, s, s):
-            raise ValueError(f"PatchData.mask must be {(n, s, s)}, got {np.shape(self.mask)}")
+        if self.mask is not None and np.shape(self.mask) != (m, s, s):
+            raise ValueError(f"PatchData.mask must be {(m, s, s)}, got {np.shape(self.mask)}")
+        if self.rows is not None:
+            if np.shape(self.rows) != (n,):
+                raise ValueError(f"PatchData.rows must be {(n,)}, got {np.shape(self.rows)}")
+            if n and (self.rows.min() < 0 or self.rows.max() >= m):
+                raise ValueError(f"PatchData.rows must index the {m} images")
 
     def __len__(self) -> int:
-        return int(self.rgb.shape[0])
+        return int(self.positives.shape[0])
+
+    def image_rows(self, idx) -> np.ndarray:
+        """Rows of rgb/depth/mask that the label rows ``idx`` refer to."""
+        idx = np.asarray(idx)
+        return idx if self.rows is None else self.rows[idx]
+
+    def masks(self, idx) -> np.ndarray:
+        return np.asarray(self.mask[self.image_rows(idx)])
 
     def take(self, idx) -> dict:
-        b = {"rgb": self.rgb[idx], "depth": self.depth[idx], "positives": self.positives[idx],
+        r = self.image_rows(idx)
+        b = {"rgb": self.rgb[r], "depth": self.depth[r], "positives": self.positives[idx],
              "valid": self.valid[idx], "gripper": self.gripper[idx]}
         return {k: np.asarray(v) for k, v in b.items()}
 
@@ -109,7 +130,8 @@ def load_patch_dirs(dirs) -> PatchData:
     from hybgrax.data.shards import load_patch_set
 
     parts, specs, grid = [], [], None
-    for gi, d in enumerate(dirs):
+    shared = None  # (source, centres, images) of the first set: later sets over the same
+    for gi, d in enumerate(dirs):  # patches reuse its rgb/depth/mask (rows index them)
         ps = load_patch_set(d)
         cfg = ps.manifest["config"]
         spec = gripper_from_dict(cfg["gripper"], source=str(d))
@@ -118,21 +140,40 @@ def load_patch_dirs(dirs) -> PatchData:
             raise ValueError(f"{d}: grid {g.shape} differs from the first set's {grid.shape}")
         grid = g if grid is None else grid
         mfield = "mask_gt" if "mask_gt" in ps.fields else None
-        fields = ["rgb", "depth", "label_index", "label_valid", "image"] + ([mfield] if mfield
-                                                                              else [])
+        key = ps.get(np.arange(len(ps)), ["centre", "image"])
+        src = json.dumps(ps.manifest.get("source"), sort_keys=True)
+        same = (shared is not None and shared[0] == src and
+                np.array_equal(shared[1]["centre"], key["centre"]) and
+                np.array_equal(shared[1]["image"], key["image"]))
+        fields = ["label_index", "label_valid", "image"]
+        if not same:
+            fields += ["rgb", "depth"] + ([mfield] if mfield else [])
         a = ps.get(np.arange(len(ps)), fields)
+        a["same_images"] = same
+        if gi == 0:
+            shared = (src, key)
         a["gripper"] = np.full(len(ps), gi, np.int32)
         a["image"] = a["image"].astype(np.int64) + gi * (1 << 32)
         parts.append(a)
         specs.append(spec)
     if not parts:
         raise ValueError("no patch sets given")
-    cat = lambda k: np.concatenate([p[k] for p in parts])
-    has_mask = all("mask_gt" in p for p in parts)
-    return PatchData(rgb=cat("rgb"), depth=cat("depth").astype(np.float32),
+    cat = lambda k, ps=parts: np.concatenate([p[k] for p in ps])
+    own = [p for p in parts if not p["same_images"]]  # the sets that brought their images
+    rows, offset = [], 0
+    for p in parts:
+        n = len(p["label_index"])
+        if p["same_images"]:  # same patches as the first set, whose images come first
+            rows.append(np.arange(n))
+        else:
+            rows.append(np.arange(offset, offset + n))
+            offset += n
+    has_mask = all("mask_gt" in p for p in own)
+    return PatchData(rgb=cat("rgb", own), depth=cat("depth", own).astype(np.float32),
                      positives=cat("label_index").astype(np.int32), valid=cat("label_valid"),
                      gripper=cat("gripper"), group=cat("image"), specs=specs, grid=grid,
-                     mask=cat("mask_gt") if has_mask else None)
+                     mask=cat("mask_gt", own) if has_mask else None,
+                     rows=None if len(own) == len(parts) else np.concatenate(rows))
 
 
 @functools.partial(jax.jit, static_argnums=3)
@@ -302,7 +343,7 @@ def _make_evaluate(model, data: PatchData, val_idx, bank, grid_shape, chunk: int
                     pr = predict_pose(params, b["rgb"][sel], b["depth"][sel], data.specs[g],
                                       config=model.config)
                     succ.append(np.asarray(patch_success(pr.theta, pr.width,
-                                                         data.mask[idx[sel]], data.specs[g])))
+                                                         data.masks(idx[sel]), data.specs[g])))
         out = {"loss_full_grid": sum(losses) / len(val_idx),
                "top1_label_hit": float(np.mean(np.concatenate(hits)))}
         if succ:

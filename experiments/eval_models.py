@@ -1,0 +1,110 @@
+"""Test-split accuracy of trained GAdaNext and GR-ConvNet checkpoints (issue 5 targets).
+
+    python experiments/eval_models.py --gadanext hybgrax/checkpoints/gadanext \\
+        --patches DATA/patches/test --grippers 2f 3f-v1 3f-v2 4f-v1 4f-v2
+    python experiments/eval_models.py --grconvnet hybgrax/checkpoints/grconvnet \\
+        --jacquard DATA/synth/test
+
+* GAdaNext: for every patch of ``PATCHES/<gripper>`` (a ``hybgrax label`` patch set of the test
+  split), the coarse-to-fine pose (``hybgrax.predict.predict_pose``) and its *patch success*
+  (DESIGN.md: open footprint clear of the ground-truth mask, closing sweep touching it), and
+  the top-1 weak-label hit on the training grid; beside it, the same for the weak labels
+  themselves (the heuristic's best label, scored on the mask from depth, checked against the
+  ground-truth mask) as a reference point.
+* GR-ConvNet: rectangle-metric top-1 accuracy (IoU > 0.25, |Δθ mod 180°| < 30°) on every image
+  of a Jacquard-format test split, at the checkpoint's input size.
+
+``--json`` prints one JSON object per line. Targets (issue 5): GAdaNext patch success ≥ 80 %
+per paper gripper; GR-ConvNet rectangle accuracy ≥ 90 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+
+def eval_gadanext(ckpt, patches_root, grippers, limit):
+    from hybgrax.train.gadanext import evaluate_patch_set, load_gadanext, load_patch_dirs, \
+        patch_success
+
+    config, params = load_gadanext(ckpt)
+    rows = []
+    for g in grippers:
+        d = os.path.join(patches_root, g)
+        t = time.perf_counter()
+        data = load_patch_dirs([d])
+        res = evaluate_patch_set(params, config, data, limit=limit)
+        n = res["patches"]
+        # the heuristic's own best label (scored on the depth mask) on the ground-truth mask
+        from hybgrax.data.shards import load_patch_set
+        ps = load_patch_set(d)
+        a = ps.get(np.arange(n), ["label_theta", "label_width", "label_valid", "mask_gt"])
+        ok = np.asarray(patch_success(a["label_theta"][:, 0], a["label_width"][:, 0],
+                                      a["mask_gt"], data.specs[0])) & a["label_valid"][:, 0]
+        rows.append({"gripper": g, "patches": n,
+                     "c2f_patch_success": res.get("c2f_patch_success"),
+                     "top1_label_hit": res["top1_label_hit"],
+                     "weak_label_patch_success": float(ok.mean()),
+                     "wall_s": round(time.perf_counter() - t, 1)})
+    return rows
+
+
+def eval_grconvnet(ckpt, root, limit):
+    from hybgrax.train.grconvnet import _make_evaluate, load_grconvnet, load_jacquard
+    from hybgrax.train import common
+
+    config, variables = load_grconvnet(ckpt)
+    saved = common.Checkpointer(ckpt)
+    size = saved.read_config()["image_size"]
+    saved.close()
+    t = time.perf_counter()
+    data = load_jacquard(root, size=size, limit=limit)
+    state = common.TrainState(step=0, params=variables["params"],
+                              batch_stats=variables["batch_stats"], opt_state=None)
+    res = _make_evaluate(data, np.arange(len(data)))(state)
+    return {"images": len(data), "size": size, **res,
+            "wall_s": round(time.perf_counter() - t, 1)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gadanext", help="GAdaNext workdir (e.g. hybgrax/checkpoints/gadanext)")
+    ap.add_argument("--patches", help="folder of test patch sets, one sub-folder per gripper")
+    ap.add_argument("--grippers", nargs="+", default=["2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2"])
+    ap.add_argument("--grconvnet", help="GR-ConvNet workdir")
+    ap.add_argument("--jacquard", help="Jacquard-format test split for GR-ConvNet")
+    ap.add_argument("--limit", type=int, default=100_000, help="at most N patches / images")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    if not (args.gadanext or args.grconvnet):
+        ap.error("give --gadanext and/or --grconvnet")
+    if args.gadanext:
+        if not args.patches:
+            ap.error("--gadanext needs --patches")
+        rows = eval_gadanext(args.gadanext, args.patches, args.grippers, args.limit)
+        for r in rows:
+            if args.json:
+                print(json.dumps({"model": "gadanext", **r}))
+            else:
+                print(f"GAdaNext {r['gripper']:6s} {r['patches']:6d} patches: c2f patch success "
+                      f"{100 * r['c2f_patch_success']:.1f}%, top-1 label hit "
+                      f"{100 * r['top1_label_hit']:.1f}% (weak label itself: "
+                      f"{100 * r['weak_label_patch_success']:.1f}%)")
+    if args.grconvnet:
+        if not args.jacquard:
+            ap.error("--grconvnet needs --jacquard")
+        r = eval_grconvnet(args.grconvnet, args.jacquard, args.limit)
+        if args.json:
+            print(json.dumps({"model": "grconvnet", **r}))
+        else:
+            print(f"GR-ConvNet {r['images']} images at {r['size']} px: rectangle accuracy "
+                  f"{100 * r['rect_accuracy']:.1f}%")
+
+
+if __name__ == "__main__":
+    main()
