@@ -16,6 +16,9 @@ def register_train(sub) -> None:
                    help="instead of --data: N generated box images (smoke runs)")
     p.add_argument("--workdir", required=True)
     p.add_argument("--size", type=int, default=224, help="input side, px (multiple of 4)")
+    p.add_argument("--crop", type=int, default=None, metavar="PX",
+                   help="train on the central PX×PX of each resized image (same scale; "
+                        "the fully convolutional model still runs on whole images)")
     p.add_argument("--depth", choices=("perfect", "stereo"), default="perfect")
     p.add_argument("--limit", type=int, default=None, help="use the first N images only")
     p.add_argument("--steps", type=int, default=5000)
@@ -50,7 +53,8 @@ def _run(args) -> int:
         from hybgrax.train.synthetic import synthetic_grasp_images
         data = synthetic_grasp_images(args.synthetic, size=args.size, seed=args.seed)
     else:
-        data = tr.load_jacquard(args.data, size=args.size, depth=args.depth, limit=args.limit)
+        data = tr.load_jacquard(args.data, size=args.size, depth=args.depth, limit=args.limit,
+                                crop=args.crop)
     cfg = tr.GRConvNetTrainConfig(
         model=GRConvNetConfig(channels=args.channels), lr=args.lr, batch_size=args.batch_size,
         num_steps=args.steps, augment=not args.no_augment, val_fraction=args.val_fraction,

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -271,13 +272,15 @@ def run_loop(*, workdir, state: TrainState, config: dict, num_steps: int,
         log.truncate_after(-1)
     bar = tqdm(total=num_steps, initial=start, disable=not progress or jax.process_index() != 0,
                desc="train", dynamic_ncols=True)
+    t0 = time.perf_counter()  # "time_s" in the log: seconds since this (re)start
     try:
         for step in range(start, num_steps):
             state, metrics = train_step(state, get_batch(step), step_key(seed, step))
             done = step + 1
             if done % log_every == 0 or done == num_steps:
                 m = {k: float(v) for k, v in jax.device_get(metrics).items()}
-                log.write({"step": done, "split": "train", **m})
+                log.write({"step": done, "split": "train", **m,
+                           "time_s": round(time.perf_counter() - t0, 2)})
                 bar.set_postfix(loss=f"{m.get('loss', float('nan')):.4f}")
             if evaluate is not None and eval_every and (done % eval_every == 0
                                                         or done == num_steps):

@@ -79,12 +79,18 @@ class GraspData:
 
 
 def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: int = 64,
-                  limit: int | None = None) -> GraspData:
+                  limit: int | None = None, crop: int | None = None) -> GraspData:
     """A Jacquard-format dataset resized to ``size``×``size`` (images must be square).
 
     Rectangles are scaled with the image; each image keeps at most ``max_rects`` (evenly
-    subsampled) so batches have a static shape.
+    subsampled) so batches have a static shape. ``crop``: then keep the central
+    ``crop``×``crop`` pixels (same scale) and the rectangles centred inside it. GR-ConvNet is
+    fully convolutional, so a model trained on crops runs on the whole image at the same
+    scale; on our synthetic scenes (objects dropped within ±4 cm of the table centre, ≤ 9 cm)
+    a 112 px crop of the 224 px image keeps every label and costs a quarter per step.
     """
+    if crop is not None and not (0 < crop <= size and crop % 4 == 0):
+        raise ValueError(f"crop must be a multiple of 4 in (0, {size}], got {crop}")
     import cv2
 
     from hybgrax.data import jacquard
@@ -110,6 +116,12 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: i
         # pixel centres: image px i ↦ (i + 0.5)·k − 0.5
         g[:, :2] = (g[:, :2] + 0.5) * k - 0.5
         g[:, 3:] *= k
+        if crop is not None:
+            o = (size - crop) // 2
+            rgbs[-1], depths[-1] = rgbs[-1][o:o + crop, o:o + crop], depths[-1][o:o + crop,
+                                                                                o:o + crop]
+            g[:, :2] -= o
+            g = g[np.all((g[:, :2] >= 0) & (g[:, :2] <= crop - 1), axis=1)]
         r[:len(g)] = g
         rects.append(r)
         valid.append(np.arange(max_rects) < len(g))
