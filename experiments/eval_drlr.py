@@ -7,6 +7,9 @@ selection (what search alone gives).
 
     /work/venv/bin/python experiments/eval_drlr.py --policy hybgrax/checkpoints/drlr/2f \\
         --data shapes --gripper 2f [--starts 4] [--seed 0]
+    # a policy trained on a train-split patch set, on 2000 patches of the test split:
+    python experiments/eval_drlr.py --policy hybgrax/checkpoints/drlr/3f-v1 \
+        --data DATA/patches/test/3f-v1 --gripper 3f-v1 --all --max-masks 2000
 """
 
 from __future__ import annotations
@@ -28,11 +31,20 @@ def main() -> None:
     ap.add_argument("--data", default="shapes")
     ap.add_argument("--gripper", required=True)
     ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--max-masks", type=int, default=None, help="the --max-masks of training")
+    ap.add_argument("--all", action="store_true",
+                    help="evaluate on every mask of --data (another split), not the held-out 10%%")
     ap.add_argument("--seed", type=int, default=0, help="the --seed of the training run")
     a = ap.parse_args()
     pol = load_policy(a.policy)
     spec = resolve_gripper(a.gripper)
-    _, test = split_env_params(load_masks(a.data, spec.name, seed=a.seed), spec, seed=a.seed)
+    masks = load_masks(a.data, spec.name, seed=a.seed).subsample(a.max_masks)
+    if a.all:
+        from hybgrax.rl.env import make_env_params
+        test = make_env_params(masks.masks, spec, init_thetas=masks.label_thetas,
+                               init_widths=masks.label_widths, init_valid=masks.label_valid)
+    else:
+        _, test = split_env_params(masks, spec, seed=a.seed)
     t = time.perf_counter()
     ev = evaluate_policy(pol.params, pol.network, test, jax.random.key(a.seed + 1), a.starts)
     print(json.dumps(ev, indent=2))

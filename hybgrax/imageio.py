@@ -8,12 +8,22 @@ from importlib import resources
 import cv2
 import numpy as np
 
-__all__ = ["read_mask", "read_image", "write_image", "sample_mask_path"]
+__all__ = ["read_mask", "read_image", "write_image", "sample_mask_path", "sample_scene_paths"]
 
 
 def sample_mask_path() -> str:
     """The packaged 64×64 sample object mask (a hammer-like shape; non-zero = object)."""
     return str(resources.files("hybgrax") / "assets" / "sample_mask.png")
+
+
+def sample_scene_paths() -> tuple[str, str, str]:
+    """(RGB.png, depth.tiff in metres, mask.png) of the packaged 224×224 sample scene.
+
+    It is scene 0 of object random_009 in our synthetic test split (``hybgrax synth --split
+    test --seed 2``), chosen by that rule, not by how well the models do on it.
+    """
+    root = resources.files("hybgrax") / "assets"
+    return tuple(str(root / f"sample_scene_{k}") for k in ("rgb.png", "depth.tiff", "mask.png"))
 
 
 def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:

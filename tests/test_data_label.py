@@ -133,3 +133,17 @@ def test_gadanext_loader_shares_images_across_grippers(dataset, tmp_path):
         np.testing.assert_array_equal(both.masks(sel), alone.mask)
     ref = load_patch_set(tmp_path / "3f-v1").get(range(18), ["label_index"])["label_index"]
     np.testing.assert_array_equal(both.positives[18:], ref)
+
+
+def test_mask_set_subsample_is_evenly_spaced(dataset, tmp_path):
+    from hybgrax.rl.masks import load_mask_set
+
+    assert _label(dataset, tmp_path / "p") == 0
+    ms = load_mask_set(str(tmp_path / "p"), "2f")
+    sub = ms.subsample(5)
+    idx = [0, 4, 8, 13, 17]  # linspace(0, 17, 5) rounded
+    assert (sub.masks == ms.masks[idx]).all()
+    np.testing.assert_array_equal(sub.label_widths, ms.label_widths[idx])
+    assert ms.subsample(None) is ms and ms.subsample(18) is ms
+    with pytest.raises(ValueError):
+        ms.subsample(1)

@@ -22,8 +22,9 @@ def register(subparsers) -> None:
         "predict", help="predict a grasp for a gripper on an RGB-D image",
         description="Run GR-ConvNet (where) and GAdaNext coarse-to-fine (angle, width) on one "
                     "RGB-D image and print the grasp; optionally draw it.")
-    p.add_argument("--rgb", required=True, help="colour image (PNG/JPEG)")
-    p.add_argument("--depth", required=True, help="depth in metres: .tiff (float) or .npy")
+    p.add_argument("--rgb", help="colour image (PNG/JPEG); default with --depth: the packaged "
+                                 "sample scene (the first scene of our synthetic test split)")
+    p.add_argument("--depth", help="depth in metres: .tiff (float) or .npy")
     p.add_argument("--gripper", required=True, help="preset name or gripper .toml")
     p.add_argument("--out", help="write an overlay image with the gripper footprint")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -98,6 +99,13 @@ def _predict(args) -> int:
     from hybgrax.imageio import read_image, write_image
     from hybgrax.predict import crop_patch, localize, predict_pose
 
+    from hybgrax.cli import CLIError
+    from hybgrax.imageio import sample_scene_paths
+
+    if (args.rgb is None) != (args.depth is None):
+        raise CLIError("give both --rgb and --depth, or neither (the packaged sample scene)")
+    if args.rgb is None:
+        args.rgb, args.depth, _ = sample_scene_paths()
     spec = resolve_gripper(args.gripper)
     rgb = cv2.cvtColor(read_image(args.rgb, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     depth = _read_depth(args.depth)

@@ -17,6 +17,8 @@ def register_train(sub) -> None:
     p.add_argument("--data", default="shapes",
                    help="directory (or file) of object-mask .npy/.npz files, or 'shapes[:N]' "
                         "for N generated masks (development; default: shapes = 4096 masks)")
+    p.add_argument("--max-masks", type=int, default=None, metavar="N",
+                   help="use at most N masks of --data, evenly spaced (the 9:1 split follows)")
     p.add_argument("--gripper", required=True, help="preset name or gripper .toml")
     p.add_argument("--workdir", required=True, help="output directory (resumes if it has one)")
     p.add_argument("--seeds", type=int, default=1, help="parallel runs in one compiled call")
@@ -48,7 +50,7 @@ def run(args) -> int:
     if args.seeds < 1:
         raise CLIError(f"--seeds must be ≥ 1, got {args.seeds}")
     spec = resolve_gripper(args.gripper)
-    masks = load_masks(args.data, spec.name, seed=args.seed)
+    masks = load_masks(args.data, spec.name, seed=args.seed).subsample(args.max_masks)
     config = PPOConfig(num_envs=args.num_envs, num_steps=args.num_steps,
                        num_updates=args.updates, update_epochs=args.epochs,
                        num_minibatches=args.minibatches,
