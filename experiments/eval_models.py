@@ -3,7 +3,7 @@
     python experiments/eval_models.py --gadanext hybgrax/checkpoints/gadanext \\
         --patches DATA/patches/test --grippers 2f 3f-v1 3f-v2 4f-v1 4f-v2
     python experiments/eval_models.py --grconvnet hybgrax/checkpoints/grconvnet \\
-        --jacquard DATA/synth/test
+        --jacquard DATA/synth/test --size 224
 
 * GAdaNext: for every patch of ``PATCHES/<gripper>`` (a ``hybgrax label`` patch set of the test
   split), the coarse-to-fine pose (``hybgrax.predict.predict_pose``) and its *patch success*
@@ -12,7 +12,8 @@
   themselves (the heuristic's best label, scored on the mask from depth, checked against the
   ground-truth mask) as a reference point.
 * GR-ConvNet: rectangle-metric top-1 accuracy (IoU > 0.25, |Δθ mod 180°| < 30°) on every image
-  of a Jacquard-format test split, at the checkpoint's input size.
+  of a Jacquard-format test split, whole images resized to ``--size`` (224 for ours: the
+  shipped model was trained on 112 px centre crops of the 224 px images, same scale).
 
 ``--json`` prints one JSON object per line. Targets (issue 5): GAdaNext patch success ≥ 80 %
 per paper gripper; GR-ConvNet rectangle accuracy ≥ 90 %.
@@ -54,14 +55,15 @@ def eval_gadanext(ckpt, patches_root, grippers, limit):
     return rows
 
 
-def eval_grconvnet(ckpt, root, limit):
+def eval_grconvnet(ckpt, root, limit, size=None):
     from hybgrax.train.grconvnet import _make_evaluate, load_grconvnet, load_jacquard
     from hybgrax.train import common
 
     config, variables = load_grconvnet(ckpt)
-    saved = common.Checkpointer(ckpt)
-    size = saved.read_config()["image_size"]
-    saved.close()
+    if size is None:  # the training input side (a crop's side when trained with --crop)
+        saved = common.Checkpointer(ckpt)
+        size = saved.read_config()["image_size"]
+        saved.close()
     t = time.perf_counter()
     data = load_jacquard(root, size=size, limit=limit)
     state = common.TrainState(step=0, params=variables["params"],
@@ -78,6 +80,10 @@ def main() -> None:
     ap.add_argument("--grippers", nargs="+", default=["2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2"])
     ap.add_argument("--grconvnet", help="GR-ConvNet workdir")
     ap.add_argument("--jacquard", help="Jacquard-format test split for GR-ConvNet")
+    ap.add_argument("--size", type=int, default=None,
+                    help="resize test images to this side (default: the checkpoint's training "
+                         "input side; give the full side, e.g. 224, for a model trained with "
+                         "--crop, which keeps the scale)")
     ap.add_argument("--limit", type=int, default=100_000, help="at most N patches / images")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -98,7 +104,7 @@ def main() -> None:
     if args.grconvnet:
         if not args.jacquard:
             ap.error("--grconvnet needs --jacquard")
-        r = eval_grconvnet(args.grconvnet, args.jacquard, args.limit)
+        r = eval_grconvnet(args.grconvnet, args.jacquard, args.limit, args.size)
         if args.json:
             print(json.dumps({"model": "grconvnet", **r}))
         else:

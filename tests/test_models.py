@@ -8,8 +8,8 @@ import pytest
 from hybgrax import get_gripper, score_candidates, training_grid
 from hybgrax.models.gadanext import (GAdaNext, GAdaNextConfig, config_from_params,
                                      count_params, gripper_mask_channel)
-from hybgrax.models.grconvnet import (GRConvNet, GRConvNetConfig, grasp_targets, postprocess,
-                                      rect_mask)
+from hybgrax.models.grconvnet import (WIDTH_SCALE, GRConvNet, GRConvNetConfig, grasp_targets,
+                                      postprocess, rect_mask)
 from hybgrax.models.grconvnet import config_from_params as gr_config
 from hybgrax.render import render_pose
 from hybgrax.train.grconvnet import augment_maps
@@ -125,7 +125,7 @@ def test_targets_round_trip_through_postprocess():
     rects = jnp.array([[20.0, 22.0, 0.6, 27.0, 13.0], [44.0, 42.0, -1.1, 30.0, 15.0],
                        [0, 0, 0, 0, 0]], jnp.float32)
     valid = jnp.array([True, True, False])
-    t = _targets(rects, valid, (64, 64), 64.0)
+    t = _targets(rects, valid, (64, 64), WIDTH_SCALE)
     g = _post(t, n=3, min_distance=4)
     assert list(np.asarray(g.valid)) == [True, True, False]
     got = sorted(zip(np.asarray(g.x[:2]), np.asarray(g.y[:2]), np.asarray(g.theta[:2]),
@@ -134,14 +134,23 @@ def test_targets_round_trip_through_postprocess():
         assert (x, y) == (r[0], r[1])
         assert abs(th - r[2]) < 1e-3
         assert abs(w - r[3]) < 1.0
-    # de-normalisation uses the map size: the same rectangle scaled ×2 on a 128 map
-    t2 = _targets(rects * jnp.array([2, 2, 1, 2, 2]), valid, (128, 128), 128.0)
+    # the width unit is fixed in pixels, not in map sides: the same rectangles scaled ×2 on a
+    # 128 map come back ×2 (a map-size unit would also pass this if targets used it, so the
+    # crop case below pins it down)
+    t2 = _targets(rects * jnp.array([2, 2, 1, 2, 2]), valid, (128, 128), WIDTH_SCALE)
     g2 = _post(t2, n=2, min_distance=4)
     # (on a 128 map the smoothed centre region has a flat top, so the peak is anywhere in it)
     inside = np.asarray(rect_mask(rects[:2] * jnp.array([2, 2, 1, 2, 2]), (128, 128), 1 / 3))
     for x, y, w in zip(np.asarray(g2.x), np.asarray(g2.y), np.asarray(g2.width)):
         r = int(np.flatnonzero(inside[:, int(y), int(x)])[0])
         assert abs(w - 2 * float(rects[r, 3])) < 1.0
+    # a model trained on crops runs on whole images at the same scale: maps of a larger
+    # canvas holding the same rectangles give the same widths
+    t3 = _targets(rects + jnp.array([32, 32, 0, 0, 0]), valid, (128, 128), WIDTH_SCALE)
+    g3 = _post(t3, n=2, min_distance=4)
+    got3 = sorted(zip(np.asarray(g3.x) - 32, np.asarray(g3.width)))
+    for (x, w), (_, w_ref) in zip(got3, sorted(zip(np.asarray(g.x[:2]), np.asarray(g.width[:2])))):
+        assert abs(w - w_ref) < 1e-3
 
 
 @pytest.mark.parametrize("k,flip", [(1, False), (2, False), (3, True), (0, True)])

@@ -21,10 +21,15 @@ The rectangle metric for evaluation is ``hybgrax.rectangles.rectangle_match`` (e
 
 Conventions (DESIGN.md): x = column, y = row (down); θ in radians, counter-clockwise as seen in
 the image, the closing axis of a parallel gripper; a grasp is symmetric under θ → θ + π, hence
-the cos 2θ / sin 2θ encoding. The width head predicts the opening width divided by the input's
-side (``width_scale = max(H, W)`` of the image the network sees), and ``postprocess`` multiplies
-by the same side of the maps it is given, so the scale always matches the input size (the
-original divides by a fixed 150 px and multiplies by 150 whatever the input; resizing breaks it).
+the cos 2θ / sin 2θ encoding. The width head predicts the opening width in units of
+``WIDTH_SCALE`` = 150 px *at the training scale* (the original's constant), and
+``postprocess`` multiplies by the same constant whatever the input's size. The network is
+fully convolutional, so it runs on an image of any size **at the scale it was trained at**
+(ours: 2 mm per pixel, trained on 112 px centre crops, run on whole 224 px images); an image
+at another scale must be resized to it first (the Jacquard loader resizes 1024 → 224, which
+is the scale the widths are learnt in). An earlier version divided by the input's side,
+which silently doubled every width when a model trained on 112 px crops ran on a 224 px
+image (rectangle accuracy 98 % on crops, 1.5 % on whole images).
 
 Inputs are preprocessed inside the model: RGB uint8 [0, 255] (or float [0, 1]) minus 0.5;
 depth in metres minus its image mean, clipped to ±1 (the original's normalisation).
@@ -40,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-__all__ = ["GRConvNetConfig", "GRConvNet", "preprocess_image", "Grasps", "rect_mask",
+__all__ = ["WIDTH_SCALE", "GRConvNetConfig", "GRConvNet", "preprocess_image", "Grasps", "rect_mask",
            "grasp_targets", "postprocess", "config_from_params"]
 
 
@@ -100,7 +105,7 @@ class _Residual(nn.Module):
 class GRConvNet(nn.Module):
     """``__call__(rgb, depth, train) -> dict`` of (B, H, W) float32 maps.
 
-    Keys: ``quality``, ``cos``, ``sin`` (of 2θ) and ``width`` (opening width / max(H, W)).
+    Keys: ``quality``, ``cos``, ``sin`` (of 2θ) and ``width`` (opening width / WIDTH_SCALE).
     Variables: ``params`` and ``batch_stats`` (BatchNorm; ``mutable=["batch_stats"]`` when
     training).
     """
@@ -172,12 +177,15 @@ def rect_mask(rects, shape, along_fraction=1.0):
     return (jnp.abs(a) <= along_fraction * w / 2) & (jnp.abs(b) <= h / 2)
 
 
-def grasp_targets(rects, valid, shape, width_scale):
+WIDTH_SCALE = 150.0
+
+
+def grasp_targets(rects, valid, shape, width_scale: float = WIDTH_SCALE):
     """Training maps from labelled rectangles (one image; vmap for batches).
 
     Args:
       rects: (R, 5) float32 (x, y, θ, w, h) image px / radians. valid: (R,) bool.
-      shape: static (H, W). width_scale: px per unit of the width map (max(H, W)).
+      shape: static (H, W). width_scale: px per unit of the width map.
 
     Returns:
       dict of (H, W) float32: quality, cos, sin, width.
@@ -206,21 +214,21 @@ def _gaussian(img, sigma: float):
 
 
 def postprocess(maps, *, n: int = 5, min_distance: int = 5, threshold: float = 0.2,
-                sigmas=(2.0, 2.0, 1.0)) -> Grasps:
+                sigmas=(2.0, 2.0, 1.0), width_scale: float = WIDTH_SCALE) -> Grasps:
     """Ranked grasps from one image's maps (vmap for batches).
 
     Args:
       maps: dict of (H, W) float32: quality, cos, sin, width (the model's output or targets).
       n: static number of grasps. min_distance: static peak separation (px, Chebyshev).
       threshold: smallest smoothed quality of a peak. sigmas: Gaussian σ for quality, angle,
-        width.
+        width. width_scale: px per unit of the width map (as in ``grasp_targets``).
 
     Returns:
-      Grasps with (n,) arrays; width de-normalised by max(H, W) of these maps.
+      Grasps with (n,) arrays; width in px (map × width_scale).
     """
     q = _gaussian(maps["quality"], sigmas[0])
     c, s = _gaussian(maps["cos"], sigmas[1]), _gaussian(maps["sin"], sigmas[1])
-    wd = _gaussian(maps["width"], sigmas[2]) * max(q.shape)
+    wd = _gaussian(maps["width"], sigmas[2]) * width_scale
     win = 2 * min_distance + 1
     local_max = jax.lax.reduce_window(q, -jnp.inf, jax.lax.max, (win, win), (1, 1), "SAME")
     peak = (q >= local_max) & (q > threshold)

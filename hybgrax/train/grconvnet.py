@@ -170,7 +170,7 @@ def init_state(model, tx, seed: int, size: int = 224) -> common.TrainState:
 
 
 def _targets(batch, shape):
-    return jax.vmap(lambda r, v: grasp_targets(r, v, shape, float(max(shape))))(
+    return jax.vmap(lambda r, v: grasp_targets(r, v, shape))(
         batch["rects"], batch["valid"])
 
 
