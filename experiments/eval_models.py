@@ -29,11 +29,18 @@ import time
 import numpy as np
 
 
-def eval_gadanext(ckpt, patches_root, grippers, limit):
+def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False):
     from hybgrax.train.gadanext import evaluate_patch_set, load_gadanext, load_patch_dirs, \
         patch_success
 
     config, params = load_gadanext(ckpt)
+    if untrained:  # the same network with random weights: what the metric gives for free
+        import jax
+        import jax.numpy as jnp
+
+        from hybgrax.models.gadanext import GAdaNext
+        params0 = GAdaNext(config).init(jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8),
+                                        jnp.zeros((1, 64, 64)), jnp.zeros((1, 1, 64, 64)))["params"]
     rows = []
     for g in grippers:
         d = os.path.join(patches_root, g)
@@ -44,14 +51,19 @@ def eval_gadanext(ckpt, patches_root, grippers, limit):
         # the heuristic's own best label (scored on the depth mask) on the ground-truth mask
         from hybgrax.data.shards import load_patch_set
         ps = load_patch_set(d)
-        a = ps.get(np.arange(n), ["label_theta", "label_width", "label_valid", "mask_gt"])
+        total = len(ps)
+        idx = np.arange(total) if total <= limit else np.linspace(0, total - 1, limit).round(
+        ).astype(int)  # the same patches evaluate_patch_set takes
+        a = ps.get(idx, ["label_theta", "label_width", "label_valid", "mask_gt"])
         ok = np.asarray(patch_success(a["label_theta"][:, 0], a["label_width"][:, 0],
                                       a["mask_gt"], data.specs[0])) & a["label_valid"][:, 0]
-        rows.append({"gripper": g, "patches": n,
-                     "c2f_patch_success": res.get("c2f_patch_success"),
-                     "top1_label_hit": res["top1_label_hit"],
-                     "weak_label_patch_success": float(ok.mean()),
-                     "wall_s": round(time.perf_counter() - t, 1)})
+        row = {"gripper": g, "patches": n, "c2f_patch_success": res.get("c2f_patch_success"),
+               "top1_label_hit": res["top1_label_hit"],
+               "weak_label_patch_success": float(ok.mean())}
+        if untrained:
+            r0 = evaluate_patch_set(params0, config, data, limit=limit)
+            row["untrained_c2f_patch_success"] = r0.get("c2f_patch_success")
+        rows.append(dict(row, wall_s=round(time.perf_counter() - t, 1)))
     return rows
 
 
@@ -84,7 +96,10 @@ def main() -> None:
                     help="resize test images to this side (default: the checkpoint's training "
                          "input side; give the full side, e.g. 224, for a model trained with "
                          "--crop, which keeps the scale)")
-    ap.add_argument("--limit", type=int, default=100_000, help="at most N patches / images")
+    ap.add_argument("--limit", type=int, default=100_000,
+                    help="at most N patches per gripper (evenly spaced) / the first N images")
+    ap.add_argument("--untrained", action="store_true",
+                    help="also score the same network with random weights (a control)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if not (args.gadanext or args.grconvnet):
@@ -92,7 +107,8 @@ def main() -> None:
     if args.gadanext:
         if not args.patches:
             ap.error("--gadanext needs --patches")
-        rows = eval_gadanext(args.gadanext, args.patches, args.grippers, args.limit)
+        rows = eval_gadanext(args.gadanext, args.patches, args.grippers, args.limit,
+                             args.untrained)
         for r in rows:
             if args.json:
                 print(json.dumps({"model": "gadanext", **r}))
@@ -100,7 +116,9 @@ def main() -> None:
                 print(f"GAdaNext {r['gripper']:6s} {r['patches']:6d} patches: c2f patch success "
                       f"{100 * r['c2f_patch_success']:.1f}%, top-1 label hit "
                       f"{100 * r['top1_label_hit']:.1f}% (weak label itself: "
-                      f"{100 * r['weak_label_patch_success']:.1f}%)")
+                      f"{100 * r['weak_label_patch_success']:.1f}%"
+                      + (f"; untrained network {100 * r['untrained_c2f_patch_success']:.1f}%"
+                         if args.untrained else "") + ")")
     if args.grconvnet:
         if not args.jacquard:
             ap.error("--grconvnet needs --jacquard")

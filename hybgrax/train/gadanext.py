@@ -419,13 +419,16 @@ def load_gadanext(path) -> tuple[GAdaNextConfig, dict]:
 def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 2048) -> dict:
     """Coarse-to-fine results on a patch set (a folder or PatchData), e.g. a left-out gripper.
 
+    At most ``limit`` patches, evenly spaced over the set.
+
     Returns:
       {"gripper": names, "patches": n, "c2f_patch_success": fraction (needs ground-truth
       masks), "top1_label_hit": fraction}.
     """
     if not isinstance(data, PatchData):
         data = load_patch_dirs([data])
-    idx = np.arange(min(len(data), limit))
+    n = len(data)  # at most ``limit`` patches, evenly spaced (consecutive ones share an image)
+    idx = np.arange(n) if n <= limit else np.linspace(0, n - 1, limit).round().astype(int)
     model = GAdaNext(config)
     bank = make_mask_bank(data.specs, data.grid, config.size)
     state = common.TrainState(step=0, params=params, batch_stats={}, opt_state=None)
