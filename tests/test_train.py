@@ -95,14 +95,14 @@ def test_grconvnet_steps_lower_the_loss():
 _RESUME = textwrap.dedent("""
     import os, signal, sys
     sys.path.insert(0, {root!r})
-    from hybgrax import get_gripper
+    from hybgrax import get_gripper, training_grid
     from hybgrax.models.gadanext import GAdaNextConfig
     from hybgrax.train import gadanext as tg
     import numpy as np
     a = np.load(sys.argv[2])
     data = tg.PatchData(rgb=a["rgb"], depth=a["depth"], positives=a["positives"],
                         valid=a["valid"], gripper=a["gripper"], group=a["group"],
-                        specs=[get_gripper("2f")], grid=tg.training_grid())
+                        specs=[get_gripper("2f")], grid=training_grid())
     cfg = tg.GAdaNextTrainConfig(model=GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8)),
                                  batch_size=8, num_steps=6, n_neg=8, ckpt_every=2, log_every=1,
                                  eval_every=0, val_fraction=0.0, lr=3e-3)
@@ -147,7 +147,7 @@ _PARALLEL = textwrap.dedent("""
     import json, sys
     sys.path.insert(0, {root!r})
     import jax, jax.numpy as jnp, numpy as np, optax
-    from hybgrax import get_gripper
+    from hybgrax import get_gripper, training_grid
     from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig
     from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
     from hybgrax.train import common, gadanext as tg, grconvnet as tr
