@@ -22,7 +22,7 @@ import jax
 
 from hybgrax.grippers import resolve_gripper
 from hybgrax.rl.checkpointing import load_policy
-from hybgrax.rl.recipe import evaluate_policy, load_masks, split_env_params
+from hybgrax.rl.recipe import evaluate_policy, load_masks, mask_env_params, split_env_params
 
 
 def main() -> None:
@@ -40,9 +40,7 @@ def main() -> None:
     spec = resolve_gripper(a.gripper)
     masks = load_masks(a.data, spec.name, seed=a.seed).subsample(a.max_masks)
     if a.all:
-        from hybgrax.rl.env import make_env_params
-        test = make_env_params(masks.masks, spec, init_thetas=masks.label_thetas,
-                               init_widths=masks.label_widths, init_valid=masks.label_valid)
+        test = mask_env_params(masks, spec)
     else:
         _, test = split_env_params(masks, spec, seed=a.seed)
     t = time.perf_counter()

@@ -30,6 +30,7 @@ import numpy as np
 
 
 def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False):
+    from hybgrax.data.shards import evenly_spaced, load_patch_set
     from hybgrax.train.gadanext import evaluate_patch_set, load_gadanext, load_patch_dirs, \
         patch_success
 
@@ -48,13 +49,10 @@ def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False):
         data = load_patch_dirs([d])
         res = evaluate_patch_set(params, config, data, limit=limit)
         n = res["patches"]
-        # the heuristic's own best label (scored on the depth mask) on the ground-truth mask
-        from hybgrax.data.shards import load_patch_set
+        # the heuristic's own best label (scored on the depth mask) on the ground-truth mask,
+        # on the same patches evaluate_patch_set takes
         ps = load_patch_set(d)
-        total = len(ps)
-        idx = np.arange(total) if total <= limit else np.linspace(0, total - 1, limit).round(
-        ).astype(int)  # the same patches evaluate_patch_set takes
-        a = ps.get(idx, ["label_theta", "label_width", "label_valid", "mask_gt"])
+        a = ps.get(evenly_spaced(len(ps), limit), ["label_theta", "label_width", "label_valid", "mask_gt"])
         ok = np.asarray(patch_success(a["label_theta"][:, 0], a["label_width"][:, 0],
                                       a["mask_gt"], data.specs[0])) & a["label_valid"][:, 0]
         row = {"gripper": g, "patches": n, "c2f_patch_success": res.get("c2f_patch_success"),
@@ -68,19 +66,17 @@ def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False):
 
 
 def eval_grconvnet(ckpt, root, limit, size=None):
-    from hybgrax.train.grconvnet import _make_evaluate, load_grconvnet, load_jacquard
     from hybgrax.train import common
+    from hybgrax.train.grconvnet import evaluate_grasp_data, load_grconvnet, load_jacquard
 
-    config, variables = load_grconvnet(ckpt)
+    _, variables = load_grconvnet(ckpt)
     if size is None:  # the training input side (a crop's side when trained with --crop)
         saved = common.Checkpointer(ckpt)
         size = saved.read_config()["image_size"]
         saved.close()
     t = time.perf_counter()
     data = load_jacquard(root, size=size, limit=limit)
-    state = common.TrainState(step=0, params=variables["params"],
-                              batch_stats=variables["batch_stats"], opt_state=None)
-    res = _make_evaluate(data, np.arange(len(data)))(state)
+    res = evaluate_grasp_data(variables, data)
     return {"images": len(data), "size": size, **res,
             "wall_s": round(time.perf_counter() - t, 1)}
 

@@ -29,11 +29,20 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["shard_dir", "write_shard", "read_shard_info", "config_hash", "write_manifest",
+__all__ = ["evenly_spaced", "shard_dir", "write_shard", "read_shard_info", "config_hash", "write_manifest",
            "PatchSet", "load_patch_set", "MANIFEST", "FORMAT_VERSION"]
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
+
+
+def evenly_spaced(total: int, n: int | None) -> np.ndarray:
+    """Indices of at most ``n`` of ``total`` items, evenly spaced (all of them when
+    ``n`` is None or ≥ total). Patch sets keep an image's ~40 patches together, so this covers
+    many images where a prefix would cover few."""
+    if n is None or n >= total:
+        return np.arange(total)
+    return np.linspace(0, total - 1, n).round().astype(int)
 
 
 def _canonical(obj) -> str:

@@ -118,19 +118,24 @@ class MaskSet(NamedTuple):
     label_valid: np.ndarray | None = None
     source: str = ""
 
+    def take(self, idx, source: str | None = None) -> "MaskSet":
+        """The masks (and labels) at ``idx``."""
+        pick = lambda a: None if a is None else a[idx]
+        return MaskSet(self.masks[idx], pick(self.label_thetas), pick(self.label_widths),
+                       pick(self.label_valid), self.source if source is None else source)
+
     def subsample(self, n: int | None) -> "MaskSet":
-        """At most ``n`` masks, evenly spaced (a patch set keeps ~40 consecutive patches per
-        image, so even spacing covers many images); ``None`` or ``n ≥ N``: unchanged."""
+        """At most ``n`` masks, evenly spaced (``hybgrax.data.shards.evenly_spaced``);
+        ``None`` or ``n ≥ N``: unchanged."""
+        from hybgrax.data.shards import evenly_spaced
+
         total = len(self.masks)
         if n is None or n >= total:
             return self
         if n < 2:
             raise ValueError(f"need at least 2 masks, got max {n}")
-        idx = np.linspace(0, total - 1, n).round().astype(int)
-        take = lambda a: None if a is None else a[idx]
-        return MaskSet(self.masks[idx], take(self.label_thetas), take(self.label_widths),
-                       take(self.label_valid), f"{self.source} (every {total / n:.2f}th: "
-                                               f"{n} of {total})")
+        return self.take(evenly_spaced(total, n),
+                         f"{self.source} (every {total / n:.2f}th: {n} of {total})")
 
 
 _LOADERS: list[tuple[Callable[[str], bool], Callable[[str], MaskSet]]] = []

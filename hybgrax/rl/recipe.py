@@ -42,6 +42,16 @@ def load_masks(data: str, gripper: str | None = None, seed: int = 0) -> MaskSet:
     return load_mask_set(data, gripper)
 
 
+def mask_env_params(mask_set: MaskSet, spec: GripperSpec, **env_kwargs) -> EnvParams:
+    """EnvParams over every mask of ``mask_set``, its labels as initial poses when it has
+    them (else ``make_env_params`` computes weak labels)."""
+    kw = {}
+    if mask_set.label_thetas is not None:
+        kw = dict(init_thetas=mask_set.label_thetas, init_widths=mask_set.label_widths,
+                  init_valid=mask_set.label_valid)
+    return make_env_params(mask_set.masks, spec, **kw, **env_kwargs)
+
+
 def split_env_params(mask_set: MaskSet, spec: GripperSpec, *, test_fraction: float = 0.1,
                      seed: int = 0, **env_kwargs) -> tuple[EnvParams, EnvParams]:
     """(train, test) EnvParams over a 9:1 split of the masks (labels computed if absent)."""
@@ -50,15 +60,8 @@ def split_env_params(mask_set: MaskSet, spec: GripperSpec, *, test_fraction: flo
         raise ValueError(f"need at least 2 masks for a train/test split, got "
                          f"{len(mask_set.masks)}")
 
-    def part(idx):
-        kw = {}
-        if mask_set.label_thetas is not None:
-            kw = dict(init_thetas=mask_set.label_thetas[idx],
-                      init_widths=mask_set.label_widths[idx],
-                      init_valid=mask_set.label_valid[idx])
-        return make_env_params(mask_set.masks[idx], spec, **kw, **env_kwargs)
-
-    return part(tr), part(te)
+    return (mask_env_params(mask_set.take(tr), spec, **env_kwargs),
+            mask_env_params(mask_set.take(te), spec, **env_kwargs))
 
 
 def evaluate_policy(params, network, test: EnvParams, key, starts: int = 4) -> dict:

@@ -129,9 +129,10 @@ def load_patch_dirs(dirs) -> PatchData:
     """Load patch sets written by ``hybgrax label`` (one per gripper) into one PatchData."""
     from hybgrax.data.shards import load_patch_set
 
-    parts, specs, grid = [], [], None
-    shared = None  # (source, centres, images) of the first set: later sets over the same
-    for gi, d in enumerate(dirs):  # patches reuse its rgb/depth/mask (rows index them)
+    parts, own, rows, specs, grid = [], [], [], [], None
+    first = None  # (source, centres/images) of the first set: later sets over the same patches
+    offset = 0    # reuse its rgb/depth/mask, which are rows 0..n-1 of the images
+    for gi, d in enumerate(dirs):
         ps = load_patch_set(d)
         cfg = ps.manifest["config"]
         spec = gripper_from_dict(cfg["gripper"], source=str(d))
@@ -140,34 +141,27 @@ def load_patch_dirs(dirs) -> PatchData:
             raise ValueError(f"{d}: grid {g.shape} differs from the first set's {grid.shape}")
         grid = g if grid is None else grid
         mfield = "mask_gt" if "mask_gt" in ps.fields else None
-        key = ps.get(np.arange(len(ps)), ["centre", "image"])
+        n = len(ps)
+        key = ps.get(np.arange(n), ["centre", "image"])
         src = json.dumps(ps.manifest.get("source"), sort_keys=True)
-        same = (shared is not None and shared[0] == src and
-                np.array_equal(shared[1]["centre"], key["centre"]) and
-                np.array_equal(shared[1]["image"], key["image"]))
-        fields = ["label_index", "label_valid", "image"]
-        if not same:
-            fields += ["rgb", "depth"] + ([mfield] if mfield else [])
-        a = ps.get(np.arange(len(ps)), fields)
-        a["same_images"] = same
-        if gi == 0:
-            shared = (src, key)
-        a["gripper"] = np.full(len(ps), gi, np.int32)
-        a["image"] = a["image"].astype(np.int64) + gi * (1 << 32)
+        same = (first is not None and first[0] == src and
+                all(np.array_equal(first[1][k], key[k]) for k in ("centre", "image")))
+        if first is None:
+            first = (src, key)
+        a = ps.get(np.arange(n), ["label_index", "label_valid"])
+        if same:
+            rows.append(np.arange(n))
+        else:
+            own.append(ps.get(np.arange(n), ["rgb", "depth"] + ([mfield] if mfield else [])))
+            rows.append(np.arange(offset, offset + n))
+            offset += n
+        a["gripper"] = np.full(n, gi, np.int32)
+        a["image"] = key["image"].astype(np.int64) + gi * (1 << 32)
         parts.append(a)
         specs.append(spec)
     if not parts:
         raise ValueError("no patch sets given")
     cat = lambda k, ps=parts: np.concatenate([p[k] for p in ps])
-    own = [p for p in parts if not p["same_images"]]  # the sets that brought their images
-    rows, offset = [], 0
-    for p in parts:
-        n = len(p["label_index"])
-        if p["same_images"]:  # same patches as the first set, whose images come first
-            rows.append(np.arange(n))
-        else:
-            rows.append(np.arange(offset, offset + n))
-            offset += n
     has_mask = all("mask_gt" in p for p in own)
     return PatchData(rgb=cat("rgb", own), depth=cat("depth", own).astype(np.float32),
                      positives=cat("label_index").astype(np.int32), valid=cat("label_valid"),
@@ -427,8 +421,9 @@ def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 204
     """
     if not isinstance(data, PatchData):
         data = load_patch_dirs([data])
-    n = len(data)  # at most ``limit`` patches, evenly spaced (consecutive ones share an image)
-    idx = np.arange(n) if n <= limit else np.linspace(0, n - 1, limit).round().astype(int)
+    from hybgrax.data.shards import evenly_spaced
+
+    idx = evenly_spaced(len(data), limit)
     model = GAdaNext(config)
     bank = make_mask_bank(data.specs, data.grid, config.size)
     state = common.TrainState(step=0, params=params, batch_stats={}, opt_state=None)

@@ -27,7 +27,8 @@ from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig, grasp_targets
 from hybgrax.train import common
 
 __all__ = ["GRConvNetTrainConfig", "GraspData", "load_jacquard", "augment_maps", "maps_loss",
-           "make_train_step", "init_state", "train_grconvnet", "load_grconvnet"]
+           "make_train_step", "init_state", "train_grconvnet", "load_grconvnet",
+           "evaluate_grasp_data"]
 
 MAPS = ("quality", "cos", "sin", "width")
 
@@ -106,9 +107,9 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: i
         if img.shape[0] != img.shape[1]:
             raise ValueError(f"{ref.key}: image {img.shape} is not square")
         k = size / img.shape[0]
-        rgbs.append(cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA))
+        img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
         d = np.nan_to_num(d, nan=float(np.nanmax(d)))
-        depths.append(cv2.resize(d, (size, size), interpolation=cv2.INTER_NEAREST))
+        d = cv2.resize(d, (size, size), interpolation=cv2.INTER_NEAREST)
         g = s.grasps.as_array().astype(np.float32)
         if len(g) > max_rects:
             g = g[np.linspace(0, len(g) - 1, max_rects).astype(int)]
@@ -118,10 +119,11 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: i
         g[:, 3:] *= k
         if crop is not None:
             o = (size - crop) // 2
-            rgbs[-1], depths[-1] = rgbs[-1][o:o + crop, o:o + crop], depths[-1][o:o + crop,
-                                                                                o:o + crop]
+            img, d = img[o:o + crop, o:o + crop], d[o:o + crop, o:o + crop]
             g[:, :2] -= o
             g = g[np.all((g[:, :2] >= 0) & (g[:, :2] <= crop - 1), axis=1)]
+        rgbs.append(img)
+        depths.append(d)
         r[:len(g)] = g
         rects.append(r)
         valid.append(np.arange(max_rects) < len(g))
@@ -228,6 +230,14 @@ def _make_evaluate(data: GraspData, val_idx, chunk: int = 8):
         return {"rect_accuracy": float(np.mean(ok))}
 
     return evaluate
+
+
+def evaluate_grasp_data(variables, data: GraspData) -> dict:
+    """{"rect_accuracy"}: rectangle-metric top-1 accuracy of GR-ConvNet ``variables``
+    ({"params", "batch_stats"}) on every image of ``data`` (a test split, say)."""
+    state = common.TrainState(step=0, params=variables["params"],
+                              batch_stats=variables["batch_stats"], opt_state=None)
+    return _make_evaluate(data, np.arange(len(data)))(state)
 
 
 def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh=None,
