@@ -6,7 +6,8 @@
         --jacquard DATA/synth/test --size 224
 
 * GAdaNext: for every patch of ``PATCHES/<gripper>`` (a ``hybgrax label`` patch set of the test
-  split), the coarse-to-fine pose (``hybgrax.predict.predict_pose``) and its *patch success*
+  split), the coarse-to-fine pose (``hybgrax.predict.predict_pose``, for each ``--clearance``
+  value: 2, the default, and 0, the paper's argmax) and its *patch success*
   (DESIGN.md: open footprint clear of the ground-truth mask, closing sweep touching it), and
   the top-1 weak-label hit on the training grid; beside it, the same for the weak labels
   themselves (the heuristic's best label, scored on the mask from depth, checked against the
@@ -15,7 +16,9 @@
   of a Jacquard-format test split, whole images resized to ``--size`` (224 for ours: the
   shipped model was trained on 112 px centre crops of the 224 px images, same scale).
 
-``--json`` prints one JSON object per line. Targets (issue 5): GAdaNext patch success ≥ 80 %
+``--clearance 0 1 2 3 --widen 2 4`` on ``DATA/patches/val`` is how the default clearance was
+chosen (on val, not test); ``--widen`` scores the argmax pose opened a fixed number of px wider,
+the offset the clearance rule is compared against. ``--json`` prints one JSON object per line. Targets (issue 5): GAdaNext patch success ≥ 80 %
 per paper gripper; GR-ConvNet rectangle accuracy ≥ 90 %.
 """
 
@@ -29,38 +32,50 @@ import time
 import numpy as np
 
 
-def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False):
+def _rules(clearances, widen):
+    """(label, predict_pose clearance, px added to the width) of each selection rule scored."""
+    return ([(f"clearance={c}", c, 0.0) for c in clearances]
+            + [(f"argmax+{w:g}px", 0, w) for w in widen])
+
+
+def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False, clearances=(2, 0),
+                  widen=()):
     from hybgrax.data.shards import evenly_spaced, load_patch_set
     from hybgrax.train.gadanext import evaluate_patch_set, load_gadanext, load_patch_dirs, \
         patch_success
 
     config, params = load_gadanext(ckpt)
+    nets = {"trained": params}
     if untrained:  # the same network with random weights: what the metric gives for free
         import jax
         import jax.numpy as jnp
 
         from hybgrax.models.gadanext import GAdaNext
-        params0 = GAdaNext(config).init(jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8),
-                                        jnp.zeros((1, 64, 64)), jnp.zeros((1, 1, 64, 64)))["params"]
+        nets["untrained"] = GAdaNext(config).init(
+            jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8), jnp.zeros((1, 64, 64)),
+            jnp.zeros((1, 1, 64, 64)))["params"]
     rows = []
     for g in grippers:
         d = os.path.join(patches_root, g)
         t = time.perf_counter()
         data = load_patch_dirs([d])
-        res = evaluate_patch_set(params, config, data, limit=limit)
-        n = res["patches"]
+        row = {"gripper": g}
+        for name, p in nets.items():
+            for j, (label, c, w) in enumerate(_rules(clearances, widen)):
+                first = name == "trained" and j == 0  # the rule-independent grid metrics once
+                res = evaluate_patch_set(p, config, data, limit=limit, clearance=c, widen=w,
+                                         grid_metrics=first)
+                row[f"{name} {label}"] = {"patch_success": res.get("c2f_patch_success"),
+                                          "mean_width": res.get("c2f_mean_width")}
+                if first:
+                    row["patches"], row["top1_label_hit"] = res["patches"], res["top1_label_hit"]
         # the heuristic's own best label (scored on the depth mask) on the ground-truth mask,
         # on the same patches evaluate_patch_set takes
         ps = load_patch_set(d)
         a = ps.get(evenly_spaced(len(ps), limit), ["label_theta", "label_width", "label_valid", "mask_gt"])
         ok = np.asarray(patch_success(a["label_theta"][:, 0], a["label_width"][:, 0],
                                       a["mask_gt"], data.specs[0])) & a["label_valid"][:, 0]
-        row = {"gripper": g, "patches": n, "c2f_patch_success": res.get("c2f_patch_success"),
-               "top1_label_hit": res["top1_label_hit"],
-               "weak_label_patch_success": float(ok.mean())}
-        if untrained:
-            r0 = evaluate_patch_set(params0, config, data, limit=limit)
-            row["untrained_c2f_patch_success"] = r0.get("c2f_patch_success")
+        row["weak_label_patch_success"] = float(ok.mean())
         rows.append(dict(row, wall_s=round(time.perf_counter() - t, 1)))
     return rows
 
@@ -96,6 +111,10 @@ def main() -> None:
                     help="at most N patches per gripper (evenly spaced) / the first N images")
     ap.add_argument("--untrained", action="store_true",
                     help="also score the same network with random weights (a control)")
+    ap.add_argument("--clearance", type=int, nargs="+", default=[2, 0],
+                    help="predict_pose clearance values to score (0 = the paper's argmax)")
+    ap.add_argument("--widen", type=float, nargs="*", default=[],
+                    help="also score the argmax pose opened this many px wider (a comparator)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if not (args.gadanext or args.grconvnet):
@@ -104,17 +123,17 @@ def main() -> None:
         if not args.patches:
             ap.error("--gadanext needs --patches")
         rows = eval_gadanext(args.gadanext, args.patches, args.grippers, args.limit,
-                             args.untrained)
+                             args.untrained, args.clearance, args.widen)
         for r in rows:
             if args.json:
-                print(json.dumps({"model": "gadanext", **r}))
-            else:
-                print(f"GAdaNext {r['gripper']:6s} {r['patches']:6d} patches: c2f patch success "
-                      f"{100 * r['c2f_patch_success']:.1f}%, top-1 label hit "
-                      f"{100 * r['top1_label_hit']:.1f}% (weak label itself: "
-                      f"{100 * r['weak_label_patch_success']:.1f}%"
-                      + (f"; untrained network {100 * r['untrained_c2f_patch_success']:.1f}%"
-                         if args.untrained else "") + ")")
+                print(json.dumps({"model": "gadanext", **r}), flush=True)
+                continue
+            print(f"GAdaNext {r['gripper']}, {r['patches']} patches: top-1 label hit "
+                  f"{100 * r['top1_label_hit']:.1f}%, the weak label itself "
+                  f"{100 * r['weak_label_patch_success']:.1f}%; c2f patch success (mean width):")
+            for k, v in r.items():
+                if isinstance(v, dict) and v["patch_success"] is not None:
+                    print(f"    {k:28s} {100 * v['patch_success']:5.1f}%  ({v['mean_width']:.1f} px)")
     if args.grconvnet:
         if not args.jacquard:
             ap.error("--grconvnet needs --jacquard")

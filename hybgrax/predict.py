@@ -4,6 +4,17 @@
 (20°, 8 px; 18 × 6 = 108 on [9, 49]), take the ``n_centres`` best coarse cells, score the fine
 grid (5°, 2 px, ±10°, ±4 px: 25 candidates) around each, and return the best fine candidate.
 The RGB-D trunk runs once per patch; the coarse masks are rendered once per gripper and cached.
+
+**Clearance** (ours, not the paper's): the paper returns the fine candidate with the highest
+logit. Trained on Q's weak labels — the narrowest feasible opening, fingers at the object's edge
+— that argmax puts the fingers *on* the edge, so a pixel of error collides: on the val split
+28–35 % of the 4f-v1 argmax picks hit the object. ``clearance=c`` instead scores each fine
+candidate (θ, w) by the *smallest* logit among (θ, w), (θ, w − 2), …, (θ, w − 2c): a pose is
+chosen only if the network also accepts the fingers 2c px further in, i.e. it judges a margin
+on the image, rather than opening by a fixed offset. The fine grid is extended c widths
+downwards so every candidate's narrower neighbours are scored (25 + 5c candidates per centre).
+The default c = 2 was chosen on the val split (``experiments/eval_models.py --rules``);
+``clearance=0`` is the paper's argmax. ``score`` stays the chosen candidate's own sigmoid.
 """
 
 from __future__ import annotations
@@ -23,7 +34,7 @@ from hybgrax.models.grconvnet import GRConvNet, Grasps, postprocess
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.render import render_pose
 
-__all__ = ["PosePrediction", "predict_pose", "candidate_masks", "localize", "crop_patch"]
+__all__ = ["PosePrediction", "predict_pose", "clearance_scores", "candidate_masks", "localize", "crop_patch"]
 
 
 @struct.dataclass
@@ -67,9 +78,32 @@ def _variables(params):
     return params if "params" in params else {"params": params}
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_centres"))
+def _fine_candidates(theta_c, width_c, clearance: int):
+    """Fine grid around (B, n) centres, widths extended ``clearance`` steps downwards.
+
+    Returns (B, n, A, W + clearance) thetas and unclipped widths (row-major (A, W)).
+    """
+    with jax.ensure_compile_time_eval():  # offsets: ±10° at 5°, ±4 px at 2 px
+        base = fine_grid(0.0, 0.0, (-np.inf, np.inf))
+        dt, dw = np.asarray(base.thetas), np.asarray(base.widths)
+    dt = np.where(dt > np.pi, dt - 2 * np.pi, dt)
+    dw = np.concatenate([dw[0] - (dw[1] - dw[0]) * np.arange(clearance, 0, -1), dw])
+    a, w = dt.shape[0], dw.shape[0]
+    th = jnp.mod(theta_c[..., None, None] + dt[:, None], 2 * jnp.pi)
+    wd = width_c[..., None, None] + dw
+    return jnp.broadcast_to(th, th.shape[:-1] + (w,)), jnp.broadcast_to(wd, wd.shape[:-2] + (a, w))
+
+
+def clearance_scores(logits, clearance: int):
+    """(..., W + c) logits along width → (..., W): min over each candidate and its c narrower
+    neighbours (the first c positions only serve as neighbours)."""
+    w = logits.shape[-1] - clearance
+    return functools.reduce(jnp.minimum, [logits[..., i:i + w] for i in range(clearance + 1)])
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_centres", "clearance"))
 def _predict(variables, rgb, depth, spec, coarse_th, coarse_wd, coarse_masks, config,
-             n_centres):
+             n_centres, clearance=0):
     model = GAdaNext(config)
     b = rgb.shape[0]
     feats = model.apply(variables, rgb, depth, method="encode")
@@ -78,16 +112,14 @@ def _predict(variables, rgb, depth, spec, coarse_th, coarse_wd, coarse_masks, co
                                                              coarse_masks.shape[1:]),
                           method="score")  # (B, K0)
     _, top = jax.lax.top_k(logits0, n_centres)  # (B, n)
-    # fine_grid clips to a concrete range; the spec is traced here, so clip to it afterwards.
-    grid = jax.vmap(jax.vmap(lambda t, w: fine_grid(t, w, (0.0, np.inf))))(coarse_th[top],
-                                                                           coarse_wd[top])
-    a, w = grid.thetas.shape[-1], grid.widths.shape[-1]
-    th = jnp.repeat(grid.thetas, w, axis=-1).reshape(b, -1)  # (B, n*A*W), row-major (A, W)
-    wd = jnp.clip(jnp.tile(grid.widths, (1, 1, a)).reshape(b, -1), spec.width_min, spec.width_max)
-    logits1 = model.apply(variables, feats, candidate_masks(spec, th, wd, config.size),
-                          method="score")
-    best = jnp.argmax(logits1, axis=-1)
-    pick = lambda v: jnp.take_along_axis(v, best[:, None], axis=-1)[:, 0]
+    th, wd = _fine_candidates(coarse_th[top], coarse_wd[top], clearance)  # (B, n, A, W + c)
+    wd = jnp.clip(wd, spec.width_min, spec.width_max)  # the spec is traced: clip here
+    shape = th.shape
+    logits1 = model.apply(variables, feats, candidate_masks(
+        spec, th.reshape(b, -1), wd.reshape(b, -1), config.size), method="score").reshape(shape)
+    sel = lambda v: v[..., clearance:].reshape(b, -1)  # the fine grid proper, (B, n*A*W)
+    best = jnp.argmax(clearance_scores(logits1, clearance).reshape(b, -1), axis=-1)
+    pick = lambda v: jnp.take_along_axis(sel(v), best[:, None], axis=-1)[:, 0]
     return PosePrediction(theta=pick(th), width=pick(wd), score=jax.nn.sigmoid(pick(logits1)),
                           coarse_theta=coarse_th[top[:, 0]], coarse_width=coarse_wd[top[:, 0]])
 
@@ -105,7 +137,8 @@ def _check_patches(rgb, depth, size):
 
 
 def predict_pose(params, rgb_patch, depth_patch, spec: GripperSpec, *,
-                 config: GAdaNextConfig | None = None, n_centres: int = 2) -> PosePrediction:
+                 config: GAdaNextConfig | None = None, n_centres: int = 2,
+                 clearance: int = 2) -> PosePrediction:
     """GAdaNext coarse-to-fine (θ, w) for each patch.
 
     Args:
@@ -115,6 +148,8 @@ def predict_pose(params, rgb_patch, depth_patch, spec: GripperSpec, *,
       spec: the gripper.
       config: the architecture; inferred from ``params`` when None.
       n_centres: best coarse cells refined on the fine grid.
+      clearance: narrower fine widths (2 px each) the network must also accept for a candidate
+        to be chosen (module docstring); 0 = the paper's argmax over the fine grid.
 
     Returns:
       PosePrediction with (N,) arrays (() for an unbatched patch). θ is on the fine grid
@@ -126,7 +161,9 @@ def predict_pose(params, rgb_patch, depth_patch, spec: GripperSpec, *,
     th, wd, masks = _coarse(spec, config.size)
     if not 1 <= n_centres <= th.shape[0]:
         raise ValueError(f"n_centres must be in [1, {th.shape[0]}], got {n_centres}")
-    out = _predict(variables, rgb, depth, spec, th, wd, masks, config, n_centres)
+    if not (isinstance(clearance, (int, np.integer)) and 0 <= clearance <= 8):
+        raise ValueError(f"clearance must be an integer in [0, 8], got {clearance!r}")
+    out = _predict(variables, rgb, depth, spec, th, wd, masks, config, n_centres, int(clearance))
     return jax.tree.map(lambda v: v[0], out) if single else out
 
 

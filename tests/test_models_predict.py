@@ -30,11 +30,15 @@ def _patches(n, seed=0):
     return rgb, depth
 
 
-def test_predict_pose_matches_brute_force_coarse_to_fine(model_and_params):
+@pytest.mark.parametrize("clearance", [0, 2])
+def test_predict_pose_matches_brute_force_coarse_to_fine(model_and_params, clearance):
+    """Reference: every fine candidate (θ, w) scored by min over (θ, w − 2k), k ≤ clearance,
+    each neighbour's logit computed on its own; clearance 0 is the paper's argmax."""
     m, params = model_and_params
     spec = get_gripper("3f-v1")
     rgb, depth = _patches(3)
-    pred = jax.device_get(predict_pose(params, rgb, depth, spec, n_centres=2))
+    pred = jax.device_get(predict_pose(params, rgb, depth, spec, n_centres=2,
+                                       clearance=clearance))
     assert pred.theta.shape == (3,)
     apply = jax.jit(lambda r, d, mk: m.apply({"params": params}, r, d, mk))
     th, wd = (np.asarray(v) for v in coarse_grid(spec).flat())
@@ -45,12 +49,17 @@ def test_predict_pose_matches_brute_force_coarse_to_fine(model_and_params):
         top = np.argsort(-l0, kind="stable")[:2]
         cand = []
         for j in top:
-            g = fine_grid(th[j], wd[j], spec)
+            g = fine_grid(th[j], wd[j], (-np.inf, np.inf))  # unclipped, neighbours from these
             t, w = (np.asarray(v) for v in g.flat())
             cand += list(zip(t, w))
-        t, w = np.array(cand, np.float32).T
-        l1 = np.asarray(apply(rgb[i:i + 1], depth[i:i + 1], candidate_masks(spec, t, w)[None]))[0]
-        b = int(np.argmax(l1))
+        t, w_raw = np.array(cand, np.float32).T
+        clip = lambda v: np.clip(v, spec.width_min, spec.width_max).astype(np.float32)
+        w = clip(w_raw)
+        score = lambda tt, ww: np.asarray(apply(rgb[i:i + 1], depth[i:i + 1],
+                                                candidate_masks(spec, tt, ww)[None]))[0]
+        l1 = score(t, w)
+        rule = np.min([score(t, clip(w_raw - 2 * k)) for k in range(clearance + 1)], axis=0)
+        b = int(np.argmax(rule))
         np.testing.assert_allclose(pred.theta[i], t[b], atol=1e-6)
         np.testing.assert_allclose(pred.width[i], w[b])
         np.testing.assert_allclose(pred.score[i], 1 / (1 + np.exp(-l1[b])), rtol=1e-4)
@@ -59,10 +68,12 @@ def test_predict_pose_matches_brute_force_coarse_to_fine(model_and_params):
     deg = np.degrees(pred.theta)
     np.testing.assert_allclose(deg, np.round(deg / 5) * 5, atol=1e-3)
     assert np.all((pred.width >= 9) & (pred.width <= 49) & (pred.width % 2 == 1))
-    one = predict_pose(params, rgb[1], depth[1], spec)  # unbatched gives the same answer
+    one = predict_pose(params, rgb[1], depth[1], spec, clearance=clearance)  # unbatched: same
     assert float(one.theta) == pytest.approx(float(pred.theta[1]))
     with pytest.raises(ValueError, match="patches must be"):
         predict_pose(params, rgb[:, :32], depth[:, :32], spec)
+    with pytest.raises(ValueError, match="clearance"):
+        predict_pose(params, rgb, depth, spec, clearance=-1)
 
 
 def test_training_bank_and_prediction_masks_agree():

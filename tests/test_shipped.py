@@ -2,8 +2,9 @@
 
 The sample scene is the first scene of our synthetic test split (objects never seen in
 training). Random weights fail these checks (checked by hand): a random GR-ConvNet's point
-lands 76–134 px from the object (3 seeds); a random GAdaNext scores 0.61 against the shipped
-model's 0.82 on the packaged test patches; random DRLR policies end at 0.22–0.47.
+lands 76–134 px from the object (3 seeds); a random GAdaNext scores 0.65 against the shipped
+model's 0.95 on the packaged test patches (0.61 vs 0.82 with the paper's argmax, clearance 0);
+random DRLR policies end at 0.22–0.47.
 """
 
 import glob
@@ -37,10 +38,20 @@ def test_predict_on_sample_scene_with_shipped_models(gripper, capsys, tmp_path):
     assert float(spec.width_min) - 1e-3 <= res["width_px"] <= float(spec.width_max) + 1e-3
 
 
+def test_predict_clearance_option(capsys):
+    """--clearance 0 is the paper's argmax; a bad value is a one-line error, exit code 2."""
+    assert main(["predict", "--gripper", "2f", "--json", "--clearance", "0"]) == 0
+    assert set(json.loads(capsys.readouterr().out.strip().splitlines()[-1])) == {
+        "x", "y", "theta_deg", "width_px", "score"}
+    assert main(["predict", "--gripper", "2f", "--clearance", "-1"]) == 2
+    assert "clearance must be" in capsys.readouterr().err
+
+
 def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
     """64 evenly spaced patches of the synthetic test split (tests/data, objects unseen in
-    training): coarse-to-fine patch success of the shipped model vs the same network with
-    random weights, for every paper gripper (measured: 0.82 vs 0.61 on average)."""
+    training): coarse-to-fine patch success (default clearance 2) of the shipped model vs the
+    same network with random weights, for every paper gripper (measured: 0.95 vs 0.65 on
+    average; the weakest gripper, 4f-v1, 0.84 vs 0.81)."""
     import jax
     import jax.numpy as jnp
 
@@ -61,7 +72,8 @@ def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
             got[g].append(float(np.mean(np.asarray(
                 patch_success(pr.theta, pr.width, d["mask_gt"], spec)))))
     trained, untrained = (np.mean([v[i] for v in got.values()]) for i in (0, 1))
-    assert trained >= 0.7 and trained >= untrained + 0.1, got
+    assert trained >= 0.85 and trained >= untrained + 0.2, got
+    assert min(v[0] for v in got.values()) >= 0.75, got
 
 
 def test_shipped_model_cards_and_sizes():

@@ -307,41 +307,57 @@ def patch_success(theta, width, mask, spec: GripperSpec):
     return ~jnp.any(o & mask, axis=(1, 2)) & jnp.any(s & mask, axis=(1, 2))
 
 
-def _make_evaluate(model, data: PatchData, val_idx, bank, grid_shape, chunk: int = 32):
-    """Validation: Eq. 7 on the full grid, top-1 label hit and (with masks) c2f patch success."""
+def _make_evaluate(model, data: PatchData, val_idx, bank, grid_shape, chunk: int = 32, *,
+                   clearance: int = 2, widen: float = 0.0, grid_metrics: bool = True):
+    """Validation: Eq. 7 on the full grid, top-1 label hit and (with masks) c2f patch success
+    (``predict_pose`` with ``clearance``; ``widen`` px added to its width, clipped to the
+    gripper's range, before the check: a fixed-offset comparator for the clearance rule).
+    ``grid_metrics=False`` skips the full-grid loss and label hit (most of the cost; they do
+    not depend on ``clearance`` or ``widen``)."""
     from hybgrax.predict import predict_pose
 
     score = jax.jit(lambda p, r, d, m: model.apply({"params": p}, r, d, m))
     k = bank.shape[1]
 
+    def grid_chunk(params, b, n):
+        """Full-grid Eq. 7 loss (× n) and top-1 label hits of one chunk (padded to ``chunk``)."""
+        pad = chunk - n
+        padded = {kk: np.concatenate([v, np.repeat(v[-1:], pad, 0)]) for kk, v in b.items()}
+        masks = bank[padded["gripper"]].astype(np.float32) / 2.0
+        logits = np.asarray(score(params, padded["rgb"], padded["depth"], masks))[:n]
+        is_pos = np.zeros((n, k), bool)
+        np.put_along_axis(is_pos, b["positives"], b["valid"], axis=1)
+        return float(eq7_loss(logits, is_pos, ~is_pos)) * n, is_pos[np.arange(n), logits.argmax(1)]
+
     def evaluate(state) -> dict:
         if len(val_idx) == 0:
             return {}
         params = jax.device_get(state.params)
-        losses, hits, succ = [], [], []
+        losses, hits, succ, widths = [], [], [], []
         for i in range(0, len(val_idx), chunk):
             idx = val_idx[i:i + chunk]
             b = data.take(idx)
-            n = len(idx)
-            pad = chunk - n
-            padded = {kk: np.concatenate([v, np.repeat(v[-1:], pad, 0)]) for kk, v in b.items()}
-            masks = bank[padded["gripper"]].astype(np.float32) / 2.0
-            logits = np.asarray(score(params, padded["rgb"], padded["depth"], masks))[:n]
-            is_pos = np.zeros((n, k), bool)
-            np.put_along_axis(is_pos, b["positives"], b["valid"], axis=1)
-            losses.append(float(eq7_loss(logits, is_pos, ~is_pos)) * n)
-            hits.append(is_pos[np.arange(n), logits.argmax(1)])
+            if grid_metrics:
+                loss, hit = grid_chunk(params, b, len(idx))
+                losses.append(loss)
+                hits.append(hit)
             if data.mask is not None:
                 for g in np.unique(b["gripper"]):
                     sel = b["gripper"] == g
-                    pr = predict_pose(params, b["rgb"][sel], b["depth"][sel], data.specs[g],
-                                      config=model.config)
-                    succ.append(np.asarray(patch_success(pr.theta, pr.width,
-                                                         data.masks(idx[sel]), data.specs[g])))
-        out = {"loss_full_grid": sum(losses) / len(val_idx),
-               "top1_label_hit": float(np.mean(np.concatenate(hits)))}
+                    spec = data.specs[g]
+                    pr = predict_pose(params, b["rgb"][sel], b["depth"][sel], spec,
+                                      config=model.config, clearance=clearance)
+                    wd = jnp.minimum(pr.width + widen, spec.width_max)
+                    succ.append(np.asarray(patch_success(pr.theta, wd, data.masks(idx[sel]),
+                                                         spec)))
+                    widths.append(np.asarray(wd))
+        out = {}
+        if grid_metrics:
+            out["loss_full_grid"] = sum(losses) / len(val_idx)
+            out["top1_label_hit"] = float(np.mean(np.concatenate(hits)))
         if succ:
             out["c2f_patch_success"] = float(np.mean(np.concatenate(succ)))
+            out["c2f_mean_width"] = float(np.mean(np.concatenate(widths)))
         return out
 
     return evaluate
@@ -410,14 +426,19 @@ def load_gadanext(path) -> tuple[GAdaNextConfig, dict]:
     return cfg.model, state.params
 
 
-def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 2048) -> dict:
+def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 2048,
+                       clearance: int = 2, widen: float = 0.0,
+                       grid_metrics: bool = True) -> dict:
     """Coarse-to-fine results on a patch set (a folder or PatchData), e.g. a left-out gripper.
 
-    At most ``limit`` patches, evenly spaced over the set.
+    At most ``limit`` patches, evenly spaced over the set; ``clearance`` goes to
+    ``predict_pose``; ``widen`` px are added to the predicted width before the check (a
+    comparator; 0 for the model's own pose); ``grid_metrics=False`` leaves out the full-grid
+    loss and ``top1_label_hit`` (rule-independent, and most of the cost).
 
     Returns:
       {"gripper": names, "patches": n, "c2f_patch_success": fraction (needs ground-truth
-      masks), "top1_label_hit": fraction}.
+      masks), "c2f_mean_width": px, "top1_label_hit": fraction}.
     """
     if not isinstance(data, PatchData):
         data = load_patch_dirs([data])
@@ -427,5 +448,6 @@ def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 204
     model = GAdaNext(config)
     bank = make_mask_bank(data.specs, data.grid, config.size)
     state = common.TrainState(step=0, params=params, batch_stats={}, opt_state=None)
-    out = _make_evaluate(model, data, idx, bank, data.grid.shape)(state)
+    out = _make_evaluate(model, data, idx, bank, data.grid.shape, clearance=clearance,
+                         widen=widen, grid_metrics=grid_metrics)(state)
     return {"gripper": [s.name for s in data.specs], "patches": int(len(idx)), **out}
