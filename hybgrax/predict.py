@@ -6,15 +6,21 @@ grid (5°, 2 px, ±10°, ±4 px: 25 candidates) around each, and return the best
 The RGB-D trunk runs once per patch; the coarse masks are rendered once per gripper and cached.
 
 **Clearance** (ours, not the paper's): the paper returns the fine candidate with the highest
-logit. Trained on Q's weak labels — the narrowest feasible opening, fingers at the object's edge
-— that argmax puts the fingers *on* the edge, so a pixel of error collides: on the val split
-28–35 % of the 4f-v1 argmax picks hit the object. ``clearance=c`` instead scores each fine
-candidate (θ, w) by the *smallest* logit among (θ, w), (θ, w − 2), …, (θ, w − 2c): a pose is
-chosen only if the network also accepts the fingers 2c px further in, i.e. it judges a margin
-on the image, rather than opening by a fixed offset. The fine grid is extended c widths
-downwards so every candidate's narrower neighbours are scored (25 + 5c candidates per centre).
-The default c = 2 was chosen on the val split (``experiments/eval_models.py --rules``);
-``clearance=0`` is the paper's argmax. ``score`` stays the chosen candidate's own sigmoid.
+logit. Trained on Q's weak labels — the narrowest feasible opening, fingers at the object's
+edge — that argmax puts the fingers *on* the edge, so a pixel of error collides: on the val
+split 16–31 % of the 3- and 4-finger grippers' argmax picks hit the object (4f-v1: 31 %, 10 %
+with c = 2). ``clearance=c`` instead scores each fine candidate (θ, w) by the *smallest* logit
+among (θ, w), (θ, w − 2), …, (θ, w − 2c): a pose is chosen only if the network also accepts
+the fingers 2c px further in — a margin the network judges on the image, not a fixed offset.
+The fine grid is extended c widths downwards so that every candidate's narrower neighbours are
+scored (25 + 5c candidates per centre). ``clearance=0`` is the paper's argmax. ``score`` stays
+the chosen candidate's own sigmoid.
+
+The default c = 2 was chosen on the val split (``experiments/eval_models.py --patches
+DATA/patches/val --clearance 0 1 2 3 --widen 2 4``) as the smallest c that puts every paper
+gripper above 80 % with a margin (c = 1: 4f-v1 80.1 %; c = 2: 85.0 %). Larger c always scores
+higher there — DESIGN.md's patch check has no cost for opening wider — so "best on val" would
+mean "widest"; a wider opening has costs the check does not see (clutter, Q's width term).
 """
 
 from __future__ import annotations

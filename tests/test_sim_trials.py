@@ -237,3 +237,35 @@ def test_rule_label_grasps_at_a_verified_label_centre():
     assert rep.sr == 1.0
     with pytest.raises(ValueError, match="point"):
         RuleBased(point="middle")
+
+
+def test_gadanext_method_uses_the_shipped_model_at_the_centroid(box_scene):
+    """GAdaNext alone in physics: the pose is predict_pose on the RGB-D patch at the target's
+    centroid (same clearance), and the shipped model's 2f and 3f-v1 grasps of the box hold."""
+    import pickle
+
+    from hybgrax.predict import predict_pose
+    from hybgrax.sim.camera import crop_patch
+    from hybgrax.sim.methods import GAdaNextMethod
+
+    scene, pos, yaw, _ = box_scene
+    m = get_method("gadanext")
+    assert isinstance(m, GAdaNextMethod) and m.clearance == 2
+    assert get_method("gadanext-c0").clearance == 0 and get_method("gadanext-c0").name == \
+        "gadanext-c0"
+    for name in ("2f", "3f-v1"):
+        spec = get_gripper(name)
+        prop = m.propose(scene.obs, spec, scene.trial)
+        g = prop.grasp
+        assert abs(g.x - pos[0]) < 0.003 and abs(g.y - pos[1]) < 0.003
+        cfg, params = m._load()
+        f, ppm = scene.obs.frame, float(spec.px_per_m)
+        rgb = crop_patch(f.rgb, scene.obs.camera, g.x, g.y, ppm, 64, nearest=False)
+        dep = crop_patch(f.depth, scene.obs.camera, g.x, g.y, ppm, 64, nearest=False,
+                         fill=float(f.depth.max()))
+        ref = predict_pose(params, rgb, dep.astype(np.float32), spec, config=cfg)
+        assert g.theta == pytest.approx(float(ref.theta))
+        assert g.width == pytest.approx(float(ref.width) / ppm)
+        assert scene.trial(spec, g).success, prop.info
+    clone = pickle.loads(pickle.dumps(m))  # workers get it without the loaded model
+    assert clone._model is None and clone.clearance == 2

@@ -34,10 +34,19 @@ Built in:
   label (the best by Q when none succeeds; same mask dilation). It is applied to the gripper
   under test with its angle and opening unchanged (the width clipped to the gripper's range).
   Later, GR-ConvNet's rectangle will take the labels' place.
+* ``gadanext`` — GAdaNext alone (paper Table I's "Only GAdaNext", in physics): the trained model
+  (the shipped checkpoint unless ``checkpoint=`` names a workdir) picks (θ, w) coarse-to-fine
+  from the RGB-D patch around the target's mask centroid (the same point as ``rule``),
+  ``predict_pose`` with ``clearance`` (default 2); ``gadanext-cN`` (N = 0…8) sets it by name
+  (``gadanext-c0`` = ``gadanext-argmax``: the paper's argmax). No mask and no dilation: the
+  network sees the image. ``gadanext-random`` is the control: the same network with random
+  weights (``random_weights=True``, the seed-0 initialisation ``experiments/eval_models.py
+  --untrained`` uses), clearance 2.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple, Protocol
 
 import cv2
@@ -48,7 +57,8 @@ from hybgrax.sim.camera import crop_patch
 from hybgrax.sim.trials import Grasp, Observation, TrialResult
 
 __all__ = ["Method", "Proposal", "RuleBased", "ParallelModel", "AntipodalParallelModel",
-           "get_method", "register_method", "METHODS", "patch_at", "verified_parallel_label"]
+           "GAdaNextMethod", "get_method", "register_method", "METHODS", "patch_at",
+           "verified_parallel_label"]
 
 PATCH = 64
 
@@ -250,9 +260,66 @@ class AntipodalParallelModel:
                                 theta_deg=float(np.degrees(g.theta)), width_m=float(g.width)))
 
 
+class GAdaNextMethod:
+    """GAdaNext's coarse-to-fine pose at the target's centroid (see module docstring)."""
+
+    def __init__(self, checkpoint: str | None = None, clearance: int = 2,
+                 random_weights: bool = False):
+        self.checkpoint = checkpoint
+        self.clearance = int(clearance)
+        self.random_weights = bool(random_weights)
+        self.name = ("gadanext" if self.clearance == 2 else f"gadanext-c{self.clearance}") + (
+            "-random" if random_weights else "")
+        self._model = None
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_model"} | {"_model": None}
+
+    def extra_grippers(self, spec):
+        return ()
+
+    def _load(self):
+        if self._model is None:
+            from importlib import resources
+
+            from hybgrax.train.gadanext import load_gadanext
+            path = self.checkpoint or str(resources.files("hybgrax") / "checkpoints" / "gadanext")
+            config, params = load_gadanext(path)
+            if self.random_weights:
+                import jax
+                import jax.numpy as jnp
+
+                from hybgrax.models.gadanext import GAdaNext
+                s = config.size
+                params = GAdaNext(config).init(
+                    jax.random.key(0), jnp.zeros((1, s, s, 3), jnp.uint8), jnp.zeros((1, s, s)),
+                    jnp.zeros((1, 1, s, s)))["params"]
+            self._model = (config, params)
+        return self._model
+
+    def propose(self, obs, spec, verify):
+        from hybgrax.predict import predict_pose
+
+        config, params = self._load()
+        x, y = obs.target_centroid()
+        ppm, f = float(spec.px_per_m), obs.frame
+        rgb = crop_patch(f.rgb, obs.camera, x, y, ppm, config.size, nearest=False)
+        depth = crop_patch(f.depth, obs.camera, x, y, ppm, config.size, nearest=False,
+                           fill=float(np.max(f.depth)))  # off-image: the table's depth
+        pose = predict_pose(params, rgb, depth.astype(np.float32), spec, config=config,
+                            clearance=self.clearance)
+        th, w = float(pose.theta), float(pose.width)
+        info = dict(theta_deg=float(np.degrees(th)), width_px=w, score=float(pose.score))
+        return Proposal(Grasp(x, y, th, w / ppm), info)
+
+
 METHODS: dict[str, Callable[..., Method]] = {
     "rule": RuleBased, "pm": ParallelModel, "pm-antipodal": AntipodalParallelModel,
     "rule-label": lambda **kw: RuleBased(point="label", **kw),
+    "gadanext": GAdaNextMethod,
+    "gadanext-argmax": lambda **kw: GAdaNextMethod(clearance=0, **kw),
+    **{f"gadanext-c{c}": functools.partial(GAdaNextMethod, clearance=c) for c in range(9)},
+    "gadanext-random": functools.partial(GAdaNextMethod, random_weights=True),
 }
 
 

@@ -1,0 +1,71 @@
+"""GAdaNext alone in physics: pybullet trials of its poses against the rule and a control.
+
+For every paper gripper, ``--trials`` single-object trials on the random-test objects (never
+seen in training), seed 0, each method proposing (θ, w) at the target's mask centroid:
+
+* ``gadanext-c0``: the shipped GAdaNext, the paper's argmax over the fine grid;
+* ``gadanext``: the same with the default clearance 2 (``hybgrax.predict``);
+* ``gadanext-c4``: clearance 4;
+* ``gadanext-random``: the same network with random weights, clearance 2 (a control: what
+  the image-free part of the procedure gives);
+* ``rule``: exhaustive Q on the rendered segmentation, dilated 2 px (issue 3's baseline; it
+  sees the true mask, GAdaNext only RGB-D).
+
+Each row is one ``hybgrax eval sim --objects random-test --gripper G --method M --trials N
+--seed 0`` run; this script only loops and tabulates (``--json``: one object per run).
+
+    python experiments/eval_gadanext_sim.py --trials 100
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+METHODS = ("rule", "gadanext-c0", "gadanext", "gadanext-c4", "gadanext-random")
+GRIPPERS = ("2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--grippers", nargs="+", default=list(GRIPPERS))
+    ap.add_argument("--methods", nargs="+", default=list(METHODS))
+    ap.add_argument("--objects", default="random-test")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+
+    from hybgrax.grippers import get_gripper
+    from hybgrax.sim.methods import get_method
+    from hybgrax.sim.objects import object_set
+    from hybgrax.sim.runner import evaluate
+
+    objs = object_set(args.objects)
+    table = {}
+    for g in args.grippers:
+        for name in args.methods:
+            t = time.perf_counter()
+            rep = evaluate(objs, get_gripper(g), get_method(name), trials=args.trials, seed=0,
+                           workers=1, progress=False)
+            causes = {k: sum(v["causes"][k] for v in rep.by_category.values())
+                      for k in ("collision", "empty", "slipped")}
+            row = {"gripper": g, "method": name, "trials": rep.trials, "sr": rep.sr, **causes,
+                   "wall_s": round(time.perf_counter() - t, 1)}
+            table[g, name] = row
+            if args.json:
+                print(json.dumps(row), flush=True)
+            else:
+                print(f"{g:6s} {name:16s} SR {100 * rep.sr:5.1f}%  ({rep.trials} trials; "
+                      f"collision {causes['collision']}, empty {causes['empty']}, slipped "
+                      f"{causes['slipped']})", flush=True)
+    if not args.json:
+        print("\n| gripper | " + " | ".join(args.methods) + " |")
+        print("|---|" + "---|" * len(args.methods))
+        for g in args.grippers:
+            print(f"| {g} | " + " | ".join(f"{100 * table[g, m]['sr']:.0f} %"
+                                         for m in args.methods) + " |")
+
+
+if __name__ == "__main__":
+    main()
