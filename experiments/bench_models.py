@@ -1,8 +1,9 @@
 """Latency of the models on this machine, batch 1 (issue 5, item 7).
 
 * GAdaNext coarse-to-fine per patch (``hybgrax.predict.predict_pose``: trunk once, 108 coarse
-  candidates, 2 × 25 fine), beside scoring the whole training grid (396 candidates) with the
-  same network, and the batched throughput.
+  candidates, 2 × 50 fine at the default clearance 5; 2 × 25 at clearance 0, the paper's
+  argmax), beside scoring the whole training grid (396 candidates) with the same network, and
+  the batched throughput.
 * GR-ConvNet per 224×224 image (``hybgrax.predict.localize``: network + post-processing) at
   the default width C = 8 and at the original's C = 32.
 
@@ -61,6 +62,9 @@ def main():
     depth = rng.uniform(0.55, 0.6, (args.batch, 64, 64)).astype(np.float32)
     res["gadanext_c2f_ms_per_patch"] = _median_ms(
         lambda: predict_pose(params, rgb[0], depth[0], spec, config=cfg).theta, args.reps)
+    res["gadanext_c2f_clearance0_ms_per_patch"] = _median_ms(
+        lambda: predict_pose(params, rgb[0], depth[0], spec, config=cfg, clearance=0).theta,
+        args.reps)
     th, wd = training_grid(spec).flat()
     full_masks = candidate_masks(spec, th, wd)[None]
     full = jax.jit(lambda p, r, d, mk: jnp.argmax(m.apply({"params": p}, r, d, mk), axis=-1))
@@ -84,7 +88,7 @@ def main():
     print(json.dumps(res, indent=1))
     c2f, fg = res["gadanext_c2f_ms_per_patch"], res["gadanext_full_grid_ms_per_patch"]
     print(f"GAdaNext coarse-to-fine: {c2f:.1f} ms/patch (target 20 ms: {c2f / 20:.2f}x of "
-          f"budget); full {res['gadanext_full_grid_candidates']}-candidate grid {fg:.1f} ms "
+          f"budget; clearance 0: {res['gadanext_c2f_clearance0_ms_per_patch']:.1f} ms); full {res['gadanext_full_grid_candidates']}-candidate grid {fg:.1f} ms "
           f"(c2f is {fg / c2f:.2f}x faster); batched {res['gadanext_c2f_ms_per_patch_batched']:.2f}"
           f" ms/patch at batch {args.batch}")
     g8, g32 = res["grconvnet_c8_ms_per_image"], res["grconvnet_c32_ms_per_image"]

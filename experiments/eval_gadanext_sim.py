@@ -4,9 +4,10 @@ For every paper gripper, ``--trials`` single-object trials on the random-test ob
 seen in training), seed 0, each method proposing (θ, w) at the target's mask centroid:
 
 * ``gadanext-c0``: the shipped GAdaNext, the paper's argmax over the fine grid;
-* ``gadanext``: the same with the default clearance 2 (``hybgrax.predict``);
-* ``gadanext-c4``: clearance 4;
-* ``gadanext-random``: the same network with random weights, clearance 2 (a control: what
+* ``gadanext-c2``: clearance 2;
+* ``gadanext``: the default clearance 5 (``hybgrax.predict.DEFAULT_CLEARANCE``, chosen with
+  this script on ``--objects random-val --methods gadanext-c0 … gadanext-c8``);
+* ``gadanext-random``: the same network with random weights, clearance 5 (a control: what
   the image-free part of the procedure gives);
 * ``rule``: exhaustive Q on the rendered segmentation, dilated 2 px (issue 3's baseline; it
   sees the true mask, GAdaNext only RGB-D).
@@ -23,7 +24,7 @@ import argparse
 import json
 import time
 
-METHODS = ("rule", "gadanext-c0", "gadanext", "gadanext-c4", "gadanext-random")
+METHODS = ("rule", "gadanext-c0", "gadanext-c2", "gadanext", "gadanext-random")
 GRIPPERS = ("2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2")
 
 

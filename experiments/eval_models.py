@@ -7,7 +7,7 @@
 
 * GAdaNext: for every patch of ``PATCHES/<gripper>`` (a ``hybgrax label`` patch set of the test
   split), the coarse-to-fine pose (``hybgrax.predict.predict_pose``, for each ``--clearance``
-  value: 2, the default, and 0, the paper's argmax) and its *patch success*
+  value: 5, predict_pose's default, and 0, the paper's argmax) and its *patch success*
   (DESIGN.md: open footprint clear of the ground-truth mask, closing sweep touching it), and
   the top-1 weak-label hit on the training grid; beside it, the same for the weak labels
   themselves (the heuristic's best label, scored on the mask from depth, checked against the
@@ -16,9 +16,10 @@
   of a Jacquard-format test split, whole images resized to ``--size`` (224 for ours: the
   shipped model was trained on 112 px centre crops of the 224 px images, same scale).
 
-``--clearance 0 1 2 3 --widen 2 4`` on ``DATA/patches/val`` is how the default clearance was
-chosen (on val, not test); ``--widen`` scores the argmax pose opened a fixed number of px wider,
-the offset the clearance rule is compared against. ``--json`` prints one JSON object per line. Targets (issue 5): GAdaNext patch success ≥ 80 %
+``--clearance 0 1 2 3 --widen 2 4`` on ``DATA/patches/val`` compares rules on val; ``--widen``
+scores the argmax pose opened a fixed number of px wider, the offset the clearance rule is
+compared against. (The default clearance was chosen in physics on the val objects:
+``experiments/eval_gadanext_sim.py``; this check cannot choose it, wider always scores higher.) ``--json`` prints one JSON object per line. Targets (issue 5): GAdaNext patch success ≥ 80 %
 per paper gripper; GR-ConvNet rectangle accuracy ≥ 90 %.
 """
 
@@ -38,7 +39,7 @@ def _rules(clearances, widen):
             + [(f"argmax+{w:g}px", 0, w) for w in widen])
 
 
-def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False, clearances=(2, 0),
+def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False, clearances=(5, 0),
                   widen=()):
     from hybgrax.data.shards import evenly_spaced, load_patch_set
     from hybgrax.train.gadanext import evaluate_patch_set, load_gadanext, load_patch_dirs, \
@@ -111,7 +112,7 @@ def main() -> None:
                     help="at most N patches per gripper (evenly spaced) / the first N images")
     ap.add_argument("--untrained", action="store_true",
                     help="also score the same network with random weights (a control)")
-    ap.add_argument("--clearance", type=int, nargs="+", default=[2, 0],
+    ap.add_argument("--clearance", type=int, nargs="+", default=[5, 0],
                     help="predict_pose clearance values to score (0 = the paper's argmax)")
     ap.add_argument("--widen", type=float, nargs="*", default=[],
                     help="also score the argmax pose opened this many px wider (a comparator)")

@@ -8,19 +8,22 @@ The RGB-D trunk runs once per patch; the coarse masks are rendered once per grip
 **Clearance** (ours, not the paper's): the paper returns the fine candidate with the highest
 logit. Trained on Q's weak labels — the narrowest feasible opening, fingers at the object's
 edge — that argmax puts the fingers *on* the edge, so a pixel of error collides: on the val
-split 16–31 % of the 3- and 4-finger grippers' argmax picks hit the object (4f-v1: 31 %, 10 %
-with c = 2). ``clearance=c`` instead scores each fine candidate (θ, w) by the *smallest* logit
-among (θ, w), (θ, w − 2), …, (θ, w − 2c): a pose is chosen only if the network also accepts
-the fingers 2c px further in — a margin the network judges on the image, not a fixed offset.
-The fine grid is extended c widths downwards so that every candidate's narrower neighbours are
-scored (25 + 5c candidates per centre). ``clearance=0`` is the paper's argmax. ``score`` stays
-the chosen candidate's own sigmoid.
+split 16–31 % of the 3- and 4-finger grippers' argmax picks hit the object (4f-v1: 31 %; 6 %
+with c = 5, the mean opening 3.5 px wider). ``clearance=c`` instead scores each fine
+candidate (θ, w) by the *smallest* logit among (θ, w), (θ, w − 2), …, (θ, w − 2c): a pose is
+chosen only if the network also accepts the fingers 2c px further in — a margin the network
+judges on the image, not a fixed offset (the physics baseline of ``hybgrax.sim.methods``
+dilates its mask 2 px for the same reason). The fine grid is extended c widths downwards so
+that every candidate's narrower neighbours are scored (25 + 5c candidates per centre).
+``clearance=0`` is the paper's argmax. ``score`` stays the chosen candidate's own sigmoid.
 
-The default c = 2 was chosen on the val split (``experiments/eval_models.py --patches
-DATA/patches/val --clearance 0 1 2 3 --widen 2 4``) as the smallest c that puts every paper
-gripper above 80 % with a margin (c = 1: 4f-v1 80.1 %; c = 2: 85.0 %). Larger c always scores
-higher there — DESIGN.md's patch check has no cost for opening wider — so "best on val" would
-mean "widest"; a wider opening has costs the check does not see (clutter, Q's width term).
+The default c = ``DEFAULT_CLEARANCE`` = 5 was chosen in physics on the *val* objects: mean
+pybullet success over the five paper grippers, 100 single-object trials each on random-val,
+``python experiments/eval_gadanext_sim.py --objects random-val --methods gadanext-c0 …
+gadanext-c8``: c = 0 / 1 / 2 / 3 / 4 / 5 / 6 / 8 → 33.6 / 60.4 / 74.4 / 78.2 / 80.2 / **81.4** /
+74.4 / 73.2 % (c = 4 is within noise of c = 5). Physics, unlike DESIGN.md's patch check, charges
+for opening too wide (success falls beyond c = 5); under the patch check a larger c always
+scores higher, so it cannot choose c.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from hybgrax.models.grconvnet import GRConvNet, Grasps, postprocess
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.render import render_pose
 
-__all__ = ["PosePrediction", "predict_pose", "clearance_scores", "candidate_masks", "localize", "crop_patch"]
+__all__ = ["PosePrediction", "predict_pose", "clearance_scores", "DEFAULT_CLEARANCE", "candidate_masks", "localize", "crop_patch"]
 
 
 @struct.dataclass
@@ -66,6 +69,8 @@ def candidate_masks(spec: GripperSpec, thetas, widths, size: int = 64):
         spec, thetas.reshape(-1), widths.reshape(-1), size)
     return gripper_mask_channel(o, s).reshape(*shape, size, size)
 
+
+DEFAULT_CLEARANCE = 5  # chosen in physics on the val objects (module docstring)
 
 _COARSE_CACHE: dict = {}
 
@@ -144,7 +149,7 @@ def _check_patches(rgb, depth, size):
 
 def predict_pose(params, rgb_patch, depth_patch, spec: GripperSpec, *,
                  config: GAdaNextConfig | None = None, n_centres: int = 2,
-                 clearance: int = 2) -> PosePrediction:
+                 clearance: int = DEFAULT_CLEARANCE) -> PosePrediction:
     """GAdaNext coarse-to-fine (θ, w) for each patch.
 
     Args:

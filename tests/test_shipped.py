@@ -3,7 +3,7 @@
 The sample scene is the first scene of our synthetic test split (objects never seen in
 training). Random weights fail these checks (checked by hand): a random GR-ConvNet's point
 lands 76–134 px from the object (3 seeds); a random GAdaNext scores 0.65 against the shipped
-model's 0.95 on the packaged test patches (0.61 vs 0.82 with the paper's argmax, clearance 0);
+model's 0.94 on the packaged test patches (0.61 vs 0.82 with the paper's argmax, clearance 0);
 random DRLR policies end at 0.22–0.47.
 """
 
@@ -49,9 +49,9 @@ def test_predict_clearance_option(capsys):
 
 def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
     """64 evenly spaced patches of the synthetic test split (tests/data, objects unseen in
-    training): coarse-to-fine patch success (default clearance 2) of the shipped model vs the
-    same network with random weights, for every paper gripper (measured: 0.95 vs 0.65 on
-    average; the weakest gripper, 4f-v1, 0.84 vs 0.81)."""
+    training): coarse-to-fine patch success (default clearance 5) of the shipped model vs the
+    same network with random weights, for every paper gripper (measured: 0.94 vs 0.65 on
+    average; the weakest gripper, 4f-v1, 0.88 vs 0.81)."""
     import jax
     import jax.numpy as jnp
 
@@ -73,7 +73,7 @@ def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
                 patch_success(pr.theta, pr.width, d["mask_gt"], spec)))))
     trained, untrained = (np.mean([v[i] for v in got.values()]) for i in (0, 1))
     assert trained >= 0.85 and trained >= untrained + 0.2, got
-    assert min(v[0] for v in got.values()) >= 0.75, got
+    assert min(v[0] for v in got.values()) >= 0.8, got
 
 
 def test_shipped_model_cards_and_sizes():

@@ -249,8 +249,10 @@ def test_gadanext_method_uses_the_shipped_model_at_the_centroid(box_scene):
     from hybgrax.sim.methods import GAdaNextMethod
 
     scene, pos, yaw, _ = box_scene
+    from hybgrax.predict import DEFAULT_CLEARANCE
+
     m = get_method("gadanext")
-    assert isinstance(m, GAdaNextMethod) and m.clearance == 2
+    assert isinstance(m, GAdaNextMethod) and m.clearance == DEFAULT_CLEARANCE
     assert get_method("gadanext-c0").clearance == 0 and get_method("gadanext-c0").name == \
         "gadanext-c0"
     for name in ("2f", "3f-v1"):
@@ -268,4 +270,4 @@ def test_gadanext_method_uses_the_shipped_model_at_the_centroid(box_scene):
         assert g.width == pytest.approx(float(ref.width) / ppm)
         assert scene.trial(spec, g).success, prop.info
     clone = pickle.loads(pickle.dumps(m))  # workers get it without the loaded model
-    assert clone._model is None and clone.clearance == 2
+    assert clone._model is None and clone.clearance == DEFAULT_CLEARANCE

@@ -28,9 +28,10 @@ def register(subparsers) -> None:
     p.add_argument("--gripper", required=True, help="preset name or gripper .toml")
     p.add_argument("--out", help="write an overlay image with the gripper footprint")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--clearance", type=int, default=2,
+    p.add_argument("--clearance", type=int, default=None,
                    help="narrower fine widths (2 px each) GAdaNext must also accept for the "
-                        "chosen pose (hybgrax.predict); 0 = the paper's argmax (default: 2)")
+                        "chosen pose (hybgrax.predict); 0 = the paper's argmax (default: "
+                        "hybgrax.predict.DEFAULT_CLEARANCE, 5)")
     p.add_argument("--grconvnet-ckpt", default=None,
                    help="GR-ConvNet training workdir (default: the shipped checkpoint)")
     p.add_argument("--gadanext-ckpt", default=None,
@@ -122,7 +123,8 @@ def _predict(args) -> int:
                  np.pad(depth, ((0, ph), (0, pw)), mode="edge"), n=1, threshold=0.0)
     x, y = float(g.x[0]), float(g.y[0])
     prgb, pdep = crop_patch(rgb, depth, x, y, ga_cfg.size)
-    pose = predict_pose(ga, prgb, pdep, spec, config=ga_cfg, clearance=args.clearance)
+    pose = predict_pose(ga, prgb, pdep, spec, config=ga_cfg, **(
+        {} if args.clearance is None else {"clearance": args.clearance}))
     theta, width = float(pose.theta), float(pose.width)
     res = {"x": x, "y": y, "theta_deg": round(math.degrees(theta), 4),
            "width_px": round(width, 4), "score": round(float(pose.score), 6)}

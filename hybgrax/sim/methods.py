@@ -37,11 +37,12 @@ Built in:
 * ``gadanext`` — GAdaNext alone (paper Table I's "Only GAdaNext", in physics): the trained model
   (the shipped checkpoint unless ``checkpoint=`` names a workdir) picks (θ, w) coarse-to-fine
   from the RGB-D patch around the target's mask centroid (the same point as ``rule``),
-  ``predict_pose`` with ``clearance`` (default 2); ``gadanext-cN`` (N = 0…8) sets it by name
+  ``predict_pose`` with ``clearance`` (default ``DEFAULT_CLEARANCE``, 5, chosen with these
+  trials on random-val); ``gadanext-cN`` (N = 0…8) sets it by name
   (``gadanext-c0`` = ``gadanext-argmax``: the paper's argmax). No mask and no dilation: the
   network sees the image. ``gadanext-random`` is the control: the same network with random
   weights (``random_weights=True``, the seed-0 initialisation ``experiments/eval_models.py
-  --untrained`` uses), clearance 2.
+  --untrained`` uses), the default clearance.
 """
 
 from __future__ import annotations
@@ -263,12 +264,14 @@ class AntipodalParallelModel:
 class GAdaNextMethod:
     """GAdaNext's coarse-to-fine pose at the target's centroid (see module docstring)."""
 
-    def __init__(self, checkpoint: str | None = None, clearance: int = 2,
+    def __init__(self, checkpoint: str | None = None, clearance: int | None = None,
                  random_weights: bool = False):
+        from hybgrax.predict import DEFAULT_CLEARANCE
+
         self.checkpoint = checkpoint
-        self.clearance = int(clearance)
+        self.clearance = DEFAULT_CLEARANCE if clearance is None else int(clearance)
         self.random_weights = bool(random_weights)
-        self.name = ("gadanext" if self.clearance == 2 else f"gadanext-c{self.clearance}") + (
+        self.name = ("gadanext" if clearance is None else f"gadanext-c{self.clearance}") + (
             "-random" if random_weights else "")
         self._model = None
 
