@@ -182,3 +182,39 @@ def test_quarter_turn_rotates_q_by_a_quarter_of_the_angles():
     np.testing.assert_array_equal(np.roll(np.asarray(f), a // 4, axis=0), f90)
     np.testing.assert_allclose(np.roll(np.asarray(q), a // 4, axis=0), q90, rtol=1e-5,
                                atol=1e-4)
+
+
+@pytest.mark.parametrize("shape,sigma", [((224, 224), 2.0), ((37, 50), 1.0), ((5, 9), 2.0)])
+def test_postprocess_smoothing_matches_numpy_edge_padded_convolution(shape, sigma):
+    """The matrix form of the Gaussian equals pad(edge) + separable np.convolve + crop, also
+    for a map smaller than the kernel's radius."""
+    from hybgrax.models.grconvnet import _gaussian
+
+    img = np.random.default_rng(0).random(shape).astype(np.float32)
+    r = int(4 * sigma + 0.5)
+    t = np.arange(-r, r + 1)
+    k = np.exp(-0.5 * (t / sigma) ** 2)
+    k /= k.sum()
+    rows = np.stack([np.convolve(v, k, mode="valid") for v in np.pad(img.astype(float), r,
+                                                                      mode="edge")])
+    ref = np.stack([np.convolve(v, k, mode="valid") for v in rows.T]).T
+    np.testing.assert_allclose(np.asarray(jax.jit(lambda x: _gaussian(x, sigma))(img)), ref,
+                               atol=1e-6)
+
+
+def test_postprocess_peaks_match_a_brute_force_window_maximum():
+    """Ranked peaks = pixels equal to the max of their (2d+1)² window (−inf outside the map)
+    and above the threshold, best first (brute force in NumPy on the smoothed quality)."""
+    from hybgrax.models.grconvnet import _gaussian, postprocess
+
+    rng = np.random.default_rng(3)
+    maps = {k: rng.random((40, 56)).astype(np.float32) for k in ("quality", "cos", "sin", "width")}
+    g = postprocess(maps, n=6, min_distance=3, threshold=0.2)
+    q = np.asarray(_gaussian(jnp.asarray(maps["quality"]), 2.0))
+    pad = np.pad(q, 3, constant_values=-np.inf)
+    win = np.lib.stride_tricks.sliding_window_view(pad, (7, 7)).max(axis=(2, 3))
+    ys, xs = np.nonzero((q >= win) & (q > 0.2))
+    order = np.argsort(-q[ys, xs], kind="stable")[:6]
+    assert order.size >= 2  # the check has peaks to compare
+    np.testing.assert_array_equal(np.asarray(g.y)[:order.size], ys[order])
+    np.testing.assert_array_equal(np.asarray(g.x)[:order.size], xs[order])

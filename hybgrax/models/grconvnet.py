@@ -203,14 +203,25 @@ def grasp_targets(rects, valid, shape, width_scale: float = WIDTH_SCALE):
             "width": jnp.where(hit, w / width_scale, z)}
 
 
-def _gaussian(img, sigma: float):
+def _smoothing_matrix(n: int, sigma: float) -> np.ndarray:
+    """(n, n) A with (A @ v) = v edge-padded by r = int(4σ + 0.5), convolved with the
+    normalised Gaussian of ±r taps, cropped back to n (scipy's ``mode="nearest"``)."""
     radius = int(4 * sigma + 0.5)
-    t = np.arange(-radius, radius + 1, dtype=np.float32)
+    t = np.arange(-radius, radius + 1)
     k = np.exp(-0.5 * (t / sigma) ** 2)
-    k = jnp.asarray(k / k.sum())
-    pad = jnp.pad(img, radius, mode="edge")
-    rows = jax.vmap(lambda v: jnp.convolve(v, k, mode="valid"))(pad)
-    return jax.vmap(lambda v: jnp.convolve(v, k, mode="valid"), 1, 1)(rows)
+    k /= k.sum()
+    a = np.zeros((n, n))
+    rows = np.arange(n)[:, None]
+    np.add.at(a, (np.broadcast_to(rows, (n, t.size)), np.clip(rows + t, 0, n - 1)),
+              np.broadcast_to(k, (n, t.size)))
+    return a.astype(np.float32)
+
+
+def _gaussian(img, sigma: float):
+    """Separable Gaussian smoothing with edge padding, as two matrix products (a vmapped
+    ``jnp.convolve`` cost ~2 ms per 224×224 map on the 2-core CPU; this ~0.5 ms)."""
+    h, w = img.shape
+    return _smoothing_matrix(h, sigma) @ img @ _smoothing_matrix(w, sigma).T
 
 
 def postprocess(maps, *, n: int = 5, min_distance: int = 5, threshold: float = 0.2,
@@ -230,7 +241,10 @@ def postprocess(maps, *, n: int = 5, min_distance: int = 5, threshold: float = 0
     c, s = _gaussian(maps["cos"], sigmas[1]), _gaussian(maps["sin"], sigmas[1])
     wd = _gaussian(maps["width"], sigmas[2]) * width_scale
     win = 2 * min_distance + 1
-    local_max = jax.lax.reduce_window(q, -jnp.inf, jax.lax.max, (win, win), (1, 1), "SAME")
+    # a square window's max is separable: win × 1 then 1 × win (equal; 0.3 ms instead of
+    # 6.9 ms for an 11 × 11 window on a 224 × 224 map on the 2-core CPU)
+    local_max = jax.lax.reduce_window(q, -jnp.inf, jax.lax.max, (win, 1), (1, 1), "SAME")
+    local_max = jax.lax.reduce_window(local_max, -jnp.inf, jax.lax.max, (1, win), (1, 1), "SAME")
     peak = (q >= local_max) & (q > threshold)
     score, flat = jax.lax.top_k(jnp.where(peak, q, -jnp.inf).reshape(-1), n)
     yy, xx = flat // q.shape[1], flat % q.shape[1]
