@@ -308,14 +308,17 @@ def patch_success(theta, width, mask, spec: GripperSpec):
 
 
 def _make_evaluate(model, data: PatchData, val_idx, bank, grid_shape, chunk: int = 32, *,
-                   clearance: int = 2, widen: float = 0.0, grid_metrics: bool = True):
+                   clearance: int | None = None, widen: float = 0.0,
+                   grid_metrics: bool = True):
     """Validation: Eq. 7 on the full grid, top-1 label hit and (with masks) c2f patch success
-    (``predict_pose`` with ``clearance``; ``widen`` px added to its width, clipped to the
-    gripper's range, before the check: a fixed-offset comparator for the clearance rule).
+    (``predict_pose`` with ``clearance``, None = its default; ``widen`` px added to its width,
+    clipped to the gripper's range, before the check: a fixed-offset comparator for the
+    clearance rule).
     ``grid_metrics=False`` skips the full-grid loss and label hit (most of the cost; they do
     not depend on ``clearance`` or ``widen``)."""
-    from hybgrax.predict import predict_pose
+    from hybgrax.predict import DEFAULT_CLEARANCE, predict_pose
 
+    clearance = DEFAULT_CLEARANCE if clearance is None else clearance
     score = jax.jit(lambda p, r, d, m: model.apply({"params": p}, r, d, m))
     k = bank.shape[1]
 
@@ -427,12 +430,12 @@ def load_gadanext(path) -> tuple[GAdaNextConfig, dict]:
 
 
 def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 2048,
-                       clearance: int = 2, widen: float = 0.0,
+                       clearance: int | None = None, widen: float = 0.0,
                        grid_metrics: bool = True) -> dict:
     """Coarse-to-fine results on a patch set (a folder or PatchData), e.g. a left-out gripper.
 
     At most ``limit`` patches, evenly spaced over the set; ``clearance`` goes to
-    ``predict_pose``; ``widen`` px are added to the predicted width before the check (a
+    ``predict_pose`` (None: its default); ``widen`` px are added to the predicted width before the check (a
     comparator; 0 for the model's own pose); ``grid_metrics=False`` leaves out the full-grid
     loss and ``top1_label_hit`` (rule-independent, and most of the cost).
 
