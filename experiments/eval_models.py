@@ -48,13 +48,8 @@ def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False, clearanc
     config, params = load_gadanext(ckpt)
     nets = {"trained": params}
     if untrained:  # the same network with random weights: what the metric gives for free
-        import jax
-        import jax.numpy as jnp
-
-        from hybgrax.models.gadanext import GAdaNext
-        nets["untrained"] = GAdaNext(config).init(
-            jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8), jnp.zeros((1, 64, 64)),
-            jnp.zeros((1, 1, 64, 64)))["params"]
+        from hybgrax.models.gadanext import random_params
+        nets["untrained"] = random_params(config)
     rows = []
     for g in grippers:
         d = os.path.join(patches_root, g)

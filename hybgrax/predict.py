@@ -43,7 +43,8 @@ from hybgrax.models.grconvnet import GRConvNet, Grasps, postprocess
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.render import render_pose
 
-__all__ = ["PosePrediction", "predict_pose", "clearance_scores", "DEFAULT_CLEARANCE", "candidate_masks", "localize", "crop_patch"]
+__all__ = ["PosePrediction", "predict_pose", "clearance_scores", "DEFAULT_CLEARANCE",
+           "candidate_masks", "localize", "crop_patch"]
 
 
 @struct.dataclass

@@ -52,17 +52,13 @@ def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
     training): coarse-to-fine patch success (default clearance 5) of the shipped model vs the
     same network with random weights, for every paper gripper (measured: 0.94 vs 0.65 on
     average; the weakest gripper, 4f-v1, 0.88 vs 0.81)."""
-    import jax
-    import jax.numpy as jnp
-
-    from hybgrax.models.gadanext import GAdaNext
+    from hybgrax.models.gadanext import random_params
     from hybgrax.predict import predict_pose
     from hybgrax.train.gadanext import load_gadanext, patch_success
 
     d = np.load(os.path.join(os.path.dirname(__file__), "data", "test_split_patches.npz"))
     cfg, params = load_gadanext(str(CKPT / "gadanext"))
-    rand = GAdaNext(cfg).init(jax.random.key(0), jnp.zeros((1, 64, 64, 3), jnp.uint8),
-                              jnp.zeros((1, 64, 64)), jnp.zeros((1, 1, 64, 64)))["params"]
+    rand = random_params(cfg)
     got = {}
     for g in ("2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2"):
         spec = get_gripper(g)

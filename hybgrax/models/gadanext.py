@@ -42,7 +42,8 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["GAdaNextConfig", "GAdaNext", "ConvNeXtBlock", "gripper_mask_channel",
-           "preprocess_patch", "count_params", "config_from_params", "MASK_OPEN", "MASK_SWEEP"]
+           "preprocess_patch", "count_params", "config_from_params", "random_params",
+           "MASK_OPEN", "MASK_SWEEP"]
 
 MASK_OPEN = 1.0
 MASK_SWEEP = 0.5
@@ -215,6 +216,15 @@ class GAdaNext(nn.Module):
 def count_params(params) -> int:
     """Total number of scalars in a parameter pytree."""
     return int(sum(np.prod(np.shape(v)) for v in jax.tree.leaves(params)))
+
+
+def random_params(config: GAdaNextConfig, seed: int = 0):
+    """Untrained parameters of ``GAdaNext(config)`` from ``jax.random.key(seed)``: the
+    random-weight control of the evaluations (``experiments/eval_models.py --untrained``, the
+    ``gadanext-random`` physics method, ``tests/test_shipped.py``)."""
+    s = config.size
+    return GAdaNext(config).init(jax.random.key(seed), jnp.zeros((1, s, s, 3), jnp.uint8),
+                                 jnp.zeros((1, s, s)), jnp.zeros((1, 1, s, s)))["params"]
 
 
 def config_from_params(variables) -> GAdaNextConfig:

@@ -289,14 +289,8 @@ class GAdaNextMethod:
             path = self.checkpoint or str(resources.files("hybgrax") / "checkpoints" / "gadanext")
             config, params = load_gadanext(path)
             if self.random_weights:
-                import jax
-                import jax.numpy as jnp
-
-                from hybgrax.models.gadanext import GAdaNext
-                s = config.size
-                params = GAdaNext(config).init(
-                    jax.random.key(0), jnp.zeros((1, s, s, 3), jnp.uint8), jnp.zeros((1, s, s)),
-                    jnp.zeros((1, 1, s, s)))["params"]
+                from hybgrax.models.gadanext import random_params
+                params = random_params(config)
             self._model = (config, params)
         return self._model
 
