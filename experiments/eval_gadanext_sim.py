@@ -43,12 +43,13 @@ def main() -> None:
     from hybgrax.sim.runner import evaluate
 
     objs = object_set(args.objects)
+    methods = {name: get_method(name) for name in args.methods}  # each loads its model once
     table = {}
     for g in args.grippers:
-        for name in args.methods:
+        for name, method in methods.items():
             t = time.perf_counter()
-            rep = evaluate(objs, get_gripper(g), get_method(name), trials=args.trials, seed=0,
-                           workers=1, progress=False)
+            rep = evaluate(objs, get_gripper(g), method, trials=args.trials, seed=0, workers=1,
+                           progress=False)
             causes = {k: sum(v["causes"][k] for v in rep.by_category.values())
                       for k in ("collision", "empty", "slipped")}
             row = {"gripper": g, "method": name, "trials": rep.trials, "sr": rep.sr, **causes,

@@ -19,8 +19,9 @@
 ``--clearance 0 1 2 3 --widen 2 4`` on ``DATA/patches/val`` compares rules on val; ``--widen``
 scores the argmax pose opened a fixed number of px wider, the offset the clearance rule is
 compared against. (The default clearance was chosen in physics on the val objects:
-``experiments/eval_gadanext_sim.py``; this check cannot choose it, wider always scores higher.) ``--json`` prints one JSON object per line. Targets (issue 5): GAdaNext patch success ≥ 80 %
-per paper gripper; GR-ConvNet rectangle accuracy ≥ 90 %.
+``experiments/eval_gadanext_sim.py``; this check cannot choose it, wider always scores
+higher.) ``--json`` prints one JSON object per line. Targets (issue 5): GAdaNext patch success
+≥ 80 % per paper gripper; GR-ConvNet rectangle accuracy ≥ 90 %.
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False, clearanc
         # the heuristic's own best label (scored on the depth mask) on the ground-truth mask,
         # on the same patches evaluate_patch_set takes
         ps = load_patch_set(d)
-        a = ps.get(evenly_spaced(len(ps), limit), ["label_theta", "label_width", "label_valid", "mask_gt"])
+        a = ps.get(evenly_spaced(len(ps), limit),
+                   ["label_theta", "label_width", "label_valid", "mask_gt"])
         ok = np.asarray(patch_success(a["label_theta"][:, 0], a["label_width"][:, 0],
                                       a["mask_gt"], data.specs[0])) & a["label_valid"][:, 0]
         row["weak_label_patch_success"] = float(ok.mean())
@@ -129,7 +131,8 @@ def main() -> None:
                   f"{100 * r['weak_label_patch_success']:.1f}%; c2f patch success (mean width):")
             for k, v in r.items():
                 if isinstance(v, dict) and v["patch_success"] is not None:
-                    print(f"    {k:28s} {100 * v['patch_success']:5.1f}%  ({v['mean_width']:.1f} px)")
+                    print(f"    {k:28s} {100 * v['patch_success']:5.1f}%  "
+                          f"({v['mean_width']:.1f} px)")
     if args.grconvnet:
         if not args.jacquard:
             ap.error("--grconvnet needs --jacquard")

@@ -99,12 +99,10 @@ def _predict(args) -> int:
     import cv2
     import numpy as np
 
-    from hybgrax.grippers import resolve_gripper
-    from hybgrax.imageio import read_image, write_image
-    from hybgrax.predict import crop_patch, localize, predict_pose
-
     from hybgrax.cli import CLIError
-    from hybgrax.imageio import sample_scene_paths
+    from hybgrax.grippers import resolve_gripper
+    from hybgrax.imageio import read_image, sample_scene_paths, write_image
+    from hybgrax.predict import DEFAULT_CLEARANCE, crop_patch, localize, predict_pose
 
     if (args.rgb is None) != (args.depth is None):
         raise CLIError("give both --rgb and --depth, or neither (the packaged sample scene)")
@@ -123,8 +121,8 @@ def _predict(args) -> int:
                  np.pad(depth, ((0, ph), (0, pw)), mode="edge"), n=1, threshold=0.0)
     x, y = float(g.x[0]), float(g.y[0])
     prgb, pdep = crop_patch(rgb, depth, x, y, ga_cfg.size)
-    pose = predict_pose(ga, prgb, pdep, spec, config=ga_cfg, **(
-        {} if args.clearance is None else {"clearance": args.clearance}))
+    clearance = DEFAULT_CLEARANCE if args.clearance is None else args.clearance
+    pose = predict_pose(ga, prgb, pdep, spec, config=ga_cfg, clearance=clearance)
     theta, width = float(pose.theta), float(pose.width)
     res = {"x": x, "y": y, "theta_deg": round(math.degrees(theta), 4),
            "width_px": round(width, 4), "score": round(float(pose.score), 6)}

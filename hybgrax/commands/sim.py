@@ -163,8 +163,7 @@ def register(sub) -> None:
     e.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     e.add_argument("--method", default="rule",
                    help="rule, rule-label, pm, pm-antipodal, gadanext, gadanext-cN (N = 0…8), "
-                        "gadanext-random (a control), or a "
-                        "registered method")
+                        "gadanext-random (a control), or a registered method")
     e.add_argument("--trials", type=int, help="number of trials (default: one per object)")
     e.add_argument("--workers", type=int, default=1, help="worker processes")
     e.add_argument("--seed", type=int, default=0)

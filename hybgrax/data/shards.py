@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["evenly_spaced", "shard_dir", "write_shard", "read_shard_info", "config_hash", "write_manifest",
-           "PatchSet", "load_patch_set", "MANIFEST", "FORMAT_VERSION"]
+__all__ = ["evenly_spaced", "shard_dir", "write_shard", "read_shard_info", "config_hash",
+           "write_manifest", "PatchSet", "load_patch_set", "MANIFEST", "FORMAT_VERSION"]
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1

@@ -45,8 +45,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-__all__ = ["WIDTH_SCALE", "GRConvNetConfig", "GRConvNet", "preprocess_image", "Grasps", "rect_mask",
-           "grasp_targets", "postprocess", "config_from_params"]
+__all__ = ["WIDTH_SCALE", "GRConvNetConfig", "GRConvNet", "preprocess_image", "Grasps",
+           "rect_mask", "grasp_targets", "postprocess", "config_from_params"]
 
 
 @dataclasses.dataclass(frozen=True)

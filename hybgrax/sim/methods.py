@@ -276,7 +276,7 @@ class GAdaNextMethod:
         self._model = None
 
     def __getstate__(self):
-        return {k: v for k, v in self.__dict__.items() if k != "_model"} | {"_model": None}
+        return dict(self.__dict__, _model=None)  # workers load the model themselves
 
     def extra_grippers(self, spec):
         return ()
@@ -314,7 +314,7 @@ METHODS: dict[str, Callable[..., Method]] = {
     "rule": RuleBased, "pm": ParallelModel, "pm-antipodal": AntipodalParallelModel,
     "rule-label": lambda **kw: RuleBased(point="label", **kw),
     "gadanext": GAdaNextMethod,
-    "gadanext-argmax": lambda **kw: GAdaNextMethod(clearance=0, **kw),
+    "gadanext-argmax": functools.partial(GAdaNextMethod, clearance=0),
     **{f"gadanext-c{c}": functools.partial(GAdaNextMethod, clearance=c) for c in range(9)},
     "gadanext-random": functools.partial(GAdaNextMethod, random_weights=True),
 }

@@ -142,13 +142,12 @@ def load_patch_dirs(dirs) -> PatchData:
         grid = g if grid is None else grid
         mfield = "mask_gt" if "mask_gt" in ps.fields else None
         n = len(ps)
-        key = ps.get(np.arange(n), ["centre", "image"])
+        a = ps.get(np.arange(n), ["centre", "image", "label_index", "label_valid"])
         src = json.dumps(ps.manifest.get("source"), sort_keys=True)
         same = (first is not None and first[0] == src and
-                all(np.array_equal(first[1][k], key[k]) for k in ("centre", "image")))
+                all(np.array_equal(first[1][k], a[k]) for k in ("centre", "image")))
         if first is None:
-            first = (src, key)
-        a = ps.get(np.arange(n), ["label_index", "label_valid"])
+            first = (src, {k: a[k] for k in ("centre", "image")})
         if same:
             rows.append(np.arange(n))
         else:
@@ -156,7 +155,7 @@ def load_patch_dirs(dirs) -> PatchData:
             rows.append(np.arange(offset, offset + n))
             offset += n
         a["gripper"] = np.full(n, gi, np.int32)
-        a["image"] = key["image"].astype(np.int64) + gi * (1 << 32)
+        a["image"] = a["image"].astype(np.int64) + gi * (1 << 32)
         parts.append(a)
         specs.append(spec)
     if not parts:
@@ -313,8 +312,7 @@ def _make_evaluate(model, data: PatchData, val_idx, bank, grid_shape, chunk: int
     """Validation: Eq. 7 on the full grid, top-1 label hit and (with masks) c2f patch success
     (``predict_pose`` with ``clearance``, None = its default; ``widen`` px added to its width,
     clipped to the gripper's range, before the check: a fixed-offset comparator for the
-    clearance rule).
-    ``grid_metrics=False`` skips the full-grid loss and label hit (most of the cost; they do
+    clearance rule). ``grid_metrics=False`` skips the full-grid loss and label hit (most of the cost; they do
     not depend on ``clearance`` or ``widen``)."""
     from hybgrax.predict import DEFAULT_CLEARANCE, predict_pose
 
@@ -435,9 +433,9 @@ def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 204
     """Coarse-to-fine results on a patch set (a folder or PatchData), e.g. a left-out gripper.
 
     At most ``limit`` patches, evenly spaced over the set; ``clearance`` goes to
-    ``predict_pose`` (None: its default); ``widen`` px are added to the predicted width before the check (a
-    comparator; 0 for the model's own pose); ``grid_metrics=False`` leaves out the full-grid
-    loss and ``top1_label_hit`` (rule-independent, and most of the cost).
+    ``predict_pose`` (None: its default); ``widen`` px are added to the predicted width
+    before the check (a comparator; 0 for the model's own pose); ``grid_metrics=False`` leaves
+    out the full-grid loss and ``top1_label_hit`` (rule-independent, and most of the cost).
 
     Returns:
       {"gripper": names, "patches": n, "c2f_patch_success": fraction (needs ground-truth
