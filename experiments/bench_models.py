@@ -1,10 +1,10 @@
 """Latency of the models on this machine, batch 1 (issue 5, item 7).
 
-* GAdaNext coarse-to-fine per patch (``hybgrax.predict.predict_pose``: trunk once, 108 coarse
+* GAdaNext coarse-to-fine per patch (``hybgrax.models.inference.predict_pose``: trunk once, 108 coarse
   candidates, 2 × 50 fine at the default clearance 5; 2 × 25 at clearance 0, the paper's
   argmax), beside scoring the whole training grid (396 candidates) with the same network, and
   the batched throughput.
-* GR-ConvNet per 224×224 image (``hybgrax.predict.localize``: network + post-processing) at
+* GR-ConvNet per 224×224 image (``hybgrax.models.inference.localize``: network + post-processing) at
   the default width C = 8 and at the original's C = 32.
 
 Weights are random: latency does not depend on them. Every figure is the median of ``--reps``
@@ -46,7 +46,7 @@ def main():
     from hybgrax import get_gripper, training_grid
     from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig, count_params
     from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
-    from hybgrax.predict import candidate_masks, localize, predict_pose
+    from hybgrax.models.inference import candidate_masks, localize, predict_pose
 
     spec = get_gripper(args.gripper)
     rng = np.random.default_rng(0)

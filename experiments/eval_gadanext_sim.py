@@ -5,7 +5,7 @@ seen in training), seed 0, each method proposing (θ, w) at the target's mask ce
 
 * ``gadanext-c0``: the shipped GAdaNext, the paper's argmax over the fine grid;
 * ``gadanext-c2``: clearance 2;
-* ``gadanext``: the default clearance 5 (``hybgrax.predict.DEFAULT_CLEARANCE``, chosen with
+* ``gadanext``: the default clearance 5 (``hybgrax.models.inference.DEFAULT_CLEARANCE``, chosen with
   this script on ``--objects random-val --methods gadanext-c0 … gadanext-c8``);
 * ``gadanext-random``: the same network with random weights, clearance 5 (a control: what
   the image-free part of the procedure gives);
@@ -24,7 +24,7 @@ import argparse
 import json
 import time
 
-METHODS = ("rule", "gadanext-c0", "gadanext-c2", "gadanext", "gadanext-random")
+METHODS = ("rule-oracle", "gadanext-c0", "gadanext-c2", "gadanext-oracle", "gadanext-random")
 GRIPPERS = ("2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2")
 
 
@@ -38,9 +38,9 @@ def main() -> None:
     args = ap.parse_args()
 
     from hybgrax.grippers import get_gripper
-    from hybgrax.sim.methods import get_method
+    from hybgrax.eval.methods import get_method
     from hybgrax.sim.objects import object_set
-    from hybgrax.sim.runner import evaluate
+    from hybgrax.eval.runner import evaluate
 
     objs = object_set(args.objects)
     methods = {name: get_method(name) for name in args.methods}  # each loads its model once

@@ -6,7 +6,7 @@
         --jacquard DATA/synth/test --size 224
 
 * GAdaNext: for every patch of ``PATCHES/<gripper>`` (a ``hybgrax label`` patch set of the test
-  split), the coarse-to-fine pose (``hybgrax.predict.predict_pose``, for each ``--clearance``
+  split), the coarse-to-fine pose (``hybgrax.models.inference.predict_pose``, for each ``--clearance``
   value: 5, predict_pose's default, and 0, the paper's argmax) and its *patch success*
   (DESIGN.md: open footprint clear of the ground-truth mask, closing sweep touching it), and
   the top-1 weak-label hit on the training grid; beside it, the same for the weak labels

@@ -8,7 +8,7 @@ import pytest
 from hybgrax import coarse_grid, fine_grid, get_gripper
 from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
-from hybgrax.predict import candidate_masks, crop_patch, localize, predict_pose
+from hybgrax.models.inference import candidate_masks, crop_patch, localize, predict_pose
 from hybgrax.train.gadanext import make_mask_bank
 from hybgrax.grids import training_grid
 

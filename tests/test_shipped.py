@@ -53,7 +53,7 @@ def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
     same network with random weights, for every paper gripper (measured: 0.94 vs 0.65 on
     average; the weakest gripper, 4f-v1, 0.88 vs 0.81)."""
     from hybgrax.models.gadanext import random_params
-    from hybgrax.predict import predict_pose
+    from hybgrax.models.inference import predict_pose
     from hybgrax.train.gadanext import load_gadanext, patch_success
 
     d = np.load(os.path.join(os.path.dirname(__file__), "data", "test_split_patches.npz"))

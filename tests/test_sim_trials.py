@@ -9,9 +9,9 @@ import pybullet as p
 import pytest
 
 from hybgrax.grippers import get_gripper
-from hybgrax.sim.methods import ParallelModel, RuleBased, get_method, register_method
+from hybgrax.eval.methods import ParallelModel, RuleBased, get_method, register_method
 from hybgrax.sim.objects import ObjectSpec, named_objects, write_box_urdf
-from hybgrax.sim.runner import evaluate
+from hybgrax.eval.runner import evaluate
 from hybgrax.sim.trials import Grasp, Scene, SimParams
 
 BOX = (0.08, 0.035, 0.04)  # the calibration box of trials.py, 0.1 kg
@@ -139,7 +139,7 @@ def test_method_registry_is_extensible():
             return ()
 
         def propose(self, obs, spec, verify):
-            from hybgrax.sim.methods import Proposal
+            from hybgrax.eval.methods import Proposal
             x, y = obs.target_centroid()
             return Proposal(Grasp(x, y, 0.0, 0.01), {})
 
@@ -159,7 +159,7 @@ def test_cli_trial_and_eval(tmp_path, capsys):
                  "--theta", "30", "--json", "--out", str(out)]) == 0
     d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert d["success"] and d["cause"] == "ok" and os.path.getsize(out) > 1000
-    assert main(["eval", "sim", "--objects", "named", "--gripper", "4f-v2", "--method", "pm",
+    assert main(["eval", "sim", "--objects", "named", "--gripper", "4f-v2", "--method", "pm-oracle",
                  "--trials", "3", "--json", "--no-progress"]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {"sr", "cfr", "trials", "by_category"} <= set(last) and last["trials"] == 3
@@ -244,14 +244,14 @@ def test_gadanext_method_uses_the_shipped_model_at_the_centroid(box_scene):
     centroid (same clearance), and the shipped model's 2f and 3f-v1 grasps of the box hold."""
     import pickle
 
-    from hybgrax.predict import predict_pose
+    from hybgrax.models.inference import predict_pose
     from hybgrax.sim.camera import crop_patch
-    from hybgrax.sim.methods import GAdaNextMethod
+    from hybgrax.eval.methods import GAdaNextMethod
 
     scene, pos, yaw, _ = box_scene
-    from hybgrax.predict import DEFAULT_CLEARANCE
+    from hybgrax.models.inference import DEFAULT_CLEARANCE
 
-    m = get_method("gadanext")
+    m = get_method("gadanext-oracle")
     assert isinstance(m, GAdaNextMethod) and m.clearance == DEFAULT_CLEARANCE
     assert get_method("gadanext-c0").clearance == 0 and get_method("gadanext-c0").name == \
         "gadanext-c0"

@@ -1,61 +1,70 @@
-"""``hybgrax predict``: GR-ConvNet finds where to grasp, GAdaNext picks (θ, w) for a gripper.
+"""``hybgrax predict``: the HybGrasp pipeline on one RGB-D image (parse → ``HybGrasp`` → print).
 
-The 64×64 patch is cut from the image at the GR-ConvNet grasp point without rescaling, so a
-patch pixel is an image pixel here (``width_px`` is in image pixels); the full pipeline with a
-metric patch scale is ``hybgrax.pipeline``.
+Exit codes: 0 with a grasp; 3 when GR-ConvNet finds no graspable point above its threshold
+("no grasp found", JSON ``"grasps": []``); 2 for a user error (one line on stderr).
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 from importlib import resources
 
-
-def _default_ckpt(name: str) -> str:
-    return str(resources.files("hybgrax") / "checkpoints" / name)
+NO_GRASP = 3
 
 
 def register(subparsers) -> None:
+    from hybgrax.pipeline import VARIANTS
+
     p = subparsers.add_parser(
         "predict", help="predict a grasp for a gripper on an RGB-D image",
-        description="Run GR-ConvNet (where) and GAdaNext coarse-to-fine (angle, width) on one "
-                    "RGB-D image and print the grasp; optionally draw it.")
+        description="HybGrasp on one RGB-D image: GR-ConvNet (where), GAdaNext (angle, width), "
+                    "DRLR (refine); print the ranked grasps, optionally draw the best.")
     p.add_argument("--rgb", help="colour image (PNG/JPEG); default with --depth: the packaged "
                                  "sample scene (the first scene of our synthetic test split)")
-    p.add_argument("--depth", help="depth in metres: .tiff (float) or .npy")
+    p.add_argument("--depth", help="depth in metres: .tiff (float) or .npy; NaN, inf, ≤ 0 "
+                                   "(Jacquard's −1) are holes")
     p.add_argument("--gripper", required=True, help="preset name or gripper .toml")
-    p.add_argument("--out", help="write an overlay image with the gripper footprint")
+    p.add_argument("--variant", default="hybgrasp", choices=VARIANTS,
+                   help="hybgrasp (GAdaNext + DRLR), gadanext, drlr (uniform start), rule "
+                        "(exhaustive Q on the depth mask), pm (GR-ConvNet's rectangle as-is)")
+    p.add_argument("--k", type=int, default=5, help="GR-ConvNet points tried (default 5)")
+    p.add_argument("--px-per-m", type=float, default=None,
+                   help="image pixels per metre on the table, if known (default: the image's "
+                        "shorter side is brought to 224 px, Jacquard's scale)")
+    p.add_argument("--out", help="write an overlay image with the best grasp")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--clearance", type=int, default=None,
                    help="narrower fine widths (2 px each) GAdaNext must also accept for the "
-                        "chosen pose (hybgrax.predict); 0 = the paper's argmax (default: "
-                        "hybgrax.predict.DEFAULT_CLEARANCE, 5)")
+                        "chosen pose (hybgrax.models.inference); 0 = the paper's argmax "
+                        "(default: DEFAULT_CLEARANCE, 5)")
     p.add_argument("--grconvnet-ckpt", default=None,
                    help="GR-ConvNet training workdir (default: the shipped checkpoint)")
     p.add_argument("--gadanext-ckpt", default=None,
                    help="GAdaNext training workdir (default: the shipped checkpoint)")
+    p.add_argument("--drlr-ckpt", default=None,
+                   help="DRLR policy directory (default: the shipped policy of the gripper)")
     p.set_defaults(func=_predict)
 
 
-def _load(kind: str, path: str | None):
+def _ckpt(kind: str, path: str | None, gripper: str) -> str:
+    """The checkpoint directory to load, checked before anything heavy is imported."""
     from hybgrax.cli import CLIError
 
+    names = {"grconvnet": "GR-ConvNet", "gadanext": "GAdaNext", "drlr": "DRLR"}
     shipped = path is None
-    path = path or _default_ckpt(kind)
-    if not os.path.isdir(os.path.join(path, "checkpoints")) and not (
-            os.path.basename(os.path.normpath(path)) == "checkpoints" and os.path.isdir(path)):
-        what = "shipped " if shipped else ""
-        hint = (f"; train one with `hybgrax train {kind}` and pass --{kind}-ckpt WORKDIR"
-                if shipped else "")
-        raise CLIError(f"{what}{'GR-ConvNet' if kind == 'grconvnet' else 'GAdaNext'} "
-                       f"checkpoint missing: {path}{hint}")
-    if kind == "grconvnet":
-        from hybgrax.train.grconvnet import load_grconvnet
-        return load_grconvnet(path)
-    from hybgrax.train.gadanext import load_gadanext
-    return load_gadanext(path)
+    root = resources.files("hybgrax") / "checkpoints"
+    if shipped:
+        path = str(root / "drlr" / gripper) if kind == "drlr" else str(root / kind)
+    ok = (os.path.isfile(os.path.join(path, "policy.json")) if kind == "drlr" else
+          os.path.isdir(os.path.join(path, "checkpoints")) or (
+              os.path.basename(os.path.normpath(path)) == "checkpoints" and os.path.isdir(path)))
+    if not ok:
+        hint = (f"; train one with `hybgrax train {kind}` and pass --{kind}-ckpt "
+                f"{'DIR' if kind == 'drlr' else 'WORKDIR'}" if shipped else "")
+        raise CLIError(f"{'shipped ' if shipped else ''}{names[kind]} checkpoint missing: "
+                       f"{path}{hint}")
+    return path
 
 
 def _read_depth(path: str):
@@ -72,37 +81,19 @@ def _read_depth(path: str):
         d = read_image(path, cv2.IMREAD_UNCHANGED)
     if d.ndim != 2:
         raise ValueError(f"depth must be a single-channel image, got shape {d.shape}: {path}")
-    return np.nan_to_num(d.astype(np.float32), nan=float(np.nanmax(d)))
-
-
-def _overlay(rgb, spec, x, y, theta, width, size=64):
-    import cv2
-    import numpy as np
-
-    from hybgrax.render import render_pose
-
-    o, s = (np.asarray(m) for m in render_pose(spec, theta, width, size))
-    img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR).copy()
-    h, w = img.shape[:2]
-    x0, y0 = int(round(x - (size - 1) / 2)), int(round(y - (size - 1) / 2))
-    for mask, colour in ((s & ~o, (0, 200, 255)), (o, (255, 60, 0))):
-        rr, cc = np.nonzero(mask)
-        rr, cc = rr + y0, cc + x0
-        ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-        img[rr[ok], cc[ok]] = (0.4 * img[rr[ok], cc[ok]] + 0.6 * np.array(colour)).astype(
-            np.uint8)
-    cv2.drawMarker(img, (int(round(x)), int(round(y))), (0, 0, 255), cv2.MARKER_CROSS, 8, 1)
-    return img
+    if not np.issubdtype(d.dtype, np.floating):
+        raise ValueError(f"depth must be float metres, got {d.dtype}: {path}")
+    return d.astype(np.float32)
 
 
 def _predict(args) -> int:
     import cv2
-    import numpy as np
 
     from hybgrax.cli import CLIError
     from hybgrax.grippers import resolve_gripper
     from hybgrax.imageio import read_image, sample_scene_paths, write_image
-    from hybgrax.predict import DEFAULT_CLEARANCE, crop_patch, localize, predict_pose
+    from hybgrax.models.inference import DEFAULT_CLEARANCE
+    from hybgrax.pipeline import HybGrasp
 
     if (args.rgb is None) != (args.depth is None):
         raise CLIError("give both --rgb and --depth, or neither (the packaged sample scene)")
@@ -113,25 +104,36 @@ def _predict(args) -> int:
     depth = _read_depth(args.depth)
     if depth.shape != rgb.shape[:2]:
         raise ValueError(f"depth {depth.shape} and rgb {rgb.shape[:2]} sizes differ")
-    _, gr = _load("grconvnet", args.grconvnet_ckpt)
-    ga_cfg, ga = _load("gadanext", args.gadanext_ckpt)
-    h, w = rgb.shape[:2]
-    ph, pw = -h % 4, -w % 4  # GR-ConvNet needs multiples of 4: pad at the bottom/right
-    g = localize(gr, np.pad(rgb, ((0, ph), (0, pw), (0, 0)), mode="edge"),
-                 np.pad(depth, ((0, ph), (0, pw)), mode="edge"), n=1, threshold=0.0)
-    x, y = float(g.x[0]), float(g.y[0])
-    prgb, pdep = crop_patch(rgb, depth, x, y, ga_cfg.size)
+    ckpts = {k: _ckpt(k, getattr(args, f"{k}_ckpt"), spec.name)
+             for k in ("grconvnet", "gadanext", "drlr")}
     clearance = DEFAULT_CLEARANCE if args.clearance is None else args.clearance
-    pose = predict_pose(ga, prgb, pdep, spec, config=ga_cfg, clearance=clearance)
-    theta, width = float(pose.theta), float(pose.width)
-    res = {"x": x, "y": y, "theta_deg": round(math.degrees(theta), 4),
-           "width_px": round(width, 4), "score": round(float(pose.score), 6)}
+    model = HybGrasp.load(spec, variant=args.variant, k=args.k, clearance=clearance,
+                          input_px_per_m=args.px_per_m, **ckpts)
+    grasps = model(rgb, depth).to_list()
+    if not grasps:
+        print(json.dumps({"gripper": spec.name, "variant": args.variant, "grasps": []})
+              if args.json else f"{spec.name}: no grasp found (no GR-ConvNet peak above "
+                                f"{model.threshold})")
+        return NO_GRASP
+    best = grasps[0]
     if args.out:
-        write_image(args.out, _overlay(rgb, spec, x, y, theta, width, ga_cfg.size))
+        write_image(args.out, _draw(rgb, spec, best))
     if args.json:
-        print(json.dumps(res))
+        print(json.dumps({"gripper": spec.name, "variant": args.variant, **best,
+                          "grasps": grasps}))
     else:
-        print(f"{spec.name}: grasp at (x={x:.0f}, y={y:.0f}) px, θ = {res['theta_deg']:.1f}°, "
-              f"w = {width:.1f} px, score {res['score']:.3f}"
+        print(f"{spec.name} ({args.variant}): grasp at (x={best['x']:.0f}, y={best['y']:.0f}) "
+              f"px, θ = {best['theta_deg']:.1f}°, w = {best['width']:.1f} px "
+              f"({best['width_px']:.1f} gripper px), quality {best['quality']:.3f}, "
+              f"{'feasible' if best['feasible'] else 'NOT feasible'} on the depth mask"
               + (f"; overlay written to {args.out}" if args.out else ""))
     return 0
+
+
+def _draw(rgb, spec, g: dict):
+    import math
+
+    from hybgrax.viz.overlay import draw_grasp
+
+    return draw_grasp(rgb, spec, g["x"], g["y"], math.radians(g["theta_deg"]), g["width_px"],
+                      g["width"] / g["width_px"])

@@ -87,11 +87,14 @@ def argparse_ns(args, **kw):
 
 def _eval_sim(args) -> int:
     from hybgrax.grippers import resolve_gripper
-    from hybgrax.sim.methods import get_method
-    from hybgrax.sim.runner import evaluate
+    from hybgrax.eval.methods import get_method
+    from hybgrax.eval.runner import evaluate
 
     spec = resolve_gripper(args.gripper)
     objs = _objects(args)
+    if args.mask is not None and args.method not in ("rule-oracle", "pm-oracle"):
+        raise ValueError(f"--mask applies to rule-oracle and pm-oracle only, not "
+                         f"{args.method!r} (the pipeline's methods see the RGB-D image)")
     opts = {} if args.mask is None else dict(mask_source=args.mask)
     method = get_method(args.method, **opts)
     rep = evaluate(objs, spec, method, trials=args.trials, seed=args.seed, workers=args.workers,
@@ -113,7 +116,7 @@ def _eval_sim(args) -> int:
             print(f"  {c:<{w}}  {v['trials']:6d} {100 * v['sr']:5.1f}% {100 * v['cfr']:5.1f}%"
                   f"  {k['collision']:9d} {k['empty']:5d} {k['slipped']:7d}")
     if args.records:
-        from hybgrax.sim.runner import write_records
+        from hybgrax.eval.runner import write_records
         write_records(args.records, rep)
     if args.json:
         d = rep.to_json()
@@ -161,17 +164,20 @@ def register(sub) -> None:
                  help_="random-test, random-val, random-train, random, named, a named object, "
                        "or a folder of URDF/OBJ/STL files")
     e.add_argument("--gripper", required=True, help="preset name or FILE.toml")
-    e.add_argument("--method", default="rule",
-                   help="rule, rule-label, pm, pm-antipodal, gadanext, gadanext-cN (N = 0…8), "
-                        "gadanext-random (a control), or a registered method")
+    e.add_argument("--method", default="hybgrasp",
+                   help="from the RGB-D image alone (hybgrax.eval.rgbd): hybgrasp (default), "
+                        "gadanext, drlr, rule, pm; oracles that see the true mask or its "
+                        "centroid (hybgrax.eval.methods): rule-oracle, rule-label, pm-oracle, "
+                        "pm-antipodal, gadanext-oracle, gadanext-cN (N = 0…8), gadanext-random; "
+                        "or a registered method")
     e.add_argument("--trials", type=int, help="number of trials (default: one per object)")
     e.add_argument("--workers", type=int, default=1, help="worker processes")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--clutter", type=int, default=1,
                    help="objects per scene (the first is the target; any lifted one counts)")
     e.add_argument("--mask", choices=("seg", "depth"),
-                   help="object mask the rule/pm methods score on: rendered segmentation "
-                        "(default) or depth heights > 5 mm")
+                   help="object mask the rule-oracle/pm-oracle methods score on: rendered "
+                        "segmentation (default) or depth heights > 5 mm")
     e.add_argument("--records", help="write every trial's record as JSON lines to this file")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--json", action="store_true",

@@ -42,8 +42,8 @@ from hybgrax.grids import CandidateGrid
 from hybgrax.grippers import GripperSpec
 from hybgrax.quality import N_LABELS, QParams, make_candidate_bank, score_bank, weak_labels
 
-__all__ = ["ImageRecord", "ScaleRule", "default_span", "grasp_centres", "patch_scales",
-           "crop_patches", "make_labeller", "extract_patches"]
+__all__ = ["ImageRecord", "ScaleRule", "box_indices", "default_span", "grasp_centres",
+           "patch_scales", "crop_patches", "make_labeller", "extract_patches"]
 
 JACQUARD_SPAN = 64 * 1024 / 224
 CORNELL_SPAN = 64.0
@@ -136,9 +136,13 @@ def patch_scales(record: ImageRecord, centres: np.ndarray, rule: ScaleRule,
     return out
 
 
-def _box(v: float, n: int, limit: int) -> np.ndarray:
-    start = int(np.floor(v - (n - 1) / 2 + 0.5))  # box centre k0 + (n−1)/2 ≈ v, ties up
-    return np.clip(np.arange(start, start + n), 0, limit - 1)
+def box_indices(v, n: int, limit: int, xp=np):
+    """(n,) int indices of the box of ``n`` pixels centred within half a pixel of ``v`` (ties
+    round up), clipped to [0, limit) so that border pixels repeat outside the image. The one
+    rule of every patch crop: the labeller's (NumPy) and the pipeline's (``xp=jax.numpy``, ``v``
+    may be traced)."""
+    start = xp.floor(v - (n - 1) / 2 + 0.5).astype(xp.int32)  # box centre k0 + (n−1)/2 ≈ v
+    return xp.clip(start + xp.arange(n), 0, limit - 1)
 
 
 def crop_patches(record: ImageRecord, centres: np.ndarray, scales: np.ndarray,
@@ -156,7 +160,7 @@ def crop_patches(record: ImageRecord, centres: np.ndarray, scales: np.ndarray,
     mask = np.empty((p, size, size), bool) if record.mask is not None else None
     for k, ((x, y), s) in enumerate(zip(centres, scales)):
         n = max(1, int(round(size * s)))
-        rows, cols = _box(y, n, h), _box(x, n, w)
+        rows, cols = box_indices(y, n, h), box_indices(x, n, w)
         if rows[-1] - rows[0] == n - 1 and cols[-1] - cols[0] == n - 1:  # inside: a view
             crop = record.rgb[rows[0]:rows[0] + n, cols[0]:cols[0] + n]
         else:

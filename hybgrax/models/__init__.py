@@ -2,8 +2,8 @@
 
 from hybgrax.models.gadanext import (GAdaNext, GAdaNextConfig, count_params,
                                      gripper_mask_channel)
-from hybgrax.models.grconvnet import (GRConvNet, GRConvNetConfig, Grasps, grasp_targets,
+from hybgrax.models.grconvnet import (GRConvNet, GRConvNetConfig, GraspPeaks, grasp_targets,
                                       postprocess)
 
-__all__ = ["GAdaNext", "GAdaNextConfig", "GRConvNet", "GRConvNetConfig", "Grasps",
+__all__ = ["GAdaNext", "GAdaNextConfig", "GRConvNet", "GRConvNetConfig", "GraspPeaks",
            "count_params", "grasp_targets", "gripper_mask_channel", "postprocess"]

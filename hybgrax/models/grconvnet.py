@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-__all__ = ["WIDTH_SCALE", "GRConvNetConfig", "GRConvNet", "preprocess_image", "Grasps",
+__all__ = ["WIDTH_SCALE", "GRConvNetConfig", "GRConvNet", "preprocess_image", "GraspPeaks",
            "rect_mask", "grasp_targets", "postprocess", "config_from_params"]
 
 
@@ -140,7 +140,7 @@ def config_from_params(variables) -> GRConvNetConfig:
 
 
 @struct.dataclass
-class Grasps:
+class GraspPeaks:
     """Ranked grasps, best first; arrays are (..., n).
 
     x, y: pixel column / row; theta: radians (DESIGN.md), in (-π/2, π/2]; width: opening width
@@ -225,7 +225,8 @@ def _gaussian(img, sigma: float):
 
 
 def postprocess(maps, *, n: int = 5, min_distance: int = 5, threshold: float = 0.2,
-                sigmas=(2.0, 2.0, 1.0), width_scale: float = WIDTH_SCALE) -> Grasps:
+                sigmas=(2.0, 2.0, 1.0), width_scale: float = WIDTH_SCALE,
+                exclude_border: int | None = None) -> GraspPeaks:
     """Ranked grasps from one image's maps (vmap for batches).
 
     Args:
@@ -233,9 +234,13 @@ def postprocess(maps, *, n: int = 5, min_distance: int = 5, threshold: float = 0
       n: static number of grasps. min_distance: static peak separation (px, Chebyshev).
       threshold: smallest smoothed quality of a peak. sigmas: Gaussian σ for quality, angle,
         width. width_scale: px per unit of the width map (as in ``grasp_targets``).
+      exclude_border: static; no peak within this many pixels of the image border (the
+        original's ``peak_local_max`` excludes ``min_distance`` by default: border peaks are
+        artefacts of the padding, off the object on real images). None = ``min_distance``;
+        0 keeps them.
 
     Returns:
-      Grasps with (n,) arrays; width in px (map × width_scale).
+      GraspPeaks with (n,) arrays; width in px (map × width_scale).
     """
     q = _gaussian(maps["quality"], sigmas[0])
     c, s = _gaussian(maps["cos"], sigmas[1]), _gaussian(maps["sin"], sigmas[1])
@@ -246,10 +251,15 @@ def postprocess(maps, *, n: int = 5, min_distance: int = 5, threshold: float = 0
     local_max = jax.lax.reduce_window(q, -jnp.inf, jax.lax.max, (win, 1), (1, 1), "SAME")
     local_max = jax.lax.reduce_window(local_max, -jnp.inf, jax.lax.max, (1, win), (1, 1), "SAME")
     peak = (q >= local_max) & (q > threshold)
+    b = min_distance if exclude_border is None else int(exclude_border)
+    if b > 0:
+        h, w = q.shape
+        rows, cols = jnp.arange(h)[:, None], jnp.arange(w)[None, :]
+        peak &= (rows >= b) & (rows < h - b) & (cols >= b) & (cols < w - b)
     score, flat = jax.lax.top_k(jnp.where(peak, q, -jnp.inf).reshape(-1), n)
     yy, xx = flat // q.shape[1], flat % q.shape[1]
     theta = 0.5 * jnp.arctan2(s.reshape(-1)[flat], c.reshape(-1)[flat])
     width = wd.reshape(-1)[flat]
-    return Grasps(x=xx.astype(jnp.float32), y=yy.astype(jnp.float32), theta=theta, width=width,
+    return GraspPeaks(x=xx.astype(jnp.float32), y=yy.astype(jnp.float32), theta=theta, width=width,
                   height=width / 2, quality=q.reshape(-1)[flat], valid=jnp.isfinite(score))
 

@@ -314,7 +314,7 @@ def _make_evaluate(model, data: PatchData, val_idx, bank, grid_shape, chunk: int
     clipped to the gripper's range, before the check: a fixed-offset comparator for the
     clearance rule). ``grid_metrics=False`` skips the full-grid loss and label hit (most of the cost; they do
     not depend on ``clearance`` or ``widen``)."""
-    from hybgrax.predict import DEFAULT_CLEARANCE, predict_pose
+    from hybgrax.models.inference import DEFAULT_CLEARANCE, predict_pose
 
     clearance = DEFAULT_CLEARANCE if clearance is None else clearance
     score = jax.jit(lambda p, r, d, m: model.apply({"params": p}, r, d, m))

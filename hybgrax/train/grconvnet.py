@@ -211,7 +211,7 @@ def make_train_step(model, tx, mesh, *, augment: bool):
 
 
 def _make_evaluate(data: GraspData, val_idx, chunk: int = 8):
-    from hybgrax.predict import localize
+    from hybgrax.models.inference import localize
     from hybgrax.rectangles import rectangle_match
 
     def evaluate(state) -> dict:

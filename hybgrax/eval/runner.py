@@ -129,7 +129,7 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
     Args:
       objects: the object set (``hybgrax.sim.objects.object_set``).
       spec: the gripper under test.
-      method: a grasp-proposing method (``hybgrax.sim.methods``).
+      method: a grasp-proposing method (``hybgrax.eval.methods``).
       trials: number of trials; objects are cycled.
       seed: integer seed of the run.
       workers: worker processes (1: in this process).

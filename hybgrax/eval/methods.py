@@ -1,4 +1,12 @@
-"""Grasp-proposing methods for the physics trials, behind one small interface.
+"""Grasp-proposing methods for the physics trials, behind one small interface; the oracles.
+
+The methods a user compares are the pipeline's, from the RGB-D image alone (``hybgrasp``,
+``gadanext``, ``drlr``, ``rule``, ``pm``: ``hybgrax.eval.rgbd``, found by ``get_method``). This
+module holds the interface and the **oracles**, which see what a robot would not: the rendered
+segmentation (the true object mask) and its centroid. They are named as such: ``rule-oracle``,
+``pm-oracle``, ``gadanext-oracle`` (and ``gadanext-cN``, ``gadanext-argmax``,
+``gadanext-random``, ``rule-label``, ``pm-antipodal``, all at the true mask's centroid or at a
+label verified in physics), and describe below under their former names.
 
 A method is any object with
 
@@ -137,7 +145,7 @@ class RuleBased:
         self.mask_source = mask_source
         self.margin_px = int(margin_px)
         self.point = point
-        self.name = "rule" if point == "centroid" else "rule-label"
+        self.name = "rule-oracle" if point == "centroid" else "rule-label"
         self._scorer = _Scorer()
 
     def extra_grippers(self, spec):
@@ -163,7 +171,7 @@ class RuleBased:
 class ParallelModel:
     """A physics-verified parallel-gripper grasp applied unchanged (see module docstring)."""
 
-    name = "pm"
+    name = "pm-oracle"
 
     def __init__(self, parallel: str = "2f", verify_top: int = 3, mask_source: str = "seg",
                  margin_px: int = 2):
@@ -266,12 +274,12 @@ class GAdaNextMethod:
 
     def __init__(self, checkpoint: str | None = None, clearance: int | None = None,
                  random_weights: bool = False):
-        from hybgrax.predict import DEFAULT_CLEARANCE
+        from hybgrax.models.inference import DEFAULT_CLEARANCE
 
         self.checkpoint = checkpoint
         self.clearance = DEFAULT_CLEARANCE if clearance is None else int(clearance)
         self.random_weights = bool(random_weights)
-        self.name = ("gadanext" if clearance is None else f"gadanext-c{self.clearance}") + (
+        self.name = ("gadanext-oracle" if clearance is None else f"gadanext-c{self.clearance}") + (
             "-random" if random_weights else "")
         self._model = None
 
@@ -295,7 +303,7 @@ class GAdaNextMethod:
         return self._model
 
     def propose(self, obs, spec, verify):
-        from hybgrax.predict import predict_pose
+        from hybgrax.models.inference import predict_pose
 
         config, params = self._load()
         x, y = obs.target_centroid()
@@ -311,9 +319,9 @@ class GAdaNextMethod:
 
 
 METHODS: dict[str, Callable[..., Method]] = {
-    "rule": RuleBased, "pm": ParallelModel, "pm-antipodal": AntipodalParallelModel,
+    "rule-oracle": RuleBased, "pm-oracle": ParallelModel, "pm-antipodal": AntipodalParallelModel,
     "rule-label": lambda **kw: RuleBased(point="label", **kw),
-    "gadanext": GAdaNextMethod,
+    "gadanext-oracle": GAdaNextMethod,
     "gadanext-argmax": functools.partial(GAdaNextMethod, clearance=0),
     **{f"gadanext-c{c}": functools.partial(GAdaNextMethod, clearance=c) for c in range(9)},
     "gadanext-random": functools.partial(GAdaNextMethod, random_weights=True),
@@ -326,7 +334,12 @@ def register_method(name: str, factory: Callable[..., Method]) -> None:
 
 
 def get_method(name: str, **options) -> Method:
-    """A method by name (``rule``, ``pm`` or a registered one)."""
+    """A method by name: the pipeline's (``hybgrasp``, ``gadanext``, ``drlr``, ``rule``,
+    ``pm``: RGB-D only, ``hybgrax.eval.rgbd``), an oracle of this module or a registered one."""
+    if name not in METHODS:
+        from hybgrax.eval.rgbd import PIPELINE_METHODS
+        for k, v in PIPELINE_METHODS.items():
+            METHODS.setdefault(k, v)
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(METHODS))}")
     return METHODS[name](**options)

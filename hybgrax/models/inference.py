@@ -1,4 +1,7 @@
-"""Prediction with the trained models: GAdaNext coarse-to-fine poses, GR-ConvNet localisation.
+"""Inference with the trained models: GAdaNext coarse-to-fine poses, GR-ConvNet localisation.
+
+The models layer's inference (``train/`` and ``hybgrax.pipeline`` build on it; it imports
+nothing above ``models/``).
 
 ``predict_pose`` (paper §IV-D "Prediction"): score every candidate of the coarse grid
 (20°, 8 px; 18 × 6 = 108 on [9, 49]), take the ``n_centres`` best coarse cells, score the fine
@@ -12,7 +15,7 @@ split 16–31 % of the 3- and 4-finger grippers' argmax picks hit the object (4f
 with c = 5, the mean opening 3.5 px wider). ``clearance=c`` instead scores each fine
 candidate (θ, w) by the *smallest* logit among (θ, w), (θ, w − 2), …, (θ, w − 2c): a pose is
 chosen only if the network also accepts the fingers 2c px further in — a margin the network
-judges on the image, not a fixed offset (the physics baseline of ``hybgrax.sim.methods``
+judges on the image, not a fixed offset (the physics baseline of ``hybgrax.eval.methods``
 dilates its mask 2 px for the same reason). The fine grid is extended c widths downwards so
 that every candidate's narrower neighbours are scored (25 + 5c candidates per centre).
 ``clearance=0`` is the paper's argmax. ``score`` stays the chosen candidate's own sigmoid.
@@ -39,12 +42,12 @@ from hybgrax.grids import coarse_grid, fine_grid
 from hybgrax.grippers import GripperSpec
 from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig, gripper_mask_channel
 from hybgrax.models.gadanext import config_from_params as gadanext_config
-from hybgrax.models.grconvnet import GRConvNet, Grasps, postprocess
+from hybgrax.models.grconvnet import GRConvNet, GraspPeaks, postprocess
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.render import render_pose
 
-__all__ = ["PosePrediction", "predict_pose", "clearance_scores", "DEFAULT_CLEARANCE",
-           "candidate_masks", "localize", "crop_patch"]
+__all__ = ["PosePrediction", "predict_pose", "coarse_to_fine", "clearance_scores",
+           "DEFAULT_CLEARANCE", "candidate_masks", "localize", "crop_patch"]
 
 
 @struct.dataclass
@@ -114,8 +117,20 @@ def clearance_scores(logits, clearance: int):
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_centres", "clearance"))
-def _predict(variables, rgb, depth, spec, coarse_th, coarse_wd, coarse_masks, config,
-             n_centres, clearance=0):
+def coarse_to_fine(variables, rgb, depth, spec, coarse_th, coarse_wd, coarse_masks, *, config,
+                   n_centres: int = 2, clearance: int = 0) -> PosePrediction:
+    """``predict_pose``'s computation, traceable (no input checks, no cache): the pipeline's
+    stage B.
+
+    Args:
+      variables: ``{"params": ...}``. rgb: (N, S, S, 3) uint8 / float [0, 1]. depth: (N, S, S)
+        float32 m. spec: the gripper (may be traced). coarse_th, coarse_wd: (K,) the coarse
+        grid; coarse_masks: (K, S, S) their mask channels (``candidate_masks``). config,
+        n_centres, clearance: static, as in ``predict_pose``.
+
+    Returns:
+      PosePrediction of (N,) arrays.
+    """
     model = GAdaNext(config)
     b = rgb.shape[0]
     feats = model.apply(variables, rgb, depth, method="encode")
@@ -175,7 +190,8 @@ def predict_pose(params, rgb_patch, depth_patch, spec: GripperSpec, *,
         raise ValueError(f"n_centres must be in [1, {th.shape[0]}], got {n_centres}")
     if not (isinstance(clearance, (int, np.integer)) and 0 <= clearance <= 8):
         raise ValueError(f"clearance must be an integer in [0, 8], got {clearance!r}")
-    out = _predict(variables, rgb, depth, spec, th, wd, masks, config, n_centres, int(clearance))
+    out = coarse_to_fine(variables, rgb, depth, spec, th, wd, masks, config=config,
+                         n_centres=n_centres, clearance=int(clearance))
     return jax.tree.map(lambda v: v[0], out) if single else out
 
 
@@ -187,7 +203,7 @@ def _localize(variables, rgb, depth, n, min_distance, threshold):
 
 
 def localize(params, rgb, depth, *, n: int = 1, min_distance: int = 5,
-             threshold: float = 0.2) -> Grasps:
+             threshold: float = 0.2) -> GraspPeaks:
     """GR-ConvNet grasps, best first.
 
     Args:
@@ -197,7 +213,7 @@ def localize(params, rgb, depth, *, n: int = 1, min_distance: int = 5,
       n: grasps per image. min_distance: peak separation px. threshold: min quality.
 
     Returns:
-      Grasps with (n,) arrays, or (B, n) for a batch; x, y, width in image pixels.
+      GraspPeaks with (n,) arrays, or (B, n) for a batch; x, y, width in image pixels.
     """
     rgb, depth = jnp.asarray(rgb), jnp.asarray(depth, jnp.float32)
     single = rgb.ndim == 3

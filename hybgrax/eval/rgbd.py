@@ -1,0 +1,75 @@
+"""Physics methods that see only the rendered RGB-D image: the pipeline and its variants.
+
+``PipelineMethod(variant)`` runs ``hybgrax.pipeline.HybGrasp`` (the shipped checkpoints) on the
+trial's top-down RGB and depth — no segmentation, no centroid — takes its best-ranked grasp
+and maps it to the world with the camera: the image point back-projected to the table plane
+(the simulator's camera is practically orthographic, ``hybgrax.sim.camera``), the image angle as
+the world yaw, the opening ``width_px / spec.px_per_m`` metres. The camera's ``px_per_m`` is
+given to the pipeline, so GR-ConvNet sees the image at its training scale.
+
+Registered as ``hybgrasp``, ``gadanext``, ``drlr``, ``rule`` and ``pm`` (the pipeline's
+variants; all at GR-ConvNet's points, so that they differ only in θ and w). GR-ConvNet's
+threshold is 0 here, so a trial always gets a grasp where the quality map has any peak; when
+it has none (a flat map) the method grasps at the image centre at full opening and says so
+(``info["no_grasp"]``), which the trial then grades like any other grasp.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hybgrax.eval.methods import Proposal
+from hybgrax.sim.trials import Grasp
+
+__all__ = ["PipelineMethod", "PIPELINE_METHODS"]
+
+
+class PipelineMethod:
+    """A ``hybgrax.pipeline`` variant as a physics method (module docstring)."""
+
+    def __init__(self, variant: str = "hybgrasp", k: int = 5, **options):
+        from hybgrax.pipeline import VARIANTS
+
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+        self.name = variant
+        self.variant, self.k, self.options = variant, int(k), dict(options)
+        self._models: dict = {}
+
+    def __getstate__(self):
+        return dict(self.__dict__, _models={})  # workers build their own models
+
+    def extra_grippers(self, spec):
+        return ()
+
+    def model(self, spec, px_per_m: float):
+        """The pipeline for ``spec`` and a camera scale (built once, then cached)."""
+        from hybgrax.pipeline import HybGrasp
+
+        key = (spec.name, float(px_per_m))
+        if key not in self._models:
+            opts = dict(dict(threshold=0.0), **self.options)
+            self._models[key] = HybGrasp.shipped(spec, self.variant, k=self.k,
+                                                 input_px_per_m=float(px_per_m), **opts)
+        return self._models[key]
+
+    def propose(self, obs, spec, verify):
+        cam, f = obs.camera, obs.frame
+        g = self.model(spec, cam.px_per_m)(f.rgb, f.depth)
+        g = {k: np.asarray(v) for k, v in vars(g).items()}
+        if not g["valid"][0]:
+            x, y = cam.pixel_to_world((cam.size - 1) / 2, (cam.size - 1) / 2)
+            w = float(spec.width_max)
+            return Proposal(Grasp(float(x), float(y), 0.0, w / float(spec.px_per_m)),
+                            dict(no_grasp=True))
+        x, y = cam.pixel_to_world(float(g["x"][0]), float(g["y"][0]))
+        th, w = float(g["theta"][0]), float(g["width_px"][0])
+        info = dict(col=float(g["x"][0]), row=float(g["y"][0]),
+                    theta_deg=float(np.degrees(th)), width_px=w,
+                    quality=float(g["quality"][0]), score=float(g["score"][0]),
+                    feasible=bool(g["feasible"][0]), candidates=int(g["valid"].sum()))
+        return Proposal(Grasp(float(x), float(y), th, w / float(spec.px_per_m)), info)
+
+
+PIPELINE_METHODS = {v: (lambda v: lambda **kw: PipelineMethod(v, **kw))(v)
+                    for v in ("hybgrasp", "gadanext", "drlr", "rule", "pm")}

@@ -1,0 +1,489 @@
+"""HybGrasp as one system: localize (GR-ConvNet) → adapt (GAdaNext) → refine (DRLR) → choose.
+
+``HybGrasp`` is a frozen pytree holding everything the three stages need: the gripper, the
+GR-ConvNet, GAdaNext and DRLR parameters, GAdaNext's coarse candidates (rendered once), the
+clearance and the scale rules. ``HybGrasp.shipped(gripper)`` builds it from the packaged
+checkpoints; ``model(rgb, depth)`` returns the ``k`` candidate grasps ranked best first
+(``RankedGrasps``, image pixels of the input); ``model.timed(rgb, depth)`` also returns the
+milliseconds of each stage. A batch of images (``rgb (B, H, W, 3)``) runs through one
+``jax.vmap`` of the single-image function, so ``model(batch)[i] == model(batch[i])``.
+
+Stages, for one image (all inside one ``jax.jit``):
+
+1. **Scale.** GR-ConvNet runs at the scale it was trained at, whatever the input's resolution:
+   our synthetic data's 2 mm per table pixel (``TRAIN_PX_PER_M`` = 500), which is also the
+   scale of Jacquard's 1024 px images resized to 224 px. With ``input_px_per_m`` (image pixels
+   per metre on the table, known for a calibrated camera such as the simulator's) the image is
+   resized by ``TRAIN_PX_PER_M / input_px_per_m``; without it, by ``TRAIN_SIDE / min(H, W)``
+   (Jacquard's rule: the shorter side becomes 224 px). Depth holes (NaN, ±inf, ≤ 0: Jacquard's
+   stereo depth marks them −1) are filled by neighbour averaging (``fill_depth_holes``) and
+   what remains by the farthest valid depth (the table) before anything sees them.
+2. **Localize.** GR-ConvNet's quality map, ``postprocess``: the ``k`` best local maxima at
+   least ``min_distance`` apart, none within ``min_distance`` of the image border (the
+   original's ``peak_local_max`` excludes them too; on real Jacquard images border peaks are
+   off the object).
+3. **Crop.** A ``S × S`` RGB-D patch at each point, at the scale the weak labels were made at:
+   one patch pixel is ``1 / spec.px_per_m`` metres, i.e. ``TRAIN_PX_PER_M / spec.px_per_m``
+   training-scale pixels (1 for the paper's grippers). ``crop_patch_jax`` follows the label
+   cropper's index rule (``hybgrax.data.patches.box_indices``), so it returns the same pixels.
+   The observed object mask is ``object_mask_from_depth`` of the depth patch, dilated by
+   ``margin_px`` (below).
+4. **Adapt.** GAdaNext coarse-to-fine with the clearance rule (``hybgrax.models.inference``).
+5. **Refine.** The gripper's DRLR policy, greedy, from GAdaNext's pose, on the observed mask
+   (``hybgrax.rl.refine``: the best pose visited by Q on that mask).
+6. **Choose.** Candidates are ranked by (a) a valid GR-ConvNet peak, (b) the final pose being
+   *feasible on the observed mask* (no footprint collision, a non-empty sweep: the paper's own
+   success check, on what the camera sees), then (c) GR-ConvNet's quality, i.e. the paper's
+   "best suitable location" among those where the adapted gripper fits. Why not GAdaNext's
+   score first: it judges a pose *given* the point, is uncalibrated across points, and refers
+   to the pose before refinement; why not Q: Q's terms (overlap area, centroid distance) are
+   relative to each patch, not comparable across points.
+
+**Margin** (``margin_px``, default 2): DRLR maximises Q on the observed mask, and Q prefers the
+narrowest feasible opening, so the refined fingers sit on the mask's edge and a pixel of
+depth noise collides; the physics baseline of ``hybgrax.eval.methods`` dilates its mask 2 px
+for the same reason, and a quick check of GAdaNext → DRLR at the centroid (random-test, 100
+trials) went from 70 % / 90 % SR (4f-v1 / 3f-v2) to 87 % / 96 % with a 2 px dilation.
+
+Variants behind the same interface (paper Table I, and the PM baseline of Table III), each at
+the same GR-ConvNet points so that they differ only in (θ, w):
+
+* ``hybgrasp`` — GAdaNext + DRLR (the paper's system);
+* ``gadanext`` — only GAdaNext;
+* ``drlr`` — only DRLR, from a uniform random start (seeded by ``seed``);
+* ``rule`` — the rule-based search: exhaustive (1°, 20 px) Q on the observed mask, the best
+  feasible candidate (the best by Q when none is);
+* ``pm`` — the parallel model: GR-ConvNet's own angle and opening applied to the gripper as-is
+  (width converted to the gripper's pixels and clipped to its range).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from importlib import resources
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from hybgrax.data.patches import box_indices
+from hybgrax.depth import fill_depth_holes, object_mask_from_depth
+from hybgrax.grids import coarse_grid, exhaustive_grid
+from hybgrax.grippers import GripperSpec, resolve_gripper
+from hybgrax.models.gadanext import GAdaNextConfig
+from hybgrax.models.grconvnet import GRConvNet, GraspPeaks, postprocess
+from hybgrax.models.grconvnet import config_from_params as grconvnet_config
+from hybgrax.models.inference import DEFAULT_CLEARANCE, candidate_masks, coarse_to_fine
+from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank, score_pose
+from hybgrax.rl.refine import refine
+
+__all__ = ["HybGrasp", "RankedGrasps", "VARIANTS", "TRAIN_PX_PER_M", "TRAIN_SIDE",
+           "crop_patch_jax", "prepare_image"]
+
+VARIANTS = ("hybgrasp", "gadanext", "drlr", "rule", "pm")
+TRAIN_PX_PER_M = 500.0  # GR-ConvNet's training scale: our synthetic data, 2 mm per table pixel
+TRAIN_SIDE = 224  # the same scale for Jacquard: its 1024 px images resized to 224 px
+
+
+@struct.dataclass
+class RankedGrasps:
+    """The ``k`` candidates of one image, best first (arrays (k,), or (B, k) for a batch).
+
+    x, y: grasp centre, column / row in the *input* image's pixels; theta: radians (DESIGN.md:
+    the gripper's closing axis, counter-clockwise in the image), in [0, 2π); width: opening in
+    input-image pixels; width_px: opening in the gripper's patch pixels (metres =
+    width_px / spec.px_per_m); quality: GR-ConvNet's smoothed quality at the point; score: the
+    pose's own score (GAdaNext's sigmoid for ``hybgrasp`` / ``gadanext``, feasibility-gated
+    sigmoid of Q/100 for ``rule`` / ``drlr``, GR-ConvNet's quality for ``pm``); feasible: the
+    pose passes the footprint/sweep check on the observed (dilated) mask; valid: the point is a
+    GR-ConvNet peak above the threshold (False slots are padding: no grasp there).
+    """
+
+    x: jnp.ndarray
+    y: jnp.ndarray
+    theta: jnp.ndarray
+    width: jnp.ndarray
+    width_px: jnp.ndarray
+    quality: jnp.ndarray
+    score: jnp.ndarray
+    feasible: jnp.ndarray
+    valid: jnp.ndarray
+
+    def to_list(self) -> list[dict]:
+        """The valid candidates of one image as JSON-able dicts (degrees for θ), best first."""
+        a = jax.tree.map(np.asarray, self)
+        if a.x.ndim != 1:
+            raise ValueError("to_list takes one image's grasps; index the batch first")
+        return [dict(x=float(a.x[i]), y=float(a.y[i]),
+                     theta_deg=round(math.degrees(float(a.theta[i])), 4),
+                     width=float(a.width[i]), width_px=float(a.width_px[i]),
+                     quality=float(a.quality[i]), score=float(a.score[i]),
+                     feasible=bool(a.feasible[i])) for i in range(a.x.size) if a.valid[i]]
+
+
+def crop_patch_jax(image, x, y, scale: float, size: int = 64):
+    """The label cropper's patch at (x, y), in JAX (jit/vmap over x, y; ``scale`` static).
+
+    Same index rule as ``hybgrax.data.patches.crop_patches`` (``box_indices``): a box of
+    ``n = round(size · scale)`` image pixels whose centre is within half a pixel of (x, y),
+    border pixels repeated outside the image, patch pixel j taking box pixel
+    floor((j + 0.5) · n / size). That is the cropper's exact depth and mask sampling, and its
+    exact RGB at ``scale = 1`` (the paper grippers' case); for ``n ≠ size`` the RGB box is
+    resized with an antialiased linear filter instead of OpenCV's area average.
+
+    Args:
+      image: (H, W) or (H, W, C). x, y: () column / row (may be traced). scale: image pixels
+        per patch pixel (static).
+
+    Returns:
+      (size, size[, C]) of the image's dtype.
+    """
+    h, w = image.shape[:2]
+    n = max(1, int(round(size * scale)))
+    rows, cols = box_indices(y, n, h, xp=jnp), box_indices(x, n, w, xp=jnp)
+    if n == size:
+        return image[rows[:, None], cols[None, :]]
+    if image.ndim == 3:
+        box = image[rows[:, None], cols[None, :]].astype(jnp.float32)
+        out = jax.image.resize(box, (size, size, image.shape[2]), "linear", antialias=True)
+        return jnp.clip(jnp.round(out), 0, 255).astype(image.dtype) if image.dtype == jnp.uint8 \
+            else out.astype(image.dtype)
+    pick = np.minimum(((np.arange(size) + 0.5) * n / size).astype(np.int64), n - 1)
+    return image[rows[pick][:, None], cols[pick][None, :]]
+
+
+def _clean_depth(depth):
+    """Holes (NaN, ±inf, ≤ 0) filled by neighbour averaging, the rest by the farthest valid
+    depth; an image without any valid depth becomes 1 m everywhere (no object)."""
+    d, valid = fill_depth_holes(depth)
+    far = jnp.max(jnp.where(valid, d, -jnp.inf))
+    far = jnp.where(jnp.isfinite(far), far, 1.0)
+    return jnp.where(valid, d, far).astype(jnp.float32)
+
+
+def prepare_image(rgb, depth, shape: tuple[int, int]):
+    """Bring one RGB-D image to GR-ConvNet's scale: (H, W, 3) uint8 / float [0, 1] and (H, W)
+    metres (holes allowed) → rgb (h, w, 3) float32 [0, 1] and depth (h, w) float32 without
+    holes, ``shape = (h, w)`` (static; multiples of 4)."""
+    rgb = jnp.asarray(rgb)
+    rgb = rgb.astype(jnp.float32) / 255.0 if rgb.dtype == jnp.uint8 else rgb.astype(jnp.float32)
+    depth = _clean_depth(jnp.asarray(depth, jnp.float32))
+    if rgb.shape[:2] == tuple(shape):
+        return rgb, depth
+    rgb = jax.image.resize(rgb, tuple(shape) + (3,), "linear", antialias=True)
+    depth = jax.image.resize(depth, tuple(shape), "nearest")
+    return rgb, depth
+
+
+def _dilate(mask, m: int):
+    if m <= 0:
+        return mask
+    k = 2 * m + 1
+    return jax.lax.reduce_window(mask.astype(jnp.float32), 0.0, jax.lax.max, (k, k), (1, 1),
+                                 "SAME") > 0
+
+
+@struct.dataclass
+class HybGrasp:
+    """The whole system for one gripper (module docstring). Build with ``shipped`` or ``load``.
+
+    Pytree fields (traced): spec, grconvnet (GR-ConvNet variables), gadanext (GAdaNext
+    variables), policy (DRLR parameters), coarse (GAdaNext's coarse thetas (K,), widths (K,),
+    masks (K, S, S)), bank (the exhaustive grid's ``CandidateBank`` for ``rule``, else None),
+    q_params. Static fields: the rest (changing one recompiles).
+    """
+
+    spec: GripperSpec
+    grconvnet: Any
+    gadanext: Any
+    policy: Any
+    coarse: tuple
+    bank: CandidateBank | None
+    q_params: QParams
+    gadanext_config: GAdaNextConfig = struct.field(pytree_node=False)
+    network: Any = struct.field(pytree_node=False)
+    variant: str = struct.field(pytree_node=False, default="hybgrasp")
+    k: int = struct.field(pytree_node=False, default=5)
+    clearance: int = struct.field(pytree_node=False, default=DEFAULT_CLEARANCE)
+    n_centres: int = struct.field(pytree_node=False, default=2)
+    margin_px: int = struct.field(pytree_node=False, default=2)
+    min_height: float = struct.field(pytree_node=False, default=0.01)
+    min_distance: int = struct.field(pytree_node=False, default=5)
+    threshold: float = struct.field(pytree_node=False, default=0.2)
+    dtheta: float = struct.field(pytree_node=False, default=math.radians(5.0))
+    dw: float = struct.field(pytree_node=False, default=2.0)
+    steps: int = struct.field(pytree_node=False, default=100)
+    input_px_per_m: float | None = struct.field(pytree_node=False, default=None)
+    seed: int = struct.field(pytree_node=False, default=0)
+    # training-scale pixels per patch pixel, TRAIN_PX_PER_M / spec.px_per_m (1 for the paper's
+    # grippers); static because it sets the crop's shape, kept in step with spec by configured()
+    patch_scale: float = struct.field(pytree_node=False, default=1.0)
+
+    # ---------------------------------------------------------------- construction
+
+    @classmethod
+    def load(cls, gripper: str | GripperSpec, *, grconvnet: str, gadanext: str, drlr: str,
+             variant: str = "hybgrasp", **options) -> "HybGrasp":
+        """From checkpoint directories (training workdirs or the shipped ones).
+
+        Args:
+          gripper: a preset name, a ``.toml`` path or a GripperSpec.
+          grconvnet, gadanext: training workdirs. drlr: a policy directory (``policy.json``).
+          variant: one of ``VARIANTS``. options: any static field (k, clearance, margin_px,
+            threshold, input_px_per_m, seed, …), as ``configured`` takes them.
+        """
+        from hybgrax.rl.checkpointing import load_policy
+        from hybgrax.train.gadanext import load_gadanext
+        from hybgrax.train.grconvnet import load_grconvnet
+
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+        spec = resolve_gripper(gripper) if isinstance(gripper, str) else gripper
+        _, gr = load_grconvnet(grconvnet)
+        ga_cfg, ga = load_gadanext(gadanext)
+        pol = load_policy(drlr)
+        size = ga_cfg.size
+        th, wd = coarse_grid(spec).flat()
+        coarse = (th, wd, jax.jit(candidate_masks, static_argnums=3)(spec, th, wd, size))
+        bank = (jax.jit(make_candidate_bank, static_argnums=2)(spec, exhaustive_grid(spec), size)
+                if variant == "rule" else None)
+        ga = ga if "params" in ga else {"params": ga}
+        model = cls(spec=spec, grconvnet=gr, gadanext=ga, policy=pol.params, coarse=coarse,
+                    bank=bank, q_params=pol.q_params, gadanext_config=ga_cfg,
+                    network=pol.network, variant=variant, dtheta=pol.dtheta, dw=pol.dw,
+                    steps=pol.steps)
+        return model.configured(**options)
+
+    @classmethod
+    def shipped(cls, gripper: str | GripperSpec, variant: str = "hybgrasp", *,
+                drlr_gripper: str | None = None, **options) -> "HybGrasp":
+        """From the packaged checkpoints. The DRLR policy is the one shipped for the gripper's
+        name (``drlr_gripper`` names another, e.g. for a custom gripper)."""
+        root = resources.files("hybgrax") / "checkpoints"
+        spec = resolve_gripper(gripper) if isinstance(gripper, str) else gripper
+        name = drlr_gripper or spec.name
+        pol = root / "drlr" / name
+        if not (pol / "policy.json").is_file():
+            shipped = sorted(p.name for p in (root / "drlr").iterdir() if p.is_dir())
+            raise ValueError(f"no shipped DRLR policy for gripper {name!r} (shipped: "
+                             f"{', '.join(shipped)}); pass drlr_gripper= or use HybGrasp.load")
+        return cls.load(spec, grconvnet=str(root / "grconvnet"), gadanext=str(root / "gadanext"),
+                        drlr=str(pol), variant=variant, **options)
+
+    def configured(self, **changes) -> "HybGrasp":
+        """A copy with fields changed, checked (variant, k, clearance, margin_px,
+        input_px_per_m), ``patch_scale`` kept in step with ``spec`` and the rule's candidate
+        bank built when needed. (flax's plain ``replace`` does none of this.)"""
+        new = dataclasses.replace(self, **changes)
+        new = dataclasses.replace(new, patch_scale=TRAIN_PX_PER_M / float(new.spec.px_per_m))
+        new._check()
+        if new.variant == "rule" and new.bank is None:
+            size = new.gadanext_config.size
+            new = dataclasses.replace(new, bank=jax.jit(make_candidate_bank, static_argnums=2)(
+                new.spec, exhaustive_grid(new.spec), size))
+        return new
+
+    def _check(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got "
+                             f"{self.variant!r}")
+        if not (isinstance(self.k, (int, np.integer)) and 1 <= self.k <= 64):
+            raise ValueError(f"k must be an integer in [1, 64], got {self.k!r}")
+        if not (isinstance(self.clearance, (int, np.integer)) and 0 <= self.clearance <= 8):
+            raise ValueError(f"clearance must be an integer in [0, 8], got {self.clearance!r}")
+        if not 0 <= self.margin_px <= 8:
+            raise ValueError(f"margin_px must be in [0, 8], got {self.margin_px!r}")
+        if self.input_px_per_m is not None and not (math.isfinite(self.input_px_per_m)
+                                                    and self.input_px_per_m > 0):
+            raise ValueError(f"input_px_per_m must be positive, got {self.input_px_per_m!r}")
+
+    # ---------------------------------------------------------------- scales
+
+    def image_scale(self, shape) -> float:
+        """Training-scale pixels per input pixel for an input of ``shape`` (H, W, ...)."""
+        if self.input_px_per_m is not None:
+            return TRAIN_PX_PER_M / float(self.input_px_per_m)
+        return TRAIN_SIDE / float(min(shape[0], shape[1]))
+
+    def working_shape(self, shape) -> tuple[int, int]:
+        """The (h, w) GR-ConvNet sees for an input of ``shape``: scaled, rounded to multiples
+        of 4 (the network's stride)."""
+        s = self.image_scale(shape)
+        h, w = (max(4, int(round(v * s / 4)) * 4) for v in shape[:2])
+        return h, w
+
+
+    # ---------------------------------------------------------------- stages (one image)
+
+    def localize(self, rgb, depth) -> GraspPeaks:
+        """Stage A on a prepared image: the ``k`` best GR-ConvNet peaks (training scale)."""
+        maps = GRConvNet(grconvnet_config(self.grconvnet)).apply(
+            self.grconvnet, rgb[None], depth[None], train=False)
+        maps = jax.tree.map(lambda v: v[0], maps)
+        return postprocess(maps, n=self.k, min_distance=self.min_distance,
+                           threshold=self.threshold, exclude_border=self.min_distance)
+
+    def crop(self, rgb, depth, points: GraspPeaks):
+        """Patches at the points: rgb (k, S, S, 3) float32, depth (k, S, S), observed masks
+        (k, S, S) bool (from depth, dilated by ``margin_px``)."""
+        size, s = self.gadanext_config.size, self.patch_scale
+        cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
+        prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
+        masks = jax.vmap(functools.partial(object_mask_from_depth,
+                                           min_height=self.min_height))(pdep)
+        return prgb, pdep, jax.vmap(_dilate, in_axes=(0, None))(masks, self.margin_px)
+
+    def adapt(self, prgb, pdep):
+        """Stage B: GAdaNext coarse-to-fine → theta0 (k,), w0 (k,), score (k,)."""
+        out = coarse_to_fine(self.gadanext, prgb, pdep, self.spec, *self.coarse,
+                             config=self.gadanext_config, n_centres=self.n_centres,
+                             clearance=self.clearance)
+        return out.theta, out.width, out.score
+
+    def refine(self, masks, theta0, w0):
+        """Stage C: the DRLR policy from (theta0, w0) on the observed masks → theta, width."""
+        res = refine(self.policy, masks, self.spec, theta0, w0, network=self.network,
+                     q_params=self.q_params, dtheta=self.dtheta, dw=self.dw, steps=self.steps)
+        return res.theta, res.width, res.q, res.feasible
+
+    def rule(self, masks):
+        """The rule-based search on the observed masks → theta (k,), width (k,), q (k,)."""
+        terms = jax.vmap(score_bank, in_axes=(0, None, None))(masks, self.bank, self.q_params)
+        q = terms.q.reshape(masks.shape[0], -1)
+        feas = terms.feasible.reshape(masks.shape[0], -1)
+        best = jnp.argmax(jnp.where(feas, q, q - 1e6), axis=-1)
+        return self.bank.thetas[best], self.bank.widths[best], jnp.take_along_axis(
+            q, best[:, None], axis=-1)[:, 0]
+
+    def poses(self, prgb, pdep, masks, points: GraspPeaks):
+        """(θ, w, score) per point for this variant (k,) each."""
+        wmin, wmax = self.spec.width_min, self.spec.width_max
+        if self.variant == "pm":
+            w = jnp.clip(points.width / self.patch_scale, wmin, wmax)
+            return jnp.mod(points.theta, 2 * jnp.pi), w, points.quality
+        if self.variant == "rule":
+            th, w, q = self.rule(masks)
+            return th, w, jax.nn.sigmoid(q / 100.0)
+        if self.variant == "drlr":
+            kt, kw = jax.random.split(jax.random.key(self.seed))
+            th0 = jax.random.uniform(kt, (self.k,), maxval=2 * jnp.pi)
+            w0 = jax.random.uniform(kw, (self.k,), minval=wmin, maxval=wmax)
+            th, w, q, _ = self.refine(masks, th0, w0)
+            return th, w, jax.nn.sigmoid(q / 100.0)
+        th, w, score = self.adapt(prgb, pdep)
+        if self.variant == "hybgrasp":
+            th, w, _, _ = self.refine(masks, th, w)
+        return th, w, score
+
+    def choose(self, masks, points: GraspPeaks, theta, width, score, scale) -> RankedGrasps:
+        """Rank the candidates (module docstring, step 6) and map them to input pixels."""
+        feas = jax.vmap(lambda m, t, w: score_pose(m, self.spec, t, w, self.q_params).feasible
+                        )(masks, theta, width)
+        key = 2 * points.valid.astype(jnp.int32) + feas.astype(jnp.int32)
+        order = jnp.argsort(-key, stable=True)  # points arrive in quality order
+        px = width * self.patch_scale / scale
+        g = RankedGrasps(x=points.x / scale, y=points.y / scale,
+                         theta=jnp.mod(theta, 2 * jnp.pi), width=px, width_px=width,
+                         quality=points.quality, score=score, feasible=feas,
+                         valid=points.valid)
+        return jax.tree.map(lambda v: v[order], g)
+
+    def run_one(self, rgb, depth) -> RankedGrasps:
+        """The whole pipeline on one input image (traceable; ``__call__`` jits and vmaps it)."""
+        shape = self.working_shape(rgb.shape)
+        scale = shape[1] / rgb.shape[1]
+        rgb_t, depth_t = prepare_image(rgb, depth, shape)
+        points = self.localize(rgb_t, depth_t)
+        prgb, pdep, masks = self.crop(rgb_t, depth_t, points)
+        theta, width, score = self.poses(prgb, pdep, masks, points)
+        return self.choose(masks, points, theta, width, score, scale)
+
+    # ---------------------------------------------------------------- entry points
+
+    def __call__(self, rgb, depth) -> RankedGrasps:
+        """Ranked grasps for one image ((H, W, 3) uint8 or float [0, 1], (H, W) metres) or a
+        batch ((B, H, W, 3), (B, H, W)): RankedGrasps of (k,) or (B, k) arrays.
+
+        Raises:
+          ValueError: for mismatched or malformed shapes, or an image smaller than 16 px.
+        """
+        rgb, depth, single = _check_images(rgb, depth)
+        out = _run_batch(self, rgb, depth)
+        return jax.tree.map(lambda v: v[0], out) if single else out
+
+    def timed(self, rgb, depth, repeats: int = 1) -> tuple[RankedGrasps, dict]:
+        """One image through the stages one at a time, each jitted and timed (after a warm-up
+        call): (RankedGrasps, {stage: median ms}) with stages prepare, localize, crop, pose
+        (adapt / refine / rule for the variant) and choose, and their total. The stage split
+        costs a few host round trips; ``__call__`` runs them fused."""
+        rgb, depth, single = _check_images(rgb, depth)
+        if not single:
+            raise ValueError("timed takes one image")
+        rgb, depth = rgb[0], depth[0]
+        shape = self.working_shape(rgb.shape)
+        scale = shape[1] / rgb.shape[1]
+        stages = _stage_fns(shape)
+        times: dict[str, list] = {k: [] for k in ("prepare", "localize", "crop", "pose",
+                                                   "choose")}
+        for rep in range(repeats + 1):
+            t = {}
+            t0 = time.perf_counter()
+            rgb_t, depth_t = jax.block_until_ready(stages["prepare"](rgb, depth))
+            t["prepare"] = time.perf_counter()
+            points = jax.block_until_ready(stages["localize"](self, rgb_t, depth_t))
+            t["localize"] = time.perf_counter()
+            prgb, pdep, masks = jax.block_until_ready(stages["crop"](self, rgb_t, depth_t, points))
+            t["crop"] = time.perf_counter()
+            pose = jax.block_until_ready(stages["pose"](self, prgb, pdep, masks, points))
+            t["pose"] = time.perf_counter()
+            out = jax.block_until_ready(stages["choose"](self, masks, points, *pose, scale))
+            t["choose"] = time.perf_counter()
+            if rep:  # the first pass compiles
+                prev = t0
+                for k in times:
+                    times[k].append(1e3 * (t[k] - prev))
+                    prev = t[k]
+        ms = {k: float(np.median(v)) for k, v in times.items()}
+        ms["total"] = float(sum(ms.values()))
+        return out, ms
+
+
+def _check_images(rgb, depth):
+    rgb, depth = np.asarray(rgb), np.asarray(depth)
+    single = rgb.ndim == 3
+    if single:
+        rgb, depth = rgb[None], depth[None]
+    if rgb.ndim != 4 or rgb.shape[-1] != 3:
+        raise ValueError(f"rgb must be (H, W, 3) or (B, H, W, 3), got {rgb.shape} {rgb.dtype}")
+    if depth.shape != rgb.shape[:3]:
+        raise ValueError(f"depth must be {rgb.shape[1:3]} like the rgb (per image), got "
+                         f"{depth.shape[1:] if depth.ndim == 3 else depth.shape}")
+    if min(rgb.shape[1:3]) < 16:
+        raise ValueError(f"image too small: {rgb.shape[1]}×{rgb.shape[2]} px (need ≥ 16)")
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth must be float metres, got {depth.dtype} (convert integer "
+                         f"millimetres with depth / 1000)")
+    return rgb, depth.astype(np.float32), single
+
+
+@jax.jit
+def _run_batch(model: HybGrasp, rgb, depth) -> RankedGrasps:
+    return jax.vmap(model.run_one)(rgb, depth)
+
+
+@functools.lru_cache(maxsize=8)
+def _stage_fns(shape):
+    return dict(
+        prepare=jax.jit(lambda rgb, depth: prepare_image(rgb, depth, shape)),
+        localize=jax.jit(lambda m, rgb, depth: m.localize(rgb, depth)),
+        crop=jax.jit(lambda m, rgb, depth, pts: m.crop(rgb, depth, pts)),
+        pose=jax.jit(lambda m, prgb, pdep, masks, pts: m.poses(prgb, pdep, masks, pts)),
+        choose=jax.jit(lambda m, masks, pts, th, w, s, scale: m.choose(masks, pts, th, w, s,
+                                                                       scale),
+                       static_argnums=6),
+    )
