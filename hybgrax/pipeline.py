@@ -31,7 +31,9 @@ Stages, for one image (all inside one ``jax.jit``):
 4. **Adapt.** GAdaNext coarse-to-fine with the clearance rule (``hybgrax.models.inference``).
 5. **Refine.** The gripper's DRLR policy, greedy, from GAdaNext's pose, on the observed mask
    (``hybgrax.rl.refine``: the best pose visited by Q on that mask).
-6. **Choose.** Candidates are ranked by (a) a valid GR-ConvNet peak, (b) the final pose being
+6. **Choose.** Candidates are ranked by (a) a valid point: a GR-ConvNet peak above the
+   threshold whose observed mask holds an object (GR-ConvNet also fires on an empty table;
+   with no valid point the answer is "no grasp found"), (b) the final pose being
    *feasible on the observed mask* (no footprint collision, a non-empty sweep: the paper's own
    success check, on what the camera sees), then (c) GR-ConvNet's quality, i.e. the paper's
    "best suitable location" among those where the adapted gripper fits. Why not GAdaNext's
@@ -101,7 +103,8 @@ class RankedGrasps:
     pose's own score (GAdaNext's sigmoid for ``hybgrasp`` / ``gadanext``, feasibility-gated
     sigmoid of Q/100 for ``rule`` / ``drlr``, GR-ConvNet's quality for ``pm``); feasible: the
     pose passes the footprint/sweep check on the observed (dilated) mask; valid: the point is a
-    GR-ConvNet peak above the threshold (False slots are padding: no grasp there).
+    GR-ConvNet peak above the threshold *and* its observed mask holds an object (False: no
+    grasp there; an image where no slot is valid is "no grasp found").
     """
 
     x: jnp.ndarray
@@ -384,13 +387,13 @@ class HybGrasp:
         """Rank the candidates (module docstring, step 6) and map them to input pixels."""
         feas = jax.vmap(lambda m, t, w: score_pose(m, self.spec, t, w, self.q_params).feasible
                         )(masks, theta, width)
-        key = 2 * points.valid.astype(jnp.int32) + feas.astype(jnp.int32)
+        valid = points.valid & jnp.any(masks, axis=(1, 2))  # a peak with an object in view
+        key = 2 * valid.astype(jnp.int32) + feas.astype(jnp.int32)
         order = jnp.argsort(-key, stable=True)  # points arrive in quality order
         px = width * self.patch_scale / scale
         g = RankedGrasps(x=points.x / scale, y=points.y / scale,
                          theta=jnp.mod(theta, 2 * jnp.pi), width=px, width_px=width,
-                         quality=points.quality, score=score, feasible=feas,
-                         valid=points.valid)
+                         quality=points.quality, score=score, feasible=feas, valid=valid)
         return jax.tree.map(lambda v: v[order], g)
 
     def run_one(self, rgb, depth) -> RankedGrasps:

@@ -203,18 +203,24 @@ def test_postprocess_smoothing_matches_numpy_edge_padded_convolution(shape, sigm
 
 
 def test_postprocess_peaks_match_a_brute_force_window_maximum():
-    """Ranked peaks = pixels equal to the max of their (2d+1)² window (−inf outside the map)
-    and above the threshold, best first (brute force in NumPy on the smoothed quality)."""
+    """Ranked peaks = pixels equal to the max of their (2d+1)² window (−inf outside the map),
+    above the threshold and at least ``exclude_border`` (default d) from the border, best first
+    (brute force in NumPy on the smoothed quality)."""
     from hybgrax.models.grconvnet import _gaussian, postprocess
 
     rng = np.random.default_rng(3)
     maps = {k: rng.random((40, 56)).astype(np.float32) for k in ("quality", "cos", "sin", "width")}
-    g = postprocess(maps, n=6, min_distance=3, threshold=0.2)
     q = np.asarray(_gaussian(jnp.asarray(maps["quality"]), 2.0))
     pad = np.pad(q, 3, constant_values=-np.inf)
     win = np.lib.stride_tricks.sliding_window_view(pad, (7, 7)).max(axis=(2, 3))
-    ys, xs = np.nonzero((q >= win) & (q > 0.2))
-    order = np.argsort(-q[ys, xs], kind="stable")[:6]
-    assert order.size >= 2  # the check has peaks to compare
-    np.testing.assert_array_equal(np.asarray(g.y)[:order.size], ys[order])
-    np.testing.assert_array_equal(np.asarray(g.x)[:order.size], xs[order])
+    rows, cols = np.indices(q.shape)
+    for border in (3, 0, 6):
+        g = postprocess(maps, n=6, min_distance=3, threshold=0.2,
+                        exclude_border=None if border == 3 else border)
+        inside = ((rows >= border) & (rows < q.shape[0] - border) & (cols >= border)
+                  & (cols < q.shape[1] - border))
+        ys, xs = np.nonzero((q >= win) & (q > 0.2) & inside)
+        order = np.argsort(-q[ys, xs], kind="stable")[:6]
+        assert order.size >= 2  # the check has peaks to compare
+        np.testing.assert_array_equal(np.asarray(g.y)[:order.size], ys[order])
+        np.testing.assert_array_equal(np.asarray(g.x)[:order.size], xs[order])

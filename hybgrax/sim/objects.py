@@ -16,6 +16,8 @@
 * ``named``: the tabletop objects that ship with ``pybullet_data`` (``NAMED_OBJECTS``); each is its
   own category. ``teddy_vhacd`` is loaded at half size (full size is 25 cm, wider than any
   gripper opens) and ``mug`` at 0.8 (its body is 10 cm wide).
+* ``household-dev`` / ``household-test`` / ``household``: full-size kitchen and workshop shapes
+  built from primitives (``hybgrax.sim.household``); category = ``household-<family kind>``.
 * a folder: every ``*.urdf``, ``*.obj`` and ``*.stl`` in it (not recursive), category = file stem.
   Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``HYBGRAX_CACHE`` or
   ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded with
@@ -66,7 +68,8 @@ NAMED_OBJECTS = {
     "block": ("block.urdf", 1.0),
     "domino": ("domino/domino.urdf", 1.0),
 }
-OBJECT_SETS = ("random-train", "random-val", "random-test", "random", "named")
+OBJECT_SETS = ("random-train", "random-val", "random-test", "random", "named", "household-dev",
+               "household-test", "household")
 
 
 class ObjectLoadError(ValueError):
@@ -158,6 +161,10 @@ def object_set(name_or_dir: str, **folder_kwargs) -> list[ObjectSpec]:
         return random_objects(split)
     if name_or_dir == "named":
         return named_objects()
+    if name_or_dir in ("household", "household-dev", "household-test"):
+        from hybgrax.sim.household import household_objects
+        return household_objects({"household": None}.get(name_or_dir,
+                                                         name_or_dir.removeprefix("household-")))
     if name_or_dir in NAMED_OBJECTS:
         return named_objects([name_or_dir])
     if os.path.isdir(name_or_dir):

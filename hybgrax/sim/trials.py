@@ -234,9 +234,10 @@ class Scene:
             p.resetBasePositionAndOrientation(body, [xy[0], xy[1], z0], orn, physicsClientId=c)
             if prm.object_mass is not None:
                 p.changeDynamics(body, -1, mass=prm.object_mass, physicsClientId=c)
+            own = p.getDynamicsInfo(body, -1, physicsClientId=c)  # the file's frictions
+            roll, spin = max(prm.rolling_friction, own[6]), max(prm.rolling_friction, own[7])
             p.changeDynamics(body, -1, lateralFriction=prm.object_friction,
-                             rollingFriction=prm.rolling_friction,
-                             spinningFriction=prm.rolling_friction, physicsClientId=c)
+                             rollingFriction=roll, spinningFriction=spin, physicsClientId=c)
             self.objects.append(body)
         self._settle(rng)
         self._state = p.saveState(physicsClientId=c)

@@ -1,0 +1,179 @@
+"""The HybGrasp pipeline: stages chained on RGB-D, variants, batching, scale, bad input."""
+
+import json
+
+import cv2
+import jax
+import numpy as np
+import pytest
+
+from hybgrax.data.jacquard import Grasps
+from hybgrax.data.patches import ImageRecord, crop_patches
+from hybgrax.grippers import get_gripper
+from hybgrax.imageio import read_image, read_mask, sample_scene_paths
+from hybgrax.models.grconvnet import postprocess
+from hybgrax.pipeline import VARIANTS, HybGrasp, crop_patch_jax
+
+
+@pytest.fixture(scope="module")
+def scene():
+    r, d, m = sample_scene_paths()
+    rgb = cv2.cvtColor(read_image(r, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    return rgb, read_image(d).astype(np.float32), read_mask(m)
+
+
+@pytest.fixture(scope="module")
+def hybgrasp():
+    return HybGrasp.shipped("3f-v1", k=3)
+
+
+def _near_object(mask, x, y, tol=2.0):
+    ys, xs = np.nonzero(mask)
+    return np.min(np.hypot(xs - x, ys - y)) <= tol
+
+
+def test_hybgrasp_grasps_the_sample_object(scene, hybgrasp):
+    rgb, depth, mask = scene
+    g = hybgrasp(rgb, depth)
+    assert g.x.shape == (3,)
+    best = g.to_list()[0]
+    assert _near_object(mask, best["x"], best["y"])
+    spec = get_gripper("3f-v1")
+    assert float(spec.width_min) <= best["width_px"] <= float(spec.width_max)
+    assert best["feasible"]  # the refined pose passes the check on the observed mask
+    # the refined pose is GAdaNext's start or a pose DRLR reached from it: never worse by Q
+    ga = hybgrasp.configured(variant="gadanext")(rgb, depth).to_list()[0]
+    assert (ga["x"], ga["y"]) == (best["x"], best["y"])
+
+
+@pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "hybgrasp"])
+def test_every_variant_runs_at_the_same_points(scene, hybgrasp, variant):
+    rgb, depth, _ = scene
+    ref = hybgrasp(rgb, depth)
+    g = hybgrasp.configured(variant=variant)(rgb, depth)
+    # same GR-ConvNet points (the variants differ only in θ and w), ranking aside
+    assert set(np.asarray(g.x[g.valid])) == set(np.asarray(ref.x[ref.valid]))
+    assert np.all(np.isfinite(np.asarray(g.theta))) and np.all(np.asarray(g.theta) >= 0)
+    spec = hybgrasp.spec
+    wp = np.asarray(g.width_px)
+    assert np.all((wp >= float(spec.width_min) - 1e-4) & (wp <= float(spec.width_max) + 1e-4))
+
+
+def test_pm_applies_grconvnets_rectangle_unchanged(scene, hybgrasp):
+    rgb, depth, _ = scene
+    from hybgrax.models.inference import localize
+
+    pm = hybgrasp.configured(variant="pm", k=1, margin_px=0)
+    g = pm(rgb, depth)
+    ref = localize(pm.grconvnet, rgb, depth, n=1)
+    assert float(g.x[0]) == float(ref.x[0]) and float(g.y[0]) == float(ref.y[0])
+    np.testing.assert_allclose(float(g.theta[0]), float(ref.theta[0]) % (2 * np.pi), atol=1e-5)
+    np.testing.assert_allclose(float(g.width_px[0]), np.clip(float(ref.width[0]), 9, 49),
+                               rtol=1e-5)
+
+
+def test_batch_of_two_equals_two_single_calls(scene, hybgrasp):
+    rgb, depth, _ = scene
+    rgb2, depth2 = np.ascontiguousarray(rgb[::-1, ::-1]), np.ascontiguousarray(depth[::-1, ::-1])
+    both = hybgrasp(np.stack([rgb, rgb2]), np.stack([depth, depth2]))
+    for i, (r, d) in enumerate(((rgb, depth), (rgb2, depth2))):
+        one = hybgrasp(r, d)
+        for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(both)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[i])
+
+
+def test_an_image_at_another_resolution_is_brought_to_the_training_scale(scene, hybgrasp):
+    """The same scene at 2× (448 px): the grasp lands at the same place, in input pixels."""
+    rgb, depth, mask = scene
+    big = cv2.resize(rgb, (448, 448), interpolation=cv2.INTER_NEAREST)
+    bigd = cv2.resize(depth, (448, 448), interpolation=cv2.INTER_NEAREST)
+    a, b = hybgrasp(rgb, depth).to_list()[0], hybgrasp(big, bigd).to_list()[0]
+    assert abs(b["x"] - 2 * a["x"]) <= 4 and abs(b["y"] - 2 * a["y"]) <= 4
+    assert b["width"] == pytest.approx(2 * b["width_px"])  # widths reported in input pixels
+    # a known metric scale gives the same answer as the side rule on a 224 px image
+    c = hybgrasp.configured(input_px_per_m=500.0)(rgb, depth).to_list()[0]
+    assert (c["x"], c["y"], c["theta_deg"]) == (a["x"], a["y"], a["theta_deg"])
+
+
+def test_depth_holes_do_not_reach_the_networks(scene, hybgrasp):
+    """NaN, −1 (Jacquard's stereo holes) and zeros: a finite grasp on the object."""
+    rgb, depth, mask = scene
+    rng = np.random.default_rng(0)
+    holes = depth.copy()
+    for value in (np.nan, -1.0, 0.0, np.inf):
+        holes[rng.random(depth.shape) < 0.05] = value
+    g = hybgrasp(rgb, holes)
+    leaves = [np.asarray(v, np.float64) for v in jax.tree.leaves(g)]
+    assert all(np.all(np.isfinite(v)) for v in leaves)
+    best = g.to_list()[0]
+    assert _near_object(mask, best["x"], best["y"])
+
+
+def test_no_grasp_on_an_empty_table_none_on_the_border_and_clear_errors(scene, hybgrasp):
+    rgb = np.full((96, 128, 3), 128, np.uint8)
+    depth = np.full((96, 128), 0.8, np.float32)
+    assert not np.any(np.asarray(hybgrasp(rgb, depth).valid))  # "no grasp found"
+    g = hybgrasp.configured(k=20, threshold=0.0)(*scene[:2])  # every peak of the sample scene
+    x, y = np.asarray(g.x)[np.asarray(g.valid)], np.asarray(g.y)[np.asarray(g.valid)]
+    assert x.size > 1 and np.all((x >= 5) & (y >= 5) & (x <= 224 - 6) & (y <= 224 - 6))
+    with pytest.raises(ValueError, match="depth must be"):
+        hybgrasp(rgb, depth[:50])
+    with pytest.raises(ValueError, match="float metres"):
+        hybgrasp(rgb, (depth * 1000).astype(np.uint16))
+    with pytest.raises(ValueError, match="too small"):
+        hybgrasp(rgb[:8, :8], depth[:8, :8])
+    with pytest.raises(ValueError, match="variant"):
+        hybgrasp.configured(variant="nope")
+    with pytest.raises(ValueError, match="clearance"):
+        hybgrasp.configured(clearance=-1)
+
+
+def test_postprocess_excludes_border_peaks():
+    q = np.zeros((32, 32), np.float32)
+    q[1, 16], q[16, 16] = 5.0, 1.0  # a strong peak 1 px from the border, a weak one inside
+    maps = {"quality": q, "cos": np.ones_like(q), "sin": np.zeros_like(q),
+            "width": np.zeros_like(q)}
+    inside = postprocess(maps, n=2, min_distance=3, threshold=0.01, sigmas=(0.5, 0.5, 0.5))
+    kept = postprocess(maps, n=2, min_distance=3, threshold=0.01, sigmas=(0.5, 0.5, 0.5),
+                       exclude_border=0)
+    assert (float(inside.y[0]), float(inside.x[0])) == (16.0, 16.0)
+    assert not bool(inside.valid[1])
+    assert (float(kept.y[0]), float(kept.x[0])) == (1.0, 16.0)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1.5, 0.75])
+def test_pipeline_cropper_matches_the_label_cropper(scale):
+    rng = np.random.default_rng(3)
+    h, w = 50, 70
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    depth = rng.random((h, w)).astype(np.float32)
+    rec = ImageRecord("k", rgb, depth, None, Grasps.empty())
+    centres = np.array([[10.0, 7.0], [35.5, 24.5], [68.0, 49.0], [0.0, 0.0]])
+    ref = crop_patches(rec, centres, np.full(4, scale), size=16)
+    for k, (x, y) in enumerate(centres):
+        d = np.asarray(jax.jit(crop_patch_jax, static_argnums=(3, 4))(depth, x, y, scale, 16))
+        np.testing.assert_array_equal(d, ref["depth"][k])
+        if scale == 1.0:
+            np.testing.assert_array_equal(np.asarray(crop_patch_jax(rgb, x, y, 1.0, 16)),
+                                          ref["rgb"][k])
+
+
+def test_cli_predict_runs_the_pipeline(capsys, tmp_path):
+    from hybgrax.cli import main
+
+    out = tmp_path / "ov.png"
+    assert main(["predict", "--gripper", "2f", "--variant", "rule", "--k", "2", "--json",
+                 "--out", str(out)]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["variant"] == "rule" and res["gripper"] == "2f" and 1 <= len(res["grasps"]) <= 2
+    assert res["grasps"][0]["x"] == res["x"] and out.is_file()
+    cv2.imwrite(str(tmp_path / "flat.png"), np.full((64, 64, 3), 128, np.uint8))
+    np.save(tmp_path / "flat.npy", np.full((64, 64), 0.8, np.float32))
+    np.save(tmp_path / "mm.npy", np.full((64, 64), 800, np.uint16))
+    rc = main(["predict", "--gripper", "2f", "--rgb", str(tmp_path / "flat.png"), "--depth",
+               str(tmp_path / "flat.npy"), "--json"])
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert (rc == 3 and res["grasps"] == []) or (rc == 0 and res["grasps"])
+    assert main(["predict", "--gripper", "2f", "--rgb", str(tmp_path / "flat.png"), "--depth",
+                 str(tmp_path / "mm.npy")]) == 2
+    assert "float metres" in capsys.readouterr().err
