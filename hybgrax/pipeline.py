@@ -40,6 +40,11 @@ Stages, for one image (all inside one ``jax.jit``):
    score first: it judges a pose *given* the point, is uncalibrated across points, and refers
    to the pose before refinement; why not Q: Q's terms (overlap area, centroid distance) are
    relative to each patch, not comparable across points.
+   Since that ranking puts the first valid, feasible point in GR-ConvNet's order on top,
+   the pipeline by default evaluates the points one at a time in that order and stops there
+   (``cascade=True``): the same best grasp as evaluating all k, at the cost of one point when
+   the best-quality point works (``cascade=False`` evaluates all k in one batch, for a full
+   ranking).
 
 **Margin** (``margin_px``, default 2): DRLR maximises Q on the observed mask, and Q prefers the
 narrowest feasible opening, so the refined fingers sit on the mask's edge and a pixel of
@@ -104,7 +109,9 @@ class RankedGrasps:
     sigmoid of Q/100 for ``rule`` / ``drlr``, GR-ConvNet's quality for ``pm``); feasible: the
     pose passes the footprint/sweep check on the observed (dilated) mask; valid: the point is a
     GR-ConvNet peak above the threshold *and* its observed mask holds an object (False: no
-    grasp there; an image where no slot is valid is "no grasp found").
+    grasp there; an image where no slot is valid is "no grasp found"); evaluated: the
+    variant's pose was computed there (``HybGrasp.cascade`` stops at the first feasible one;
+    an unevaluated slot holds GR-ConvNet's rectangle, score 0, feasible False).
     """
 
     x: jnp.ndarray
@@ -116,9 +123,11 @@ class RankedGrasps:
     score: jnp.ndarray
     feasible: jnp.ndarray
     valid: jnp.ndarray
+    evaluated: jnp.ndarray
 
     def to_list(self) -> list[dict]:
-        """The valid candidates of one image as JSON-able dicts (degrees for θ), best first."""
+        """The valid, evaluated candidates of one image as JSON-able dicts (θ in degrees),
+        best first."""
         a = jax.tree.map(np.asarray, self)
         if a.x.ndim != 1:
             raise ValueError("to_list takes one image's grasps; index the batch first")
@@ -126,7 +135,8 @@ class RankedGrasps:
                      theta_deg=round(math.degrees(float(a.theta[i])), 4),
                      width=float(a.width[i]), width_px=float(a.width_px[i]),
                      quality=float(a.quality[i]), score=float(a.score[i]),
-                     feasible=bool(a.feasible[i])) for i in range(a.x.size) if a.valid[i]]
+                     feasible=bool(a.feasible[i])) for i in range(a.x.size)
+                if a.valid[i] and a.evaluated[i]]
 
 
 def crop_patch_jax(image, x, y, scale: float, size: int = 64):
@@ -223,6 +233,7 @@ class HybGrasp:
     steps: int = struct.field(pytree_node=False, default=100)
     input_px_per_m: float | None = struct.field(pytree_node=False, default=None)
     seed: int = struct.field(pytree_node=False, default=0)
+    cascade: bool = struct.field(pytree_node=False, default=True)
     # training-scale pixels per patch pixel, TRAIN_PX_PER_M / spec.px_per_m (1 for the paper's
     # grippers); static because it sets the crop's shape, kept in step with spec by configured()
     patch_scale: float = struct.field(pytree_node=False, default=1.0)
@@ -363,8 +374,10 @@ class HybGrasp:
         return self.bank.thetas[best], self.bank.widths[best], jnp.take_along_axis(
             q, best[:, None], axis=-1)[:, 0]
 
-    def poses(self, prgb, pdep, masks, points: GraspPeaks):
-        """(θ, w, score) per point for this variant (k,) each."""
+    def poses(self, prgb, pdep, masks, points: GraspPeaks, index):
+        """(θ, w, score) of this variant at n points: (n,) each; ``index`` (n,) int32 is each
+        point's rank (it seeds ``drlr``'s uniform start, so a point's pose does not depend on
+        which other points are evaluated with it)."""
         wmin, wmax = self.spec.width_min, self.spec.width_max
         if self.variant == "pm":
             w = jnp.clip(points.width / self.patch_scale, wmin, wmax)
@@ -373,9 +386,11 @@ class HybGrasp:
             th, w, q = self.rule(masks)
             return th, w, jax.nn.sigmoid(q / 100.0)
         if self.variant == "drlr":
-            kt, kw = jax.random.split(jax.random.key(self.seed))
-            th0 = jax.random.uniform(kt, (self.k,), maxval=2 * jnp.pi)
-            w0 = jax.random.uniform(kw, (self.k,), minval=wmin, maxval=wmax)
+            def start(i):
+                kt, kw = jax.random.split(jax.random.fold_in(jax.random.key(self.seed), i))
+                return (jax.random.uniform(kt, (), maxval=2 * jnp.pi),
+                        jax.random.uniform(kw, (), minval=wmin, maxval=wmax))
+            th0, w0 = jax.vmap(start)(index)
             th, w, q, _ = self.refine(masks, th0, w0)
             return th, w, jax.nn.sigmoid(q / 100.0)
         th, w, score = self.adapt(prgb, pdep)
@@ -383,17 +398,55 @@ class HybGrasp:
             th, w, _, _ = self.refine(masks, th, w)
         return th, w, score
 
-    def choose(self, masks, points: GraspPeaks, theta, width, score, scale) -> RankedGrasps:
-        """Rank the candidates (module docstring, step 6) and map them to input pixels."""
-        feas = jax.vmap(lambda m, t, w: score_pose(m, self.spec, t, w, self.q_params).feasible
+    def _feasible(self, masks, theta, width):
+        return jax.vmap(lambda m, t, w: score_pose(m, self.spec, t, w, self.q_params).feasible
                         )(masks, theta, width)
+
+    def evaluate_points(self, prgb, pdep, masks, points: GraspPeaks):
+        """Poses at the k points → theta, width, score, feasible, evaluated, each (k,).
+
+        ``cascade=False``: every point, as one batch. ``cascade=True``: one point at a time in
+        GR-ConvNet's order (a ``lax.while_loop``), stopping at the first valid point whose pose
+        is feasible on the observed mask — the candidate the ranking puts first anyway, so
+        the best grasp is the same (up to float rounding of batched vs single network calls)
+        while the usual cost is one point's, not k. Points after it are not evaluated
+        (``evaluated`` False, pose = GR-ConvNet's rectangle, score 0, feasible False).
+        """
+        k = points.x.shape[0]
+        valid = points.valid & jnp.any(masks, axis=(1, 2))
+        if not self.cascade:
+            th, w, sc = self.poses(prgb, pdep, masks, points, jnp.arange(k))
+            return th, w, sc, self._feasible(masks, th, w), jnp.ones(k, bool)
+        wmin, wmax = self.spec.width_min, self.spec.width_max
+        init = (jnp.int32(0), jnp.bool_(False), jnp.mod(points.theta, 2 * jnp.pi),
+                jnp.clip(points.width / self.patch_scale, wmin, wmax), jnp.zeros(k),
+                jnp.zeros(k, bool), jnp.zeros(k, bool))
+
+        def body(c):
+            i, _, th, w, sc, feas, ev = c
+            one = lambda a: jax.lax.dynamic_slice_in_dim(a, i, 1)  # noqa: E731
+            t, ww, ss = self.poses(one(prgb), one(pdep), one(masks), jax.tree.map(one, points),
+                                   i[None])
+            f = self._feasible(one(masks), t, ww)[0]
+            put = lambda a, v: a.at[i].set(v.astype(a.dtype))  # noqa: E731
+            return (i + 1, f & valid[i], put(th, t[0]), put(w, ww[0]), put(sc, ss[0]),
+                    put(feas, f), put(ev, jnp.bool_(True)))
+
+        n = jnp.sum(points.valid)  # peaks above the threshold come first (top_k order)
+        out = jax.lax.while_loop(lambda c: (c[0] < n) & ~c[1], body, init)
+        return out[2:]
+
+    def choose(self, masks, points: GraspPeaks, theta, width, score, feasible, evaluated,
+               scale) -> RankedGrasps:
+        """Rank the candidates (module docstring, step 6) and map them to input pixels."""
         valid = points.valid & jnp.any(masks, axis=(1, 2))  # a peak with an object in view
-        key = 2 * valid.astype(jnp.int32) + feas.astype(jnp.int32)
+        key = 2 * valid.astype(jnp.int32) + (feasible & evaluated).astype(jnp.int32)
         order = jnp.argsort(-key, stable=True)  # points arrive in quality order
         px = width * self.patch_scale / scale
         g = RankedGrasps(x=points.x / scale, y=points.y / scale,
                          theta=jnp.mod(theta, 2 * jnp.pi), width=px, width_px=width,
-                         quality=points.quality, score=score, feasible=feas, valid=valid)
+                         quality=points.quality, score=score, feasible=feasible & evaluated,
+                         valid=valid, evaluated=evaluated)
         return jax.tree.map(lambda v: v[order], g)
 
     def run_one(self, rgb, depth) -> RankedGrasps:
@@ -403,8 +456,8 @@ class HybGrasp:
         rgb_t, depth_t = prepare_image(rgb, depth, shape)
         points = self.localize(rgb_t, depth_t)
         prgb, pdep, masks = self.crop(rgb_t, depth_t, points)
-        theta, width, score = self.poses(prgb, pdep, masks, points)
-        return self.choose(masks, points, theta, width, score, scale)
+        return self.choose(masks, points, *self.evaluate_points(prgb, pdep, masks, points),
+                           scale)
 
     # ---------------------------------------------------------------- entry points
 
@@ -422,8 +475,9 @@ class HybGrasp:
     def timed(self, rgb, depth, repeats: int = 1) -> tuple[RankedGrasps, dict]:
         """One image through the stages one at a time, each jitted and timed (after a warm-up
         call): (RankedGrasps, {stage: median ms}) with stages prepare, localize, crop, pose
-        (adapt / refine / rule for the variant) and choose, and their total. The stage split
-        costs a few host round trips; ``__call__`` runs them fused."""
+        (adapt / refine / rule for the variant, at each evaluated point) and choose, their
+        total, and ``points_evaluated``. The stage split costs a few host round trips;
+        ``__call__`` runs them fused."""
         rgb, depth, single = _check_images(rgb, depth)
         if not single:
             raise ValueError("timed takes one image")
@@ -445,6 +499,7 @@ class HybGrasp:
             pose = jax.block_until_ready(stages["pose"](self, prgb, pdep, masks, points))
             t["pose"] = time.perf_counter()
             out = jax.block_until_ready(stages["choose"](self, masks, points, *pose, scale))
+            evaluated = int(np.sum(np.asarray(out.evaluated)))
             t["choose"] = time.perf_counter()
             if rep:  # the first pass compiles
                 prev = t0
@@ -453,6 +508,7 @@ class HybGrasp:
                     prev = t[k]
         ms = {k: float(np.median(v)) for k, v in times.items()}
         ms["total"] = float(sum(ms.values()))
+        ms["points_evaluated"] = evaluated
         return out, ms
 
 
@@ -485,8 +541,8 @@ def _stage_fns(shape):
         prepare=jax.jit(lambda rgb, depth: prepare_image(rgb, depth, shape)),
         localize=jax.jit(lambda m, rgb, depth: m.localize(rgb, depth)),
         crop=jax.jit(lambda m, rgb, depth, pts: m.crop(rgb, depth, pts)),
-        pose=jax.jit(lambda m, prgb, pdep, masks, pts: m.poses(prgb, pdep, masks, pts)),
-        choose=jax.jit(lambda m, masks, pts, th, w, s, scale: m.choose(masks, pts, th, w, s,
-                                                                       scale),
-                       static_argnums=6),
+        pose=jax.jit(lambda m, prgb, pdep, masks, pts: m.evaluate_points(prgb, pdep, masks,
+                                                                         pts)),
+        choose=jax.jit(lambda m, masks, pts, th, w, s, f, e, scale: m.choose(
+            masks, pts, th, w, s, f, e, scale), static_argnums=8),
     )

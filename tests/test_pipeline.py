@@ -79,7 +79,25 @@ def test_batch_of_two_equals_two_single_calls(scene, hybgrasp):
     for i, (r, d) in enumerate(((rgb, depth), (rgb2, depth2))):
         one = hybgrasp(r, d)
         for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(both)):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[i])
+            a, b = np.asarray(a), np.asarray(b)[i]
+            if a.dtype == bool:  # every discrete choice identical, values to float rounding
+                np.testing.assert_array_equal(a, b)
+            else:
+                np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_cascade_gives_the_full_rankings_best_grasp(scene, hybgrasp):
+    """Evaluating points in GR-ConvNet order up to the first feasible one = evaluating all."""
+    rgb, depth, _ = scene
+    for variant in ("hybgrasp", "drlr"):
+        m = hybgrasp.configured(variant=variant, k=4, threshold=0.0)
+        lazy, full = m(rgb, depth), m.configured(cascade=False)(rgb, depth)
+        assert bool(np.asarray(full.evaluated).all())
+        assert 1 <= int(np.asarray(lazy.evaluated).sum()) <= 4
+        a, b = lazy.to_list()[0], full.to_list()[0]
+        assert (a["x"], a["y"], a["feasible"]) == (b["x"], b["y"], b["feasible"])
+        assert a["theta_deg"] == pytest.approx(b["theta_deg"], abs=1e-3)
+        assert a["width_px"] == pytest.approx(b["width_px"], abs=1e-3)
 
 
 def test_an_image_at_another_resolution_is_brought_to_the_training_scale(scene, hybgrasp):

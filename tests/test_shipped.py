@@ -42,7 +42,8 @@ def test_predict_clearance_option(capsys):
     """--clearance 0 is the paper's argmax; a bad value is a one-line error, exit code 2."""
     assert main(["predict", "--gripper", "2f", "--json", "--clearance", "0"]) == 0
     assert set(json.loads(capsys.readouterr().out.strip().splitlines()[-1])) == {
-        "x", "y", "theta_deg", "width_px", "score"}
+        "gripper", "variant", "x", "y", "theta_deg", "width", "width_px", "quality", "score",
+        "feasible", "grasps"}
     assert main(["predict", "--gripper", "2f", "--clearance", "-1"]) == 2
     assert "clearance must be" in capsys.readouterr().err
 

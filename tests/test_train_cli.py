@@ -35,6 +35,6 @@ def test_train_resume_and_predict_via_cli(tmp_path, capsys):
                  str(tmp_path / "ov.png"), "--grconvnet-ckpt", str(gr), "--gadanext-ckpt",
                  str(ga)]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert set(res) == {"x", "y", "theta_deg", "width_px", "score"}
+    assert {"x", "y", "theta_deg", "width_px", "score", "grasps"} <= set(res)
     assert 0 <= res["x"] < 80 and 9 <= res["width_px"] <= 49
     assert cv2.imread(str(tmp_path / "ov.png")).shape == (80, 80, 3)
