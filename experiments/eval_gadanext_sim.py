@@ -1,15 +1,19 @@
 """GAdaNext alone in physics: pybullet trials of its poses against the rule and a control.
 
+All methods here are *oracles* for the grasp point (the true mask's centroid; named
+``…-oracle`` since the pipeline issue: ``rule`` and ``gadanext`` are now the pipeline's, from
+RGB-D alone). The figures reported with this script were measured under the old names.
+
 For every paper gripper, ``--trials`` single-object trials on the random-test objects (never
 seen in training), seed 0, each method proposing (θ, w) at the target's mask centroid:
 
 * ``gadanext-c0``: the shipped GAdaNext, the paper's argmax over the fine grid;
 * ``gadanext-c2``: clearance 2;
-* ``gadanext``: the default clearance 5 (``hybgrax.models.inference.DEFAULT_CLEARANCE``, chosen with
+* ``gadanext-oracle``: the default clearance 5 (``hybgrax.models.inference.DEFAULT_CLEARANCE``, chosen with
   this script on ``--objects random-val --methods gadanext-c0 … gadanext-c8``);
 * ``gadanext-random``: the same network with random weights, clearance 5 (a control: what
   the image-free part of the procedure gives);
-* ``rule``: exhaustive Q on the rendered segmentation, dilated 2 px (issue 3's baseline; it
+* ``rule-oracle``: exhaustive Q on the rendered segmentation, dilated 2 px (issue 3's baseline; it
   sees the true mask, GAdaNext only RGB-D).
 
 Each row is one ``hybgrax eval sim --objects random-test --gripper G --method M --trials N

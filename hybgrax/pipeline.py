@@ -348,9 +348,14 @@ class HybGrasp:
         size, s = self.gadanext_config.size, self.patch_scale
         cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
         prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
+        return prgb, pdep, self.observe(pdep)
+
+    def observe(self, pdep):
+        """Observed object masks of depth patches: (n, S, S) metres → (n, S, S) bool
+        (``object_mask_from_depth``, dilated by ``margin_px``)."""
         masks = jax.vmap(functools.partial(object_mask_from_depth,
                                            min_height=self.min_height))(pdep)
-        return prgb, pdep, jax.vmap(_dilate, in_axes=(0, None))(masks, self.margin_px)
+        return jax.vmap(_dilate, in_axes=(0, None))(masks, self.margin_px)
 
     def adapt(self, prgb, pdep):
         """Stage B: GAdaNext coarse-to-fine → theta0 (k,), w0 (k,), score (k,)."""

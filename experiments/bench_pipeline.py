@@ -1,0 +1,98 @@
+"""Latency of the whole pipeline per grasp on this machine: per stage and in total, batch 1
+and batched, beside the paper's Table I times (Titan V + i9: HybGrasp 127–157 ms, only GAdaNext
+25–28 ms, only DRLR 102–129 ms, the rule base 1 927–2 457 ms per gripper).
+
+Input: the packaged 224×224 sample scene (``hybgrax.imageio.sample_scene_paths``), shipped
+checkpoints, ``k`` GR-ConvNet points (default 5). For each variant:
+
+* ``fused``: ``HybGrasp.__call__`` (one jitted, vmapped function), median of ``--reps`` calls
+  after a warm-up (compilation excluded), with the default cascade (points evaluated in
+  GR-ConvNet's order until one is feasible) and with ``cascade=False`` (all k evaluated);
+* ``stages``: ``HybGrasp.timed`` — prepare, localize, crop, pose, choose — medians;
+* ``batched``: a batch of ``--batch`` copies of the scene (flipped alternately), ms per image.
+
+Target (pipeline issue): ≤ 50 ms per grasp, batch 1, k = 5, on this 2-core CPU. The machine
+is shared: compare figures from one run only.
+
+    python experiments/bench_pipeline.py [--reps 20] [--gripper 3f-v1] [--k 5] [--batch 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+PAPER_MS = {"hybgrasp": (127.0, 157.0), "gadanext": (24.7, 28.1), "drlr": (101.5, 129.3),
+            "rule": (1927.0, 2457.0), "pm": (None, None)}
+
+
+def _median_ms(fn, reps):
+    import jax
+
+    jax.block_until_ready(fn())
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        ts.append(time.perf_counter() - t)
+    return 1000 * float(np.median(ts))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=20)
+    ap.add_argument("--gripper", default="3f-v1")
+    ap.add_argument("--k", type=int, default=5)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--variants", nargs="+",
+                    default=["hybgrasp", "gadanext", "drlr", "rule", "pm"])
+    args = ap.parse_args()
+
+    import cv2
+    import jax
+
+    from hybgrax.imageio import read_image, sample_scene_paths
+    from hybgrax.pipeline import HybGrasp
+
+    r, d, _ = sample_scene_paths()
+    rgb = cv2.cvtColor(read_image(r, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    depth = read_image(d).astype(np.float32)
+    flip = lambda a, i: a if i % 2 == 0 else np.ascontiguousarray(a[:, ::-1])  # noqa: E731
+    rgbs = np.stack([flip(rgb, i) for i in range(args.batch)])
+    depths = np.stack([flip(depth, i) for i in range(args.batch)])
+    res = {"device": str(jax.devices()[0]), "cpus": os.cpu_count(), "gripper": args.gripper,
+           "k": args.k, "image": list(rgb.shape[:2]), "variants": {}}
+    print(f"{args.gripper}, k = {args.k}, 224×224 sample scene, {res['device']}, "
+          f"{res['cpus']} CPUs; ms per grasp (median of {args.reps})")
+    print(f"{'variant':9s} {'fused':>7s} {'all-k':>7s} {'batched':>8s}   stages (timed)"
+          f"{'':30s} paper (Titan V)")
+    for v in args.variants:
+        m = HybGrasp.shipped(args.gripper, v, k=args.k)
+        full = m.configured(cascade=False)
+        fused = _median_ms(lambda: m(rgb, depth), args.reps)
+        allk = _median_ms(lambda: full(rgb, depth), args.reps)
+        batched = _median_ms(lambda: m(rgbs, depths), max(3, args.reps // 4)) / args.batch
+        _, stages = m.timed(rgb, depth, repeats=args.reps)
+        lo, hi = PAPER_MS[v]
+        paper = "–" if lo is None else f"{lo:.0f}–{hi:.0f}"
+        st = " ".join(f"{k} {stages[k]:.1f}" for k in ("localize", "pose", "prepare", "crop",
+                                                       "choose"))
+        print(f"{v:9s} {fused:7.1f} {allk:7.1f} {batched:8.1f}   {st} "
+              f"({stages['points_evaluated']} pt)  {paper}", flush=True)
+        res["variants"][v] = dict(fused_ms=fused, all_k_ms=allk, batched_ms_per_image=batched,
+                                  stages_ms=stages, paper_ms=[lo, hi])
+    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
+                       "bench_pipeline.json")
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    with open(out + ".tmp", "w") as fh:
+        json.dump(res, fh, indent=1)
+    os.replace(out + ".tmp", out)
+    print(f"written {out}")
+
+
+if __name__ == "__main__":
+    main()

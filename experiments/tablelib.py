@@ -1,0 +1,96 @@
+"""Shared by the table scripts: cached physics runs, Markdown / CSV writers, bar figures.
+
+A physics run is one ``hybgrax.eval.runner.evaluate`` call (objects, gripper, method, trials,
+seed); its summary is cached as JSON under ``experiments/results/runs/`` (atomic write), so a
+table script that is interrupted resumes where it stopped and a finished table is re-rendered
+without re-running. ``--fresh`` in the scripts ignores the cache.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import sys
+import time
+
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+
+
+def _atomic(path: str, text: str) -> None:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int = 0,
+                workers: int = 2, fresh: bool = False) -> dict:
+    """SR, CFR, per-category rates and time per grasp of one run (cached)."""
+    key = f"{objects}__{gripper}__{method}__n{trials}__s{seed}"
+    path = os.path.join(RESULTS, "runs", key + ".json")
+    if not fresh and os.path.isfile(path):
+        with open(path) as fh:
+            return json.load(fh)
+    from hybgrax.eval.methods import get_method
+    from hybgrax.eval.runner import evaluate
+    from hybgrax.grippers import get_gripper
+    from hybgrax.sim.objects import object_set
+
+    t0 = time.perf_counter()
+    rep = evaluate(object_set(objects), get_gripper(gripper), get_method(method), trials=trials,
+                   seed=seed, workers=workers, progress=sys.stderr.isatty())
+    graded = [r for r in rep.records if "error" not in r]
+    propose = sorted(r["seconds"]["propose"] for r in graded)
+    out = dict(rep.to_json(), objects=objects, gripper=gripper, method=method, seed=seed,
+               propose_ms_median=1e3 * propose[len(propose) // 2] if propose else None,
+               wall_s=round(time.perf_counter() - t0, 1))
+    _atomic(path, json.dumps(out, indent=1) + "\n")
+    return out
+
+
+def write_table(name: str, header: list[str], rows: list[list], notes: str) -> str:
+    """Write ``results/<name>.md`` and ``results/<name>.csv``; return the Markdown."""
+    md = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    md += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    text = notes.rstrip() + "\n\n" + "\n".join(md) + "\n"
+    _atomic(os.path.join(RESULTS, f"{name}.md"), text)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(header)
+    w.writerows(rows)
+    _atomic(os.path.join(RESULTS, f"{name}.csv"), buf.getvalue())
+    return text
+
+
+def bar_figure(name: str, groups: list[str], series: dict[str, list[float]], ylabel: str,
+               title: str) -> str:
+    """A grouped bar chart ``results/<name>.png`` (series: label → one value per group)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(groups), 3.4))
+    n = len(series)
+    x = np.arange(len(groups))
+    for i, (label, vals) in enumerate(series.items()):
+        ax.bar(x + (i - (n - 1) / 2) * 0.8 / n, vals, 0.8 / n, label=label)
+    ax.set_xticks(x, groups)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = os.path.join(RESULTS, f"{name}.png")
+    os.makedirs(RESULTS, exist_ok=True)
+    fig.savefig(path + ".tmp.png", dpi=110)
+    plt.close(fig)
+    os.replace(path + ".tmp.png", path)
+    return path
+
+
+def pct(v) -> str:
+    return "–" if v is None else f"{100 * v:.1f}"
