@@ -27,9 +27,12 @@ def _atomic(path: str, text: str) -> None:
 
 
 def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int = 0,
-                workers: int = 2, fresh: bool = False) -> dict:
-    """SR, CFR, per-category rates and time per grasp of one run (cached)."""
-    key = f"{objects}__{gripper}__{method}__n{trials}__s{seed}"
+                workers: int = 2, fresh: bool = False, records: bool = False,
+                **options) -> dict:
+    """SR, CFR, per-category rates and time per grasp of one run (cached); ``options`` go to
+    the method (e.g. the pipeline's ``min_height=0.005``); ``records`` keeps every trial."""
+    opt = "".join(f"__{k}={v}" for k, v in sorted(options.items()))
+    key = f"{objects}__{gripper}__{method}__n{trials}__s{seed}{opt}"
     path = os.path.join(RESULTS, "runs", key + ".json")
     if not fresh and os.path.isfile(path):
         with open(path) as fh:
@@ -40,13 +43,16 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
     from hybgrax.sim.objects import object_set
 
     t0 = time.perf_counter()
-    rep = evaluate(object_set(objects), get_gripper(gripper), get_method(method), trials=trials,
+    rep = evaluate(object_set(objects), get_gripper(gripper), get_method(method, **options),
+                   trials=trials,
                    seed=seed, workers=workers, progress=sys.stderr.isatty())
     graded = [r for r in rep.records if "error" not in r]
     propose = sorted(r["seconds"]["propose"] for r in graded)
     out = dict(rep.to_json(), objects=objects, gripper=gripper, method=method, seed=seed,
                propose_ms_median=1e3 * propose[len(propose) // 2] if propose else None,
-               wall_s=round(time.perf_counter() - t0, 1))
+               options=options, wall_s=round(time.perf_counter() - t0, 1))
+    if records:
+        out["records"] = rep.records
     _atomic(path, json.dumps(out, indent=1) + "\n")
     return out
 

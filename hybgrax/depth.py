@@ -23,7 +23,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["object_mask_from_depth", "fill_depth_holes"]
+__all__ = ["object_mask_from_depth", "fill_depth_holes", "table_plane"]
 
 
 def _neighbour_sum(a):
@@ -100,6 +100,33 @@ def _fit_plane(d, weight, xs, ys, fallback):
     return jnp.where(sw >= 16, plane, fallback)
 
 
+def _table_plane(d, valid, min_height, plane_iters):
+    h, w = d.shape
+    ys, xs = jnp.meshgrid(jnp.arange(h, dtype=jnp.float32) - (h - 1) / 2,
+                          jnp.arange(w, dtype=jnp.float32) - (w - 1) / 2, indexing="ij")
+    far = _upper_quantile(d, valid, 0.05)  # the 95th depth percentile
+    flat = jnp.full_like(d, far)
+    plane = _fit_plane(d, valid & (d >= far - 2 * min_height), xs, ys, flat)
+    for _ in range(plane_iters):
+        plane = _fit_plane(d, valid & (jnp.abs(d - plane) <= min_height / 2), xs, ys, plane)
+    return plane
+
+
+def table_plane(depth, *, min_height: float = 0.01, fill_iters: int = 8, plane_iters: int = 3):
+    """The table's depth under every pixel (step 2 of the module docstring) of a depth image.
+
+    Args:
+      depth: (H, W) float metres; holes as in ``fill_depth_holes``. min_height, fill_iters,
+        plane_iters: as in ``object_mask_from_depth``.
+
+    Returns:
+      (H, W) float32 plane depth. Fitted on a whole image it can be cropped and passed as
+      ``table_depth`` to patches that the table does not reach (a bowl filling a patch).
+    """
+    d, valid = fill_depth_holes(jnp.asarray(depth), fill_iters)
+    return _table_plane(d, valid, min_height, plane_iters)
+
+
 def object_mask_from_depth(depth_patch, *, min_height: float = 0.01, table_depth=None,
                            holes_are_object: bool = True, fill_iters: int = 8,
                            plane_iters: int = 3):
@@ -124,14 +151,7 @@ def object_mask_from_depth(depth_patch, *, min_height: float = 0.01, table_depth
                          f"{depth_patch.dtype}")
     d, valid = fill_depth_holes(depth_patch, fill_iters)
     if table_depth is None:
-        h, w = d.shape
-        ys, xs = jnp.meshgrid(jnp.arange(h, dtype=jnp.float32) - (h - 1) / 2,
-                              jnp.arange(w, dtype=jnp.float32) - (w - 1) / 2, indexing="ij")
-        far = _upper_quantile(d, valid, 0.05)  # the 95th depth percentile
-        flat = jnp.full_like(d, far)
-        plane = _fit_plane(d, valid & (d >= far - 2 * min_height), xs, ys, flat)
-        for _ in range(plane_iters):
-            plane = _fit_plane(d, valid & (jnp.abs(d - plane) <= min_height / 2), xs, ys, plane)
+        plane = _table_plane(d, valid, min_height, plane_iters)
     else:
         plane = jnp.broadcast_to(jnp.asarray(table_depth, jnp.float32), d.shape)
     obj = valid & (plane - d > min_height)

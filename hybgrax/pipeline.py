@@ -79,7 +79,7 @@ import numpy as np
 from flax import struct
 
 from hybgrax.data.patches import box_indices
-from hybgrax.depth import fill_depth_holes, object_mask_from_depth
+from hybgrax.depth import fill_depth_holes, object_mask_from_depth, table_plane
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
 from hybgrax.models.gadanext import GAdaNextConfig
@@ -234,6 +234,9 @@ class HybGrasp:
     input_px_per_m: float | None = struct.field(pytree_node=False, default=None)
     seed: int = struct.field(pytree_node=False, default=0)
     cascade: bool = struct.field(pytree_node=False, default=True)
+    point_order: str = struct.field(pytree_node=False, default="quality")
+    table: str = struct.field(pytree_node=False, default="patch")
+    centre_window: int = struct.field(pytree_node=False, default=96)
     # training-scale pixels per patch pixel, TRAIN_PX_PER_M / spec.px_per_m (1 for the paper's
     # grippers); static because it sets the crop's shape, kept in step with spec by configured()
     patch_scale: float = struct.field(pytree_node=False, default=1.0)
@@ -310,6 +313,11 @@ class HybGrasp:
             raise ValueError(f"k must be an integer in [1, 64], got {self.k!r}")
         if not (isinstance(self.clearance, (int, np.integer)) and 0 <= self.clearance <= 8):
             raise ValueError(f"clearance must be an integer in [0, 8], got {self.clearance!r}")
+        if self.table not in ("patch", "image"):
+            raise ValueError(f"table must be 'patch' or 'image', got {self.table!r}")
+        if self.point_order not in ("quality", "centre"):
+            raise ValueError(f"point_order must be 'quality' or 'centre', got "
+                             f"{self.point_order!r}")
         if not 0 <= self.margin_px <= 8:
             raise ValueError(f"margin_px must be in [0, 8], got {self.margin_px!r}")
         if self.input_px_per_m is not None and not (math.isfinite(self.input_px_per_m)
@@ -339,8 +347,30 @@ class HybGrasp:
         maps = GRConvNet(grconvnet_config(self.grconvnet)).apply(
             self.grconvnet, rgb[None], depth[None], train=False)
         maps = jax.tree.map(lambda v: v[0], maps)
-        return postprocess(maps, n=self.k, min_distance=self.min_distance,
-                           threshold=self.threshold, exclude_border=self.min_distance)
+        peaks = postprocess(maps, n=self.k, min_distance=self.min_distance,
+                            threshold=self.threshold, exclude_border=self.min_distance)
+        if self.point_order == "quality":
+            return peaks
+        dist = self.centre_distance(depth, peaks)
+        order = jnp.argsort(jnp.where(peaks.valid, dist, jnp.inf), stable=True)
+        return jax.tree.map(lambda v: v[order], peaks)
+
+    def centre_distance(self, depth, points: GraspPeaks):
+        """(k,) distance (training-scale px) from each point to the centroid of the object
+        pixels (``object_mask_from_depth`` of the whole image) within ``centre_window`` px of
+        it: how far the grasp is from the middle of the object it is on (∞ with none)."""
+        obj = object_mask_from_depth(depth, min_height=self.min_height,
+                                     table_depth=table_plane(depth, min_height=self.min_height))
+        rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
+        half = self.centre_window / 2
+
+        def one(x, y):
+            near = obj & (jnp.abs(cols - x) <= half) & (jnp.abs(rows - y) <= half)
+            n = jnp.sum(near)
+            cx, cy = (jnp.sum(jnp.where(near, v, 0.0)) / jnp.maximum(n, 1) for v in (cols, rows))
+            return jnp.where(n > 0, jnp.hypot(cx - x, cy - y), jnp.inf)
+
+        return jax.vmap(one)(points.x, points.y)
 
     def crop(self, rgb, depth, points: GraspPeaks):
         """Patches at the points: rgb (k, S, S, 3) float32, depth (k, S, S), observed masks
@@ -348,13 +378,18 @@ class HybGrasp:
         size, s = self.gadanext_config.size, self.patch_scale
         cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
         prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
-        return prgb, pdep, self.observe(pdep)
+        table = None
+        if self.table == "image":
+            table = cut(table_plane(depth, min_height=self.min_height), points.x, points.y)
+        return prgb, pdep, self.observe(pdep, table)
 
-    def observe(self, pdep):
+    def observe(self, pdep, table=None):
         """Observed object masks of depth patches: (n, S, S) metres → (n, S, S) bool
-        (``object_mask_from_depth``, dilated by ``margin_px``)."""
-        masks = jax.vmap(functools.partial(object_mask_from_depth,
-                                           min_height=self.min_height))(pdep)
+        (``object_mask_from_depth``, dilated by ``margin_px``); ``table`` (n, S, S): the table's
+        depth under each patch (fitted on the whole image), else each patch fits its own."""
+        mask = functools.partial(object_mask_from_depth, min_height=self.min_height)
+        masks = (jax.vmap(mask)(pdep) if table is None else
+                 jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, table))
         return jax.vmap(_dilate, in_axes=(0, None))(masks, self.margin_px)
 
     def adapt(self, prgb, pdep):

@@ -1,0 +1,66 @@
+"""Choose the pipeline's free parameters in physics on the *dev* objects only (random-val and
+household-dev; never the test objects): SR, CFR and failure causes per setting, five paper
+grippers, from RGB-D alone.
+
+Each ``--set`` is ``name:key=value,key=value`` of ``HybGrasp`` fields (``min_height``,
+``margin_px``, ``k``, ``threshold``, ``steps``, …); ``base`` (the defaults) is always run.
+
+    python experiments/tune_pipeline_dev.py --trials 60 --set mh5:min_height=0.005
+
+Results: one line per (set, objects, gripper), then the mean SR / CFR per set; runs are cached
+in ``results/runs/`` like the tables'.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+
+from tablelib import physics_run
+
+GRIPPERS = ("2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2")
+
+
+def _value(v: str):
+    for cast in (int, float):
+        try:
+            return cast(v)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(v.lower(), v)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=60)
+    ap.add_argument("--objects", nargs="+", default=["random-val", "household-dev"])
+    ap.add_argument("--grippers", nargs="+", default=list(GRIPPERS))
+    ap.add_argument("--method", default="hybgrasp")
+    ap.add_argument("--set", action="append", default=[], dest="sets")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+
+    sets = {"base": {}}
+    for s in args.sets:
+        name, _, kv = s.partition(":")
+        sets[name] = {k: _value(v) for k, v in (p.split("=") for p in kv.split(",") if p)}
+    summary = collections.defaultdict(list)
+    for name, opts in sets.items():
+        for objs in args.objects:
+            for g in args.grippers:
+                r = physics_run(objs, g, args.method, args.trials, 0, args.workers,
+                                records=True, **opts)
+                causes = collections.Counter(x.get("cause") for x in r["records"]
+                                             if "error" not in x)
+                print(f"{name:10s} {objs:14s} {g:6s} SR {100 * r['sr']:5.1f} CFR "
+                      f"{100 * r['cfr']:5.1f}  {dict(causes)}", flush=True)
+                summary[name, objs].append((r["sr"], r["cfr"]))
+    print("\nmean over grippers: SR / CFR (%)")
+    for (name, objs), v in summary.items():
+        sr = sum(a for a, _ in v) / len(v)
+        cfr = sum(b for _, b in v) / len(v)
+        print(f"  {name:10s} {objs:14s} {100 * sr:5.1f} / {100 * cfr:5.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,87 @@
+"""The pipeline in physics from RGB-D alone: household objects, the eval CLI, the demo."""
+
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+from hybgrax.eval.methods import get_method
+from hybgrax.eval.rgbd import PipelineMethod
+from hybgrax.eval.runner import evaluate
+from hybgrax.grippers import get_gripper
+from hybgrax.sim.household import FAMILIES, household_objects, household_urdf
+from hybgrax.sim.trials import Scene
+
+
+def test_household_set_is_split_and_deterministic():
+    dev, test = household_objects("dev"), household_objects("test")
+    assert len(dev) == len(test) == 3 * len(FAMILIES)
+    assert not {o.name for o in dev} & {o.name for o in test}
+    assert {o.category for o in test} == {f"household-{c}" for c in set(FAMILIES.values())}
+    assert household_urdf("mug", 4) == household_urdf("mug", 4)
+    assert household_urdf("mug", 4) != household_urdf("mug", 5)
+    with pytest.raises(ValueError, match="split"):
+        household_objects("train")
+
+
+@pytest.mark.parametrize("family", ["ball", "can", "bowl", "screwdriver"])
+def test_round_and_concave_household_objects_settle_in_view(family):
+    """Objects that roll settle on the table (not skipped), inside the camera's view."""
+    scene = Scene()
+    try:
+        for obj in household_objects("test", families=[family]):
+            obs = scene.setup([obj], seed=3)
+            rows, cols = np.nonzero(obs.frame.seg == obs.target)
+            size = obs.camera.size
+            assert rows.size > 100 and rows.min() > 0 and cols.min() > 0
+            assert rows.max() < size - 1 and cols.max() < size - 1
+    finally:
+        scene.close()
+
+
+def test_pipeline_method_sees_only_rgbd_and_grasps_household_objects():
+    """Two household test objects end to end; the method's grasp maps the pipeline's pixel to
+    the world through the camera; pickled for workers without its models."""
+    spec = get_gripper("3f-v1")
+    objs = [o for o in household_objects("test") if o.name in ("cup_3", "block_4")]
+    m = get_method("hybgrasp")
+    assert isinstance(m, PipelineMethod) and m.name == "hybgrasp"
+    rep = evaluate(objs, spec, m, trials=2, seed=0)
+    assert rep.trials == 2 and not rep.broken and not rep.unsettled
+    for r in rep.records:
+        info = r["info"]
+        cam = Scene().params.camera
+        x, y = cam.pixel_to_world(info["col"], info["row"])
+        assert r["grasp"][:2] == pytest.approx([x, y], abs=1e-4)
+        assert r["grasp"][3] == pytest.approx(info["width_px"] / float(spec.px_per_m), abs=1e-4)
+    assert rep.sr >= 0.5  # a cup and a block are easy for 3f-v1 (both succeed when measured)
+    clone = pickle.loads(pickle.dumps(m))
+    assert clone._models == {} and m._models
+
+
+def test_eval_cli_pipeline_methods_and_oracles(capsys):
+    from hybgrax.cli import main
+
+    assert main(["eval", "sim", "--objects", "household-test", "--gripper", "2f", "--method",
+                 "pm", "--trials", "2", "--json", "--no-progress"]) == 0
+    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert d["method"] == "pm" and d["trials"] == 2
+    assert set(d["by_category"]) <= {f"household-{c}" for c in FAMILIES.values()}
+    assert main(["eval", "sim", "--objects", "household-test", "--gripper", "2f", "--method",
+                 "hybgrasp", "--mask", "depth", "--trials", "1"]) == 2
+    assert "--mask applies to" in capsys.readouterr().err
+
+
+def test_demo_quick_runs_and_draws(tmp_path, capsys):
+    from hybgrax.cli import main
+
+    out = tmp_path / "demo.png"
+    assert main(["demo", "--quick", "--out", str(out), "--json", "--no-progress"]) == 0
+    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(d["results"]) == {"2f", "4f-v2"}
+    for r in d["results"].values():
+        assert r["trials"] == 1 and 0.0 <= r["sr"] <= 1.0 and r["ms_per_grasp"] > 0
+    import cv2
+    img = cv2.imread(str(out))
+    assert img.shape == (2 * 200, 2 * 200, 3)  # one row per gripper: image + lifted frame
