@@ -2,7 +2,7 @@
 and batched, beside the paper's Table I times (Titan V + i9: HybGrasp 127–157 ms, only GAdaNext
 25–28 ms, only DRLR 102–129 ms, the rule base 1 927–2 457 ms per gripper).
 
-Input: the packaged 224×224 sample scene (``hybgrax.imageio.sample_scene_paths``), shipped
+Input: the packaged 224×224 sample scene (``hybgrax.images.sample_scene_paths``), shipped
 checkpoints, ``k`` GR-ConvNet points (default 5). For each variant:
 
 * ``fused``: ``HybGrasp.__call__`` (one jitted, vmapped function), median of ``--reps`` calls
@@ -55,7 +55,7 @@ def main():
     import cv2
     import jax
 
-    from hybgrax.imageio import read_image, sample_scene_paths
+    from hybgrax.images import read_image, sample_scene_paths
     from hybgrax.pipeline import HybGrasp
 
     r, d, _ = sample_scene_paths()

@@ -31,26 +31,31 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
                 **options) -> dict:
     """SR, CFR, per-category rates and time per grasp of one run (cached); ``options`` go to
     the method (e.g. the pipeline's ``min_height=0.005``); ``records`` keeps every trial."""
+    import hashlib
+
+    from hybgrax.eval.methods import get_method
+
+    m = get_method(method, **options)
+    conf = m.config() if hasattr(m, "config") else {}  # a default that changes, a new key
+    tag = hashlib.sha256(json.dumps(conf, sort_keys=True, default=str).encode()).hexdigest()
     opt = "".join(f"__{k}={v}" for k, v in sorted(options.items()))
-    key = f"{objects}__{gripper}__{method}__n{trials}__s{seed}{opt}"
+    key = f"{objects}__{gripper}__{method}__n{trials}__s{seed}{opt}__{tag[:8]}"
     path = os.path.join(RESULTS, "runs", key + ".json")
     if not fresh and os.path.isfile(path):
         with open(path) as fh:
             return json.load(fh)
-    from hybgrax.eval.methods import get_method
     from hybgrax.eval.runner import evaluate
     from hybgrax.grippers import get_gripper
     from hybgrax.sim.objects import object_set
 
     t0 = time.perf_counter()
-    rep = evaluate(object_set(objects), get_gripper(gripper), get_method(method, **options),
-                   trials=trials,
+    rep = evaluate(object_set(objects), get_gripper(gripper), m, trials=trials,
                    seed=seed, workers=workers, progress=sys.stderr.isatty())
     graded = [r for r in rep.records if "error" not in r]
     propose = sorted(r["seconds"]["propose"] for r in graded)
     out = dict(rep.to_json(), objects=objects, gripper=gripper, method=method, seed=seed,
                propose_ms_median=1e3 * propose[len(propose) // 2] if propose else None,
-               options=options, wall_s=round(time.perf_counter() - t0, 1))
+               options=options, config=conf, wall_s=round(time.perf_counter() - t0, 1))
     if records:
         out["records"] = rep.records
     _atomic(path, json.dumps(out, indent=1) + "\n")

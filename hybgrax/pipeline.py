@@ -35,13 +35,22 @@ Stages, for one image (all inside one ``jax.jit``):
    threshold whose observed mask holds an object (GR-ConvNet also fires on an empty table;
    with no valid point the answer is "no grasp found"), (b) the final pose being
    *feasible on the observed mask* (no footprint collision, a non-empty sweep: the paper's own
-   success check, on what the camera sees), then (c) GR-ConvNet's quality, i.e. the paper's
-   "best suitable location" among those where the adapted gripper fits. Why not GAdaNext's
+   success check, on what the camera sees), (c) the point lying within ``centre_tolerance``
+   (12) training-scale pixels (2.4 cm) of the centroid of the object pixels around it
+   (``centre_distance``, a ``centre_window`` = 96 px square), then (d) GR-ConvNet's quality,
+   i.e. the paper's "best suitable location" among those where the adapted gripper fits.
+   (c) is ours (``point_order="centre"``; ``"quality"`` drops it): GR-ConvNet, trained on
+   small objects, puts its best peaks at the ends of long tools, where a lift far from the
+   centre of mass swings the tool out of the fingers; on the household *dev* objects (60
+   trials per gripper, ``python experiments/tune_pipeline_dev.py --set
+   c12:point_order=centre,centre_tolerance=12 --set c24:…``) the mean SR over the five
+   grippers went from 64.0 % (quality order) to 75.0 % with 12 px (68–77 % with 24 px), on
+   random-val it stayed 91.5 % (small objects: every peak is within 12 px of the centre). Why not GAdaNext's
    score first: it judges a pose *given* the point, is uncalibrated across points, and refers
    to the pose before refinement; why not Q: Q's terms (overlap area, centroid distance) are
    relative to each patch, not comparable across points.
-   Since that ranking puts the first valid, feasible point in GR-ConvNet's order on top,
-   the pipeline by default evaluates the points one at a time in that order and stops there
+   Since that ranking puts the first valid, feasible point in the (c, d) order on top, the
+   pipeline by default evaluates the points one at a time in that order and stops there
    (``cascade=True``): the same best grasp as evaluating all k, at the cost of one point when
    the best-quality point works (``cascade=False`` evaluates all k in one batch, for a full
    ranking).
@@ -234,9 +243,10 @@ class HybGrasp:
     input_px_per_m: float | None = struct.field(pytree_node=False, default=None)
     seed: int = struct.field(pytree_node=False, default=0)
     cascade: bool = struct.field(pytree_node=False, default=True)
-    point_order: str = struct.field(pytree_node=False, default="quality")
+    point_order: str = struct.field(pytree_node=False, default="centre")
     table: str = struct.field(pytree_node=False, default="patch")
     centre_window: int = struct.field(pytree_node=False, default=96)
+    centre_tolerance: float = struct.field(pytree_node=False, default=12.0)
     # training-scale pixels per patch pixel, TRAIN_PX_PER_M / spec.px_per_m (1 for the paper's
     # grippers); static because it sets the crop's shape, kept in step with spec by configured()
     patch_scale: float = struct.field(pytree_node=False, default=1.0)
@@ -343,7 +353,8 @@ class HybGrasp:
     # ---------------------------------------------------------------- stages (one image)
 
     def localize(self, rgb, depth) -> GraspPeaks:
-        """Stage A on a prepared image: the ``k`` best GR-ConvNet peaks (training scale)."""
+        """Stage A on a prepared image: the ``k`` best GR-ConvNet peaks (training scale), in
+        the order the cascade tries them (``point_order``, module docstring step 6)."""
         maps = GRConvNet(grconvnet_config(self.grconvnet)).apply(
             self.grconvnet, rgb[None], depth[None], train=False)
         maps = jax.tree.map(lambda v: v[0], maps)
@@ -351,8 +362,8 @@ class HybGrasp:
                             threshold=self.threshold, exclude_border=self.min_distance)
         if self.point_order == "quality":
             return peaks
-        dist = self.centre_distance(depth, peaks)
-        order = jnp.argsort(jnp.where(peaks.valid, dist, jnp.inf), stable=True)
+        far = self.centre_distance(depth, peaks) > self.centre_tolerance
+        order = jnp.argsort(2 * (~peaks.valid) + far, stable=True)  # then GR-ConvNet's order
         return jax.tree.map(lambda v: v[order], peaks)
 
     def centre_distance(self, depth, points: GraspPeaks):
@@ -374,7 +385,10 @@ class HybGrasp:
 
     def crop(self, rgb, depth, points: GraspPeaks):
         """Patches at the points: rgb (k, S, S, 3) float32, depth (k, S, S), observed masks
-        (k, S, S) bool (from depth, dilated by ``margin_px``)."""
+        (k, S, S) bool (from depth, dilated by ``margin_px``; ``table="image"`` takes the
+        table plane from the whole image instead of each patch: measured on the dev objects
+        with ``min_height=0.005`` it changed the mean SR by < 1 point, so the default stays
+        the labeller's per-patch plane and 1 cm threshold)."""
         size, s = self.gadanext_config.size, self.patch_scale
         cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
         prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
@@ -446,7 +460,7 @@ class HybGrasp:
         """Poses at the k points → theta, width, score, feasible, evaluated, each (k,).
 
         ``cascade=False``: every point, as one batch. ``cascade=True``: one point at a time in
-        GR-ConvNet's order (a ``lax.while_loop``), stopping at the first valid point whose pose
+        ``localize``'s order (a ``lax.while_loop``), stopping at the first valid point whose pose
         is feasible on the observed mask — the candidate the ranking puts first anyway, so
         the best grasp is the same (up to float rounding of batched vs single network calls)
         while the usual cost is one point's, not k. Points after it are not evaluated
@@ -481,7 +495,7 @@ class HybGrasp:
         """Rank the candidates (module docstring, step 6) and map them to input pixels."""
         valid = points.valid & jnp.any(masks, axis=(1, 2))  # a peak with an object in view
         key = 2 * valid.astype(jnp.int32) + (feasible & evaluated).astype(jnp.int32)
-        order = jnp.argsort(-key, stable=True)  # points arrive in quality order
+        order = jnp.argsort(-key, stable=True)  # points arrive in localize's order
         px = width * self.patch_scale / scale
         g = RankedGrasps(x=points.x / scale, y=points.y / scale,
                          theta=jnp.mod(theta, 2 * jnp.pi), width=px, width_px=width,

@@ -12,16 +12,16 @@ import math
 import cv2
 import numpy as np
 
-from hybgrax.data.jacquard import Camera, Grasps, JacquardSample
+from hybgrax.data.jacquard import Intrinsics, Grasps, JacquardSample
 from hybgrax.rectangles import grasp_to_corners
 
 TABLE_DEPTH = 1.0
 
 
-def make_camera(size: int) -> Camera:
+def make_camera(size: int) -> Intrinsics:
     """A camera whose image spans 0.6 m of table at TABLE_DEPTH (fx = size / 0.6 px)."""
     f = size / 0.6 * TABLE_DEPTH
-    return Camera(fx=f, fy=f, cx=(size - 1) / 2, cy=(size - 1) / 2, width=size, height=size,
+    return Intrinsics(fx=f, fy=f, cx=(size - 1) / 2, cy=(size - 1) / 2, width=size, height=size,
                   extra={"table_depth": TABLE_DEPTH})
 
 
@@ -30,7 +30,7 @@ def make_scene(seed: int, size: int = 256, n_objects: int = 3, jaws=(10.0, 20.0)
 
     Returns:
       rgb (H, W, 3) uint8, perfect depth (H, W) float32, stereo depth (H, W) float32 with a
-      few NaN holes and noise, mask (H, W) bool, Grasps (DESIGN conventions), Camera.
+      few NaN holes and noise, mask (H, W) bool, Grasps (DESIGN conventions), Intrinsics.
     """
     rng = np.random.default_rng(seed)
     depth = np.full((size, size), TABLE_DEPTH, np.float32)

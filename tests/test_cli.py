@@ -25,7 +25,7 @@ def test_score_json_sample_mask_matches_library(capsys):
     qs = [c["q"] for c in cands]
     assert qs == sorted(qs, reverse=True)
     # every printed candidate really is feasible on the mask
-    from hybgrax.imageio import read_mask, sample_mask_path
+    from hybgrax.images import read_mask, sample_mask_path
     from hybgrax.quality import score_pose
     mask = read_mask(sample_mask_path())
     for c in cands:

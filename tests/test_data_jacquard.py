@@ -114,7 +114,7 @@ def test_writer_validates(tmp_path):
 def test_camera_file_fallback(tmp_path):
     write_dataset(tmp_path, 1, 1, size=32, camera=False)
     assert jq.read_camera(tmp_path, "obj000", 0) is None
-    cam = jq.Camera(fx=100.0, fy=100.0, cx=15.5, cy=15.5, width=32, height=32)
+    cam = jq.Intrinsics(fx=100.0, fy=100.0, cx=15.5, cy=15.5, width=32, height=32)
     jq.write_camera(tmp_path, cam)
     assert jq.read_sample(tmp_path, ("obj000", 0)).camera == cam
     (tmp_path / "camera.json").write_text("{}")

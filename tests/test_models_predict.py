@@ -8,7 +8,8 @@ import pytest
 from hybgrax import coarse_grid, fine_grid, get_gripper
 from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
-from hybgrax.models.inference import candidate_masks, crop_patch, localize, predict_pose
+from hybgrax.models.inference import candidate_masks, localize, predict_pose
+from hybgrax.pipeline import crop_patch_jax
 from hybgrax.train.gadanext import make_mask_bank
 from hybgrax.grids import training_grid
 
@@ -99,15 +100,21 @@ def test_localize_returns_ranked_grasps_in_image_pixels():
 
 
 def test_crop_patch_centres_and_pads():
+    """The pipeline's cropper (the label cropper's rule): a box of S pixels whose centre is
+    within half a pixel of (x, y), ties rounded up, border pixels repeated."""
     img = np.arange(20 * 30 * 3).reshape(20, 30, 3)
-    r, d = crop_patch(img, img[..., 0], 10, 5, size=8)
+    r = np.asarray(crop_patch_jax(img, 10.0, 5.0, 1.0, 8))
+    d = np.asarray(crop_patch_jax(img[..., 0], 10.0, 5.0, 1.0, 8))
     assert r.shape == (8, 8, 3) and d.shape == (8, 8)
-    # (S-1)/2 = 3.5: the centre pixel (10, 5) is at patch index round(10 - 3.5) -> x0 = 6 or 7
-    x0 = int(round(10 - 3.5))
-    y0 = int(round(5 - 3.5))
-    np.testing.assert_array_equal(r[4, 4], img[y0 + 4, x0 + 4])
-    r2, _ = crop_patch(img, img[..., 0], 0, 0, size=8)
+    # (S-1)/2 = 3.5: x0 = floor(10 - 3.5 + 0.5) = 7, y0 = floor(5 - 3.5 + 0.5) = 2
+    np.testing.assert_array_equal(r[0, 0], img[2, 7])
+    np.testing.assert_array_equal(r[4, 4], img[6, 11])
+    np.testing.assert_array_equal(d, img[2:10, 7:15, 0])
+    r2 = np.asarray(crop_patch_jax(img, 0.0, 0.0, 1.0, 8))
     np.testing.assert_array_equal(r2[0, 0], img[0, 0])  # edge-padded
+    # x0 = y0 = floor(0 - 3.5 + 0.5) = -3: patch index j takes image index j - 3
+    np.testing.assert_array_equal(r2[3, 3], img[0, 0])
+    np.testing.assert_array_equal(r2[4, 5], img[1, 2])
 
 
 def test_cli_predict_names_the_missing_checkpoint(tmp_path, capsys):

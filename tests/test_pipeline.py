@@ -10,7 +10,7 @@ import pytest
 from hybgrax.data.jacquard import Grasps
 from hybgrax.data.patches import ImageRecord, crop_patches
 from hybgrax.grippers import get_gripper
-from hybgrax.imageio import read_image, read_mask, sample_scene_paths
+from hybgrax.images import read_image, read_mask, sample_scene_paths
 from hybgrax.models.grconvnet import postprocess
 from hybgrax.pipeline import VARIANTS, HybGrasp, crop_patch_jax
 

@@ -17,7 +17,7 @@ import pytest
 
 from hybgrax import get_gripper
 from hybgrax.cli import main
-from hybgrax.imageio import read_mask, sample_scene_paths
+from hybgrax.images import read_mask, sample_scene_paths
 
 CKPT = resources.files("hybgrax") / "checkpoints"
 

@@ -6,7 +6,7 @@ from hybgrax.grippers import PRESETS, get_gripper, resolve_gripper
 
 
 def _show(args) -> int:
-    from hybgrax.imageio import write_image
+    from hybgrax.images import write_image
     from hybgrax.viz.gripper import draw_gripper_sheet
 
     spec = resolve_gripper(args.gripper)

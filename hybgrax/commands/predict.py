@@ -77,7 +77,7 @@ def _read_depth(path: str):
     else:
         import cv2
 
-        from hybgrax.imageio import read_image
+        from hybgrax.images import read_image
         d = read_image(path, cv2.IMREAD_UNCHANGED)
     if d.ndim != 2:
         raise ValueError(f"depth must be a single-channel image, got shape {d.shape}: {path}")
@@ -91,7 +91,7 @@ def _predict(args) -> int:
 
     from hybgrax.cli import CLIError
     from hybgrax.grippers import resolve_gripper
-    from hybgrax.imageio import read_image, sample_scene_paths, write_image
+    from hybgrax.images import read_image, sample_scene_paths, write_image
     from hybgrax.models.inference import DEFAULT_CLEARANCE
     from hybgrax.pipeline import HybGrasp
 

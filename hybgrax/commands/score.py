@@ -29,7 +29,7 @@ def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None)
 
 def _score(args) -> int:
     from hybgrax.grippers import resolve_gripper
-    from hybgrax.imageio import read_mask, sample_mask_path
+    from hybgrax.images import read_mask, sample_mask_path
 
     if args.top < 1:
         raise ValueError(f"--top must be at least 1, got {args.top}")
@@ -38,7 +38,7 @@ def _score(args) -> int:
     mask = read_mask(path)
     cands = score_mask(mask, spec, args.grid, args.top)
     if args.out:
-        from hybgrax.imageio import write_image
+        from hybgrax.images import write_image
         from hybgrax.viz.gripper import draw_candidates
 
         poses = [(math.radians(c["theta_deg"]), c["width_px"]) for c in cands]

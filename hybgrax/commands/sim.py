@@ -39,7 +39,7 @@ def _trial(args) -> int:
         frames = [] if args.out else None
         r = scene.trial(spec, grasp, frames=frames)
         if args.out:
-            from hybgrax.imageio import write_image
+            from hybgrax.images import write_image
             top = scene.obs.frame.rgb
             size = frames[0].shape[0]
             import cv2

@@ -1,6 +1,6 @@
 """Datasets: Jacquard/Cornell readers and writers, patch cropping, labelled patch shards.
 
-* ``hybgrax.data.jacquard``: Jacquard's layout (reader and writer, ``Camera``, ``Grasps``).
+* ``hybgrax.data.jacquard``: Jacquard's layout (reader and writer, ``Intrinsics``, ``Grasps``).
 * ``hybgrax.data.cornell``: Cornell's layout (reader).
 * ``hybgrax.data.patches``: 64×64 RGB / depth / mask patches at grasp centres, weak labels.
 * ``hybgrax.data.shards``: labelled patch sets on disk (one ``.npy`` per field per shard,
@@ -11,9 +11,9 @@ Only the Jacquard names are imported here; import the other modules directly (th
 JAX or pybullet).
 """
 
-from hybgrax.data.jacquard import (Camera, DatasetFormatError, Grasps, JacquardSample,
+from hybgrax.data.jacquard import (Intrinsics, DatasetFormatError, Grasps, JacquardSample,
                                    SampleRef, read_sample, sample_complete, scan, write_camera,
                                    write_sample)
 
-__all__ = ["Camera", "DatasetFormatError", "Grasps", "JacquardSample", "SampleRef",
+__all__ = ["Intrinsics", "DatasetFormatError", "Grasps", "JacquardSample", "SampleRef",
            "read_sample", "sample_complete", "scan", "write_camera", "write_sample"]

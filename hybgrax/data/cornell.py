@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hybgrax.data.jacquard import (Camera, DatasetFormatError, Grasps, read_depth, read_rgb)
+from hybgrax.data.jacquard import (Intrinsics, DatasetFormatError, Grasps, read_depth, read_rgb)
 from hybgrax.rectangles import corners_to_grasp
 
 __all__ = ["CornellRef", "CornellSample", "scan", "read_rectangles", "read_pcd_depth",
@@ -64,7 +64,7 @@ class CornellSample:
     depth: np.ndarray | None
     grasps: Grasps
     n_skipped: int
-    camera: Camera | None = None
+    camera: Intrinsics | None = None
 
 
 def _depth_path(stem: Path) -> Path | None:

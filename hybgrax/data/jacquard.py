@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 __all__ = [
-    "Camera", "Grasps", "JacquardSample", "SampleRef", "DatasetFormatError", "FILES",
+    "Intrinsics", "Grasps", "JacquardSample", "SampleRef", "DatasetFormatError", "FILES",
     "sample_path", "write_sample", "sample_complete", "write_camera", "read_camera",
     "read_grasps_file", "write_grasps_file", "format_grasp_lines", "group_jaw_sizes",
     "scan", "read_sample", "read_rgb", "read_depth", "read_mask",
@@ -56,7 +56,7 @@ class DatasetFormatError(ValueError):
 
 
 @dataclasses.dataclass(frozen=True)
-class Camera:
+class Intrinsics:
     """Pinhole intrinsics of a top-down camera, in pixels of the image they describe.
 
     Attributes:
@@ -77,7 +77,7 @@ class Camera:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "camera") -> "Camera":
+    def from_dict(cls, d: dict, source: str = "camera") -> "Intrinsics":
         try:
             return cls(fx=float(d["fx"]), fy=float(d["fy"]), cx=float(d["cx"]), cy=float(d["cy"]),
                        width=int(d["width"]), height=int(d["height"]),
@@ -126,7 +126,7 @@ class JacquardSample:
       object_id: the object folder name (no path separators). index: the image index i ≥ 0.
       rgb: (H, W, 3) uint8, RGB order. perfect_depth: (H, W) float32 metres.
       stereo_depth: (H, W) float32 metres (NaN / ≤ 0 = no measurement). mask: (H, W) bool.
-      grasps: Grasps. camera: Camera or None.
+      grasps: Grasps. camera: Intrinsics or None.
       Readers leave the images they were not asked for as None.
     """
 
@@ -137,7 +137,7 @@ class JacquardSample:
     stereo_depth: np.ndarray | None
     mask: np.ndarray | None
     grasps: Grasps
-    camera: Camera | None = None
+    camera: Intrinsics | None = None
 
 
 class SampleRef(NamedTuple):
@@ -208,7 +208,7 @@ def _check_image(name, a, shape, dtype):
     return a
 
 
-def write_camera(root, camera: Camera) -> Path:
+def write_camera(root, camera: Intrinsics) -> Path:
     """Write the dataset-wide intrinsics ``<root>/camera.json`` (atomic)."""
     path = Path(root) / "camera.json"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -370,7 +370,7 @@ def read_mask(path) -> np.ndarray:
     return img > 127
 
 
-def read_camera(root, object_id: str | None = None, index: int | None = None) -> Camera | None:
+def read_camera(root, object_id: str | None = None, index: int | None = None) -> Intrinsics | None:
     """The sample's ``<i>_<id>_camera.json``, else ``<root>/camera.json``, else None."""
     paths = []
     if object_id is not None and index is not None:
@@ -382,7 +382,7 @@ def read_camera(root, object_id: str | None = None, index: int | None = None) ->
                 d = json.loads(p.read_text())
             except json.JSONDecodeError as e:
                 raise DatasetFormatError(f"{p}: invalid JSON ({e})") from None
-            return Camera.from_dict(d, str(p))
+            return Intrinsics.from_dict(d, str(p))
     return None
 
 

@@ -36,7 +36,7 @@ import cv2
 import jax
 import numpy as np
 
-from hybgrax.data.jacquard import Camera, Grasps
+from hybgrax.data.jacquard import Intrinsics, Grasps
 from hybgrax.depth import object_mask_from_depth
 from hybgrax.grids import CandidateGrid
 from hybgrax.grippers import GripperSpec
@@ -56,7 +56,7 @@ class ImageRecord:
     Attributes:
       key: the image's name in its dataset. rgb: (H, W, 3) uint8. depth: (H, W) float32 m.
       mask: (H, W) bool ground-truth object mask, or None. grasps: Grasps (DESIGN conventions).
-      camera: Camera or None.
+      camera: Intrinsics or None.
     """
 
     key: str
@@ -64,7 +64,7 @@ class ImageRecord:
     depth: np.ndarray
     mask: np.ndarray | None
     grasps: Grasps
-    camera: Camera | None = None
+    camera: Intrinsics | None = None
 
 
 @dataclasses.dataclass(frozen=True)

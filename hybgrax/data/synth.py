@@ -47,7 +47,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hybgrax.data.jacquard import Camera as JCamera
+from hybgrax.data.jacquard import Intrinsics
 from hybgrax.data.jacquard import Grasps, JacquardSample, sample_complete, write_camera, \
     write_sample
 from hybgrax.grippers import GripperSpec, make_gripper
@@ -211,11 +211,11 @@ def make_scene_sample(scene, obj, index: int, object_id: str, seed: int,
                         lines=len(rows), seconds=time.perf_counter() - t0)
 
 
-def jacquard_camera(size: int) -> JCamera:
+def jacquard_camera(size: int) -> Intrinsics:
     """The intrinsics written beside the data."""
     cam = _camera(size)
     u, v = cam.principal_point
-    return JCamera(fx=cam.focal, fy=cam.focal, cx=u, cy=v, width=size, height=size,
+    return Intrinsics(fx=cam.focal, fy=cam.focal, cx=u, cy=v, width=size, height=size,
                    extra=dict(height_m=cam.height, px_per_m_table=cam.px_per_m,
                               generator="hybgrax.data.synth",
                               stereo_noise="sigma = 1.5 mm * z^2, 3x3-correlated, 1 mm steps; "

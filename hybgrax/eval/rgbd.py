@@ -16,6 +16,8 @@ it has none (a flat map) the method grasps at the image centre at full opening a
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from hybgrax.eval.methods import Proposal
@@ -41,6 +43,17 @@ class PipelineMethod:
 
     def extra_grippers(self, spec):
         return ()
+
+    def config(self) -> dict:
+        """Every static setting of the pipeline this method builds (its defaults overlaid
+        with the options): what a cached result depends on besides the checkpoints."""
+        from hybgrax.pipeline import HybGrasp
+
+        skip = {"spec", "grconvnet", "gadanext", "policy", "coarse", "bank", "q_params",
+                "gadanext_config", "network", "patch_scale"}
+        d = {f.name: f.default for f in dataclasses.fields(HybGrasp) if f.name not in skip}
+        d.update(dict(threshold=0.0), variant=self.variant, k=self.k, **self.options)
+        return d
 
     def model(self, spec, px_per_m: float):
         """The pipeline for ``spec`` and a camera scale (built once, then cached)."""

@@ -47,7 +47,7 @@ from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.render import render_pose
 
 __all__ = ["PosePrediction", "predict_pose", "coarse_to_fine", "clearance_scores",
-           "DEFAULT_CLEARANCE", "candidate_masks", "localize", "crop_patch"]
+           "DEFAULT_CLEARANCE", "candidate_masks", "localize"]
 
 
 @struct.dataclass
@@ -226,23 +226,3 @@ def localize(params, rgb, depth, *, n: int = 1, min_distance: int = 5,
         raise ValueError("GR-ConvNet variables need 'params' and 'batch_stats'")
     out = _localize(params, rgb, depth, n, min_distance, jnp.float32(threshold))
     return jax.tree.map(lambda v: v[0], out) if single else out
-
-
-def crop_patch(rgb, depth, x: float, y: float, size: int = 64):
-    """The (size, size) patch centred on pixel (x, y), edge-padded at the image border.
-
-    Args:
-      rgb: (H, W, 3) array. depth: (H, W) array. x, y: column / row of the centre.
-
-    Returns:
-      rgb (size, size, 3), depth (size, size) NumPy arrays; the patch centre ((S-1)/2) is at
-      (x, y) to within half a pixel (x0 = round(x - (S-1)/2)).
-    """
-    rgb, depth = np.asarray(rgb), np.asarray(depth)
-    x0 = int(round(float(x) - (size - 1) / 2))
-    y0 = int(round(float(y) - (size - 1) / 2))
-    pad = size
-    r = np.pad(rgb, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
-    d = np.pad(depth, pad, mode="edge")
-    return (r[y0 + pad:y0 + pad + size, x0 + pad:x0 + pad + size],
-            d[y0 + pad:y0 + pad + size, x0 + pad:x0 + pad + size])

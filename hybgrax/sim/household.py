@@ -27,7 +27,10 @@ ball           round        sphere Ø 5–7 cm (rolls)
 can            round        lying cylinder Ø 5.5–7 cm × 9–12 cm (rolls about its axis)
 =============  ===========  ================================================================
 
-Every body's frame is at its centre of mass, so the settle check of ``Scene`` reads where the
+The URDF puts each element on its own line: pybullet 3.2.7's URDF reader failed to parse some
+of these files (``XML_ERROR_PARSING_ATTRIBUTE``) when the whole robot was one long line, and
+then only after other files had been loaded in the same process. Every body's frame is at its
+centre of mass, so the settle check of ``Scene`` reads where the
 object is. Round objects (and the screwdriver, whose round handle otherwise rolls it off the
 table in a circle) get a rolling friction typical of a ball on a table (``ROLLING``), which the
 scene applies unless ``SimParams.rolling_friction`` is larger. The camera sees 32 cm, so the
