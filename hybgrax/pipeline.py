@@ -44,8 +44,9 @@ Stages, for one image (all inside one ``jax.jit``):
    centre of mass swings the tool out of the fingers; on the household *dev* objects (60
    trials per gripper, ``python experiments/tune_pipeline_dev.py --set
    c12:point_order=centre,centre_tolerance=12 --set c24:…``) the mean SR over the five
-   grippers went from 64.0 % (quality order) to 75.0 % with 12 px (68–77 % with 24 px), on
-   random-val it stayed 91.5 % (small objects: every peak is within 12 px of the centre). Why not GAdaNext's
+   grippers went from 64.0 % (quality order) to 75.0 % with 12 px (66.7 % with 24 px; 70.7 %
+   ordering by distance alone, which also cost random-val 3 points); on random-val it stayed
+   91.5 % (small objects: every peak is within 12 px of the centre). Why not GAdaNext's
    score first: it judges a pose *given* the point, is uncalibrated across points, and refers
    to the pose before refinement; why not Q: Q's terms (overlap area, centroid distance) are
    relative to each patch, not comparable across points.

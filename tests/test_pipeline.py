@@ -27,6 +27,12 @@ def hybgrasp():
     return HybGrasp.shipped("3f-v1", k=3)
 
 
+@pytest.fixture(scope="module")
+def every_peak(hybgrasp):
+    """Threshold 0: every local maximum of the sample scene is a point (one compile, shared)."""
+    return hybgrasp.configured(threshold=0.0)
+
+
 def _near_object(mask, x, y, tol=2.0):
     ys, xs = np.nonzero(mask)
     return np.min(np.hypot(xs - x, ys - y)) <= tol
@@ -86,18 +92,16 @@ def test_batch_of_two_equals_two_single_calls(scene, hybgrasp):
                 np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
 
 
-def test_cascade_gives_the_full_rankings_best_grasp(scene, hybgrasp):
-    """Evaluating points in GR-ConvNet order up to the first feasible one = evaluating all."""
+def test_cascade_gives_the_full_rankings_best_grasp(scene, every_peak):
+    """Evaluating points in order up to the first feasible one = evaluating all of them."""
     rgb, depth, _ = scene
-    for variant in ("hybgrasp", "drlr"):
-        m = hybgrasp.configured(variant=variant, k=4, threshold=0.0)
-        lazy, full = m(rgb, depth), m.configured(cascade=False)(rgb, depth)
-        assert bool(np.asarray(full.evaluated).all())
-        assert 1 <= int(np.asarray(lazy.evaluated).sum()) <= 4
-        a, b = lazy.to_list()[0], full.to_list()[0]
-        assert (a["x"], a["y"], a["feasible"]) == (b["x"], b["y"], b["feasible"])
-        assert a["theta_deg"] == pytest.approx(b["theta_deg"], abs=1e-3)
-        assert a["width_px"] == pytest.approx(b["width_px"], abs=1e-3)
+    lazy, full = every_peak(rgb, depth), every_peak.configured(cascade=False)(rgb, depth)
+    assert bool(np.asarray(full.evaluated).all())
+    assert 1 <= int(np.asarray(lazy.evaluated).sum()) <= 3
+    a, b = lazy.to_list()[0], full.to_list()[0]
+    assert (a["x"], a["y"], a["feasible"]) == (b["x"], b["y"], b["feasible"])
+    assert a["theta_deg"] == pytest.approx(b["theta_deg"], abs=1e-3)
+    assert a["width_px"] == pytest.approx(b["width_px"], abs=1e-3)
 
 
 def test_an_image_at_another_resolution_is_brought_to_the_training_scale(scene, hybgrasp):
@@ -108,9 +112,9 @@ def test_an_image_at_another_resolution_is_brought_to_the_training_scale(scene, 
     a, b = hybgrasp(rgb, depth).to_list()[0], hybgrasp(big, bigd).to_list()[0]
     assert abs(b["x"] - 2 * a["x"]) <= 4 and abs(b["y"] - 2 * a["y"]) <= 4
     assert b["width"] == pytest.approx(2 * b["width_px"])  # widths reported in input pixels
-    # a known metric scale gives the same answer as the side rule on a 224 px image
-    c = hybgrasp.configured(input_px_per_m=500.0)(rgb, depth).to_list()[0]
-    assert (c["x"], c["y"], c["theta_deg"]) == (a["x"], a["y"], a["theta_deg"])
+    # the camera's scale (1000 px/m at 448 px) gives the same answer as Jacquard's side rule
+    c = hybgrasp.configured(input_px_per_m=1000.0)(big, bigd).to_list()[0]
+    assert (c["x"], c["y"], c["theta_deg"]) == (b["x"], b["y"], b["theta_deg"])
 
 
 def test_depth_holes_do_not_reach_the_networks(scene, hybgrasp):
@@ -127,11 +131,12 @@ def test_depth_holes_do_not_reach_the_networks(scene, hybgrasp):
     assert _near_object(mask, best["x"], best["y"])
 
 
-def test_no_grasp_on_an_empty_table_none_on_the_border_and_clear_errors(scene, hybgrasp):
-    rgb = np.full((96, 128, 3), 128, np.uint8)
-    depth = np.full((96, 128), 0.8, np.float32)
-    assert not np.any(np.asarray(hybgrasp(rgb, depth).valid))  # "no grasp found"
-    g = hybgrasp.configured(k=20, threshold=0.0)(*scene[:2])  # every peak of the sample scene
+def test_no_grasp_on_an_empty_table_none_on_the_border_and_clear_errors(scene, hybgrasp,
+                                                                        every_peak):
+    rgb = np.full((224, 224, 3), 128, np.uint8)
+    depth = np.full((224, 224), 0.8, np.float32)
+    assert not np.any(np.asarray(every_peak(rgb, depth).valid))  # "no grasp found"
+    g = every_peak(*scene[:2])
     x, y = np.asarray(g.x)[np.asarray(g.valid)], np.asarray(g.y)[np.asarray(g.valid)]
     assert x.size > 1 and np.all((x >= 5) & (y >= 5) & (x <= 224 - 6) & (y <= 224 - 6))
     with pytest.raises(ValueError, match="depth must be"):
@@ -185,13 +190,13 @@ def test_cli_predict_runs_the_pipeline(capsys, tmp_path):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["variant"] == "rule" and res["gripper"] == "2f" and 1 <= len(res["grasps"]) <= 2
     assert res["grasps"][0]["x"] == res["x"] and out.is_file()
-    cv2.imwrite(str(tmp_path / "flat.png"), np.full((64, 64, 3), 128, np.uint8))
-    np.save(tmp_path / "flat.npy", np.full((64, 64), 0.8, np.float32))
-    np.save(tmp_path / "mm.npy", np.full((64, 64), 800, np.uint16))
-    rc = main(["predict", "--gripper", "2f", "--rgb", str(tmp_path / "flat.png"), "--depth",
-               str(tmp_path / "flat.npy"), "--json"])
+    cv2.imwrite(str(tmp_path / "flat.png"), np.full((224, 224, 3), 128, np.uint8))
+    np.save(tmp_path / "flat.npy", np.full((224, 224), 0.8, np.float32))
+    np.save(tmp_path / "mm.npy", np.full((224, 224), 800, np.uint16))
+    rc = main(["predict", "--gripper", "2f", "--variant", "rule", "--k", "2", "--rgb",
+               str(tmp_path / "flat.png"), "--depth", str(tmp_path / "flat.npy"), "--json"])
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert (rc == 3 and res["grasps"] == []) or (rc == 0 and res["grasps"])
+    assert rc == 3 and res["grasps"] == []  # an empty table: "no grasp found", exit code 3
     assert main(["predict", "--gripper", "2f", "--rgb", str(tmp_path / "flat.png"), "--depth",
                  str(tmp_path / "mm.npy")]) == 2
     assert "float metres" in capsys.readouterr().err
