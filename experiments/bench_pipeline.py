@@ -26,20 +26,10 @@ import time
 
 import numpy as np
 
+from bench_models import _median_ms  # the same timing rule as the models' benchmark
+
 PAPER_MS = {"hybgrasp": (127.0, 157.0), "gadanext": (24.7, 28.1), "drlr": (101.5, 129.3),
             "rule": (1927.0, 2457.0), "pm": (None, None)}
-
-
-def _median_ms(fn, reps):
-    import jax
-
-    jax.block_until_ready(fn())
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t)
-    return 1000 * float(np.median(ts))
 
 
 def main():

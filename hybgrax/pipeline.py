@@ -16,8 +16,10 @@ Stages, for one image (all inside one ``jax.jit``):
    per metre on the table, known for a calibrated camera such as the simulator's) the image is
    resized by ``TRAIN_PX_PER_M / input_px_per_m``; without it, by ``TRAIN_SIDE / min(H, W)``
    (Jacquard's rule: the shorter side becomes 224 px). Depth holes (NaN, ±inf, ≤ 0: Jacquard's
-   stereo depth marks them −1) are filled by neighbour averaging (``fill_depth_holes``) and
-   what remains by the farthest valid depth (the table) before anything sees them.
+   stereo depth marks them −1) and readings implausibly far above or below the table plane
+   are filled by neighbour averaging (``fill_depth_holes``) and what remains by the farthest
+   valid depth (the table), and isolated spikes are clamped to their neighbours
+   (``SPECKLE_M``), before anything sees them (``hybgrax.observe``).
 2. **Localize.** GR-ConvNet's quality map, ``postprocess``: the ``k`` best local maxima at
    least ``min_distance`` apart, none within ``min_distance`` of the image border (the
    original's ``peak_local_max`` excludes them too; on real Jacquard images border peaks are
@@ -88,14 +90,14 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hybgrax.data.patches import box_indices
-from hybgrax.depth import fill_depth_holes, object_mask_from_depth, table_plane
+from hybgrax.depth import object_mask_from_depth, table_plane
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
 from hybgrax.models.gadanext import GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GraspPeaks, postprocess
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.models.inference import DEFAULT_CLEARANCE, candidate_masks, coarse_to_fine
+from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, dilate, prepare_image
 from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank, score_pose
 from hybgrax.rl.refine import refine
 
@@ -103,8 +105,6 @@ __all__ = ["HybGrasp", "RankedGrasps", "VARIANTS", "TRAIN_PX_PER_M", "TRAIN_SIDE
            "crop_patch_jax", "prepare_image"]
 
 VARIANTS = ("hybgrasp", "gadanext", "drlr", "rule", "pm")
-TRAIN_PX_PER_M = 500.0  # GR-ConvNet's training scale: our synthetic data, 2 mm per table pixel
-TRAIN_SIDE = 224  # the same scale for Jacquard: its 1024 px images resized to 224 px
 
 
 @struct.dataclass
@@ -147,68 +147,6 @@ class RankedGrasps:
                      quality=float(a.quality[i]), score=float(a.score[i]),
                      feasible=bool(a.feasible[i])) for i in range(a.x.size)
                 if a.valid[i] and a.evaluated[i]]
-
-
-def crop_patch_jax(image, x, y, scale: float, size: int = 64):
-    """The label cropper's patch at (x, y), in JAX (jit/vmap over x, y; ``scale`` static).
-
-    Same index rule as ``hybgrax.data.patches.crop_patches`` (``box_indices``): a box of
-    ``n = round(size · scale)`` image pixels whose centre is within half a pixel of (x, y),
-    border pixels repeated outside the image, patch pixel j taking box pixel
-    floor((j + 0.5) · n / size). That is the cropper's exact depth and mask sampling, and its
-    exact RGB at ``scale = 1`` (the paper grippers' case); for ``n ≠ size`` the RGB box is
-    resized with an antialiased linear filter instead of OpenCV's area average.
-
-    Args:
-      image: (H, W) or (H, W, C). x, y: () column / row (may be traced). scale: image pixels
-        per patch pixel (static).
-
-    Returns:
-      (size, size[, C]) of the image's dtype.
-    """
-    h, w = image.shape[:2]
-    n = max(1, int(round(size * scale)))
-    rows, cols = box_indices(y, n, h, xp=jnp), box_indices(x, n, w, xp=jnp)
-    if n == size:
-        return image[rows[:, None], cols[None, :]]
-    if image.ndim == 3:
-        box = image[rows[:, None], cols[None, :]].astype(jnp.float32)
-        out = jax.image.resize(box, (size, size, image.shape[2]), "linear", antialias=True)
-        return jnp.clip(jnp.round(out), 0, 255).astype(image.dtype) if image.dtype == jnp.uint8 \
-            else out.astype(image.dtype)
-    pick = np.minimum(((np.arange(size) + 0.5) * n / size).astype(np.int64), n - 1)
-    return image[rows[pick][:, None], cols[pick][None, :]]
-
-
-def _clean_depth(depth):
-    """Holes (NaN, ±inf, ≤ 0) filled by neighbour averaging, the rest by the farthest valid
-    depth; an image without any valid depth becomes 1 m everywhere (no object)."""
-    d, valid = fill_depth_holes(depth)
-    far = jnp.max(jnp.where(valid, d, -jnp.inf))
-    far = jnp.where(jnp.isfinite(far), far, 1.0)
-    return jnp.where(valid, d, far).astype(jnp.float32)
-
-
-def prepare_image(rgb, depth, shape: tuple[int, int]):
-    """Bring one RGB-D image to GR-ConvNet's scale: (H, W, 3) uint8 / float [0, 1] and (H, W)
-    metres (holes allowed) → rgb (h, w, 3) float32 [0, 1] and depth (h, w) float32 without
-    holes, ``shape = (h, w)`` (static; multiples of 4)."""
-    rgb = jnp.asarray(rgb)
-    rgb = rgb.astype(jnp.float32) / 255.0 if rgb.dtype == jnp.uint8 else rgb.astype(jnp.float32)
-    depth = _clean_depth(jnp.asarray(depth, jnp.float32))
-    if rgb.shape[:2] == tuple(shape):
-        return rgb, depth
-    rgb = jax.image.resize(rgb, tuple(shape) + (3,), "linear", antialias=True)
-    depth = jax.image.resize(depth, tuple(shape), "nearest")
-    return rgb, depth
-
-
-def _dilate(mask, m: int):
-    if m <= 0:
-        return mask
-    k = 2 * m + 1
-    return jax.lax.reduce_window(mask.astype(jnp.float32), 0.0, jax.lax.max, (k, k), (1, 1),
-                                 "SAME") > 0
 
 
 @struct.dataclass
@@ -405,7 +343,7 @@ class HybGrasp:
         mask = functools.partial(object_mask_from_depth, min_height=self.min_height)
         masks = (jax.vmap(mask)(pdep) if table is None else
                  jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, table))
-        return jax.vmap(_dilate, in_axes=(0, None))(masks, self.margin_px)
+        return jax.vmap(dilate, in_axes=(0, None))(masks, self.margin_px)
 
     def adapt(self, prgb, pdep):
         """Stage B: GAdaNext coarse-to-fine → theta0 (k,), w0 (k,), score (k,)."""

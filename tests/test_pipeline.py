@@ -200,3 +200,29 @@ def test_cli_predict_runs_the_pipeline(capsys, tmp_path):
     assert main(["predict", "--gripper", "2f", "--rgb", str(tmp_path / "flat.png"), "--depth",
                  str(tmp_path / "mm.npy")]) == 2
     assert "float metres" in capsys.readouterr().err
+
+
+JACQUARD = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "data" / \
+    "jacquard-samples"
+
+
+@pytest.mark.skipif(not JACQUARD.is_dir(), reason="../shared/data/jacquard-samples is absent "
+                                                  "(the official samples are not ours to ship)")
+def test_real_jacquard_images_with_stereo_holes_give_a_grasp_on_the_object(hybgrasp):
+    """Official 1024 px Jacquard samples, stereo depth with its −1 holes, brought to 224 px:
+    every grasp returned has its centre on the object (its mask), and most images get one;
+    the rest are "no grasp found" (GR-ConvNet's points there have no object in view)."""
+    found = 0
+    paths = sorted(JACQUARD.glob("*/*_RGB.png"))
+    for rgb_path in paths:
+        stem = str(rgb_path)[:-len("_RGB.png")]
+        rgb = cv2.cvtColor(read_image(rgb_path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        depth = read_image(stem + "_stereo_depth.tiff").astype(np.float32)
+        assert (depth < 0).any()  # the holes this checks
+        grasps = hybgrasp(rgb, depth).to_list()
+        if grasps:
+            found += 1
+            assert _near_object(read_mask(stem + "_mask.png"), grasps[0]["x"], grasps[0]["y"],
+                                tol=5.0), (rgb_path.name, grasps[0])
+            assert np.isfinite([grasps[0]["width"], grasps[0]["theta_deg"]]).all()
+    assert len(paths) == 8 and found >= 6, found  # 7 of 8 when written

@@ -1,0 +1,128 @@
+"""What the camera gives, brought to what the models take: scale, clean depth, patches, masks.
+
+The pipeline's (``hybgrax.pipeline``) input side, pure JAX (jit/vmap):
+
+* ``prepare_image``: an RGB-D image at GR-ConvNet's training scale (``TRAIN_PX_PER_M`` = 500
+  px/m, our synthetic data's 2 mm per table pixel, which is also Jacquard's 1024 px images
+  resized to ``TRAIN_SIDE`` = 224 px), with its depth cleaned (holes, implausible readings,
+  speckles);
+* ``crop_patch_jax``: the label cropper's patch (``hybgrax.data.patches.box_indices``);
+* ``dilate``: a square dilation of a mask (the pipeline's observed-mask margin).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hybgrax.data.patches import box_indices
+from hybgrax.depth import fill_depth_holes, table_plane
+
+__all__ = ["TRAIN_PX_PER_M", "TRAIN_SIDE", "SPECKLE_M", "MAX_HEIGHT_M", "crop_patch_jax",
+           "prepare_image", "dilate"]
+
+TRAIN_PX_PER_M = 500.0  # GR-ConvNet's training scale: our data, 2 mm per table pixel
+TRAIN_SIDE = 224  # the same scale for Jacquard: its 1024 px images resized to 224 px
+
+
+def crop_patch_jax(image, x, y, scale: float, size: int = 64):
+    """The label cropper's patch at (x, y), in JAX (jit/vmap over x, y; ``scale`` static).
+
+    Same index rule as ``hybgrax.data.patches.crop_patches`` (``box_indices``): a box of
+    ``n = round(size · scale)`` image pixels whose centre is within half a pixel of (x, y),
+    border pixels repeated outside the image, patch pixel j taking box pixel
+    floor((j + 0.5) · n / size). That is the cropper's exact depth and mask sampling, and its
+    exact RGB at ``scale = 1`` (the paper grippers' case); for ``n ≠ size`` the RGB box is
+    resized with an antialiased linear filter instead of OpenCV's area average.
+
+    Args:
+      image: (H, W) or (H, W, C). x, y: () column / row (may be traced). scale: image pixels
+        per patch pixel (static).
+
+    Returns:
+      (size, size[, C]) of the image's dtype.
+    """
+    h, w = image.shape[:2]
+    n = max(1, int(round(size * scale)))
+    rows, cols = box_indices(y, n, h, xp=jnp), box_indices(x, n, w, xp=jnp)
+    if n == size:
+        return image[rows[:, None], cols[None, :]]
+    if image.ndim == 3:
+        box = image[rows[:, None], cols[None, :]].astype(jnp.float32)
+        out = jax.image.resize(box, (size, size, image.shape[2]), "linear", antialias=True)
+        return jnp.clip(jnp.round(out), 0, 255).astype(image.dtype) if image.dtype == jnp.uint8 \
+            else out.astype(image.dtype)
+    pick = np.minimum(((np.arange(size) + 0.5) * n / size).astype(np.int64), n - 1)
+    return image[rows[pick][:, None], cols[pick][None, :]]
+
+
+MAX_HEIGHT_M = 0.4  # nothing on a tabletop stands taller (the object loader's size limit)
+
+
+def _coarse_table(depth, target: int = 64):
+    """``table_plane`` fitted on every s-th pixel (the shorter side down to ~``target`` px)
+    and resized back: a plane is linear, so this is the full-resolution fit to within the
+    plane's own noise, at a small fraction of the cost on a 1024 px image."""
+    s = max(1, min(depth.shape) // target)
+    if s == 1:
+        return table_plane(depth)
+    small = table_plane(depth[::s, ::s])
+    return jax.image.resize(small, depth.shape, "linear")
+
+
+def _clean_depth(depth):
+    """Depth readings more than ``MAX_HEIGHT_M`` above the table plane (fitted on the whole
+    image) or 10 cm below it are made holes: real stereo depth has such blobs at the image
+    border (Jacquard: 0.66–0.85 m readings beside its −1 holes on a 1.56 m table), and hole
+    filling would spread them into an "object". Holes (NaN, ±inf, ≤ 0) are then filled by
+    neighbour averaging, the rest by the farthest valid depth; an image without any valid
+    depth becomes 1 m everywhere (no object)."""
+    plane = _coarse_table(depth)
+    ok = jnp.isfinite(depth) & (depth > 0)
+    depth = jnp.where(ok & ((plane - depth > MAX_HEIGHT_M) | (depth - plane > 0.1)), 0.0, depth)
+    d, valid = fill_depth_holes(depth)
+    far = jnp.max(jnp.where(valid, d, -jnp.inf))
+    far = jnp.where(jnp.isfinite(far), far, 1.0)
+    return jnp.where(valid, d, far).astype(jnp.float32)
+
+
+SPECKLE_M = 0.02  # a depth pixel this far beyond all its 8 neighbours is a stereo speckle
+
+
+def _despeckle(depth):
+    """Clamp isolated spikes: a pixel more than ``SPECKLE_M`` nearer than all 8 neighbours
+    takes their nearest value, one more than ``SPECKLE_M`` farther than all of them their
+    farthest. Real Jacquard stereo depth has such spikes (a 0.79 m pixel on a 1.56 m table),
+    and one spike pixel is an "object" a grasp can be planned on; clean depth is unchanged
+    except for structures one pixel wide."""
+    p = jnp.pad(depth, 1, mode="edge")
+    h, w = depth.shape
+    nb = [p[i:i + h, j:j + w] for i in range(3) for j in range(3) if (i, j) != (1, 1)]
+    lo, hi = functools.reduce(jnp.minimum, nb), functools.reduce(jnp.maximum, nb)
+    return jnp.clip(depth, jnp.where(depth < lo - SPECKLE_M, lo, -jnp.inf),
+                    jnp.where(depth > hi + SPECKLE_M, hi, jnp.inf))
+
+
+def prepare_image(rgb, depth, shape: tuple[int, int]):
+    """Bring one RGB-D image to GR-ConvNet's scale: (H, W, 3) uint8 / float [0, 1] and (H, W)
+    metres (holes allowed) → rgb (h, w, 3) float32 [0, 1] and depth (h, w) float32 without
+    holes or speckles, ``shape = (h, w)`` (static; multiples of 4)."""
+    rgb = jnp.asarray(rgb)
+    rgb = rgb.astype(jnp.float32) / 255.0 if rgb.dtype == jnp.uint8 else rgb.astype(jnp.float32)
+    depth = _clean_depth(jnp.asarray(depth, jnp.float32))
+    if rgb.shape[:2] != tuple(shape):
+        rgb = jax.image.resize(rgb, tuple(shape) + (3,), "linear", antialias=True)
+        depth = jax.image.resize(depth, tuple(shape), "nearest")
+    return rgb, _despeckle(depth)
+
+
+def dilate(mask, m: int):
+    """(H, W) bool mask dilated by a (2m+1)² square."""
+    if m <= 0:
+        return mask
+    k = 2 * m + 1
+    return jax.lax.reduce_window(mask.astype(jnp.float32), 0.0, jax.lax.max, (k, k), (1, 1),
+                                 "SAME") > 0
