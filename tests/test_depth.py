@@ -73,3 +73,16 @@ def test_upper_quantile_matches_numpy_percentile():
     vals = np.sort(d[valid])[::-1]
     k = int(np.ceil(0.05 * valid.sum()))
     assert vals[k - 1] - 1e-6 <= got <= vals[k - 1] + 1e-6  # the k-th largest valid value
+
+
+def test_table_plane_recovers_a_tilted_table_under_objects():
+    from hybgrax.depth import table_plane
+
+    h, w = 40, 60
+    rows, cols = np.indices((h, w), dtype=np.float32)
+    plane = 1.2 + 0.001 * cols - 0.0005 * rows  # a tilted table, metres
+    depth = plane.copy()
+    depth[10:20, 15:30] -= 0.05  # a 5 cm box
+    depth[30, 40] = np.nan  # a hole
+    got = np.asarray(table_plane(depth))
+    np.testing.assert_allclose(got, plane, atol=1e-4)

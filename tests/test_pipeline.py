@@ -226,3 +226,21 @@ def test_real_jacquard_images_with_stereo_holes_give_a_grasp_on_the_object(hybgr
                                 tol=5.0), (rgb_path.name, grasps[0])
             assert np.isfinite([grasps[0]["width"], grasps[0]["theta_deg"]]).all()
     assert len(paths) == 8 and found >= 6, found  # 7 of 8 when written
+
+
+def test_depth_cleaning_removes_stereo_artefacts_and_keeps_objects():
+    """prepare_image: a blob 0.8 m above the table and an isolated spike become table, a real
+    5 cm box is kept exactly, holes are filled (NumPy expectations by hand)."""
+    from hybgrax.observe import prepare_image
+
+    depth = np.full((64, 64), 1.5, np.float32)
+    depth[20:30, 20:30] = 1.45  # a 5 cm box
+    depth[0:6, 0:8] = 0.7  # a stereo blob 80 cm "above" the table at the border
+    depth[50, 50] = 1.40  # one spike
+    depth[40:44, 5:9] = -1.0  # Jacquard's holes
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    _, d = prepare_image(rgb, depth, (64, 64))
+    d = np.asarray(d)
+    np.testing.assert_array_equal(d[20:30, 20:30], np.float32(1.45))  # untouched
+    assert np.allclose(d[0:6, 0:8], 1.5) and d[50, 50] == pytest.approx(1.5)
+    assert np.allclose(d[40:44, 5:9], 1.5) and np.isfinite(d).all()
