@@ -207,8 +207,6 @@ class HybGrasp:
         from hybgrax.train.gadanext import load_gadanext
         from hybgrax.train.grconvnet import load_grconvnet
 
-        if variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
         spec = resolve_gripper(gripper) if isinstance(gripper, str) else gripper
         _, gr = load_grconvnet(grconvnet)
         ga_cfg, ga = load_gadanext(gadanext)
@@ -216,14 +214,12 @@ class HybGrasp:
         size = ga_cfg.size
         th, wd = coarse_grid(spec).flat()
         coarse = (th, wd, jax.jit(candidate_masks, static_argnums=3)(spec, th, wd, size))
-        bank = (jax.jit(make_candidate_bank, static_argnums=2)(spec, exhaustive_grid(spec), size)
-                if variant == "rule" else None)
         ga = ga if "params" in ga else {"params": ga}
         model = cls(spec=spec, grconvnet=gr, gadanext=ga, policy=pol.params, coarse=coarse,
-                    bank=bank, q_params=pol.q_params, gadanext_config=ga_cfg,
+                    bank=None, q_params=pol.q_params, gadanext_config=ga_cfg,
                     network=pol.network, variant=variant, dtheta=pol.dtheta, dw=pol.dw,
                     steps=pol.steps)
-        return model.configured(**options)
+        return model.configured(**options)  # checks the options, builds the rule's bank
 
     @classmethod
     def shipped(cls, gripper: str | GripperSpec, variant: str = "hybgrasp", *,
@@ -298,7 +294,7 @@ class HybGrasp:
             self.grconvnet, rgb[None], depth[None], train=False)
         maps = jax.tree.map(lambda v: v[0], maps)
         peaks = postprocess(maps, n=self.k, min_distance=self.min_distance,
-                            threshold=self.threshold, exclude_border=self.min_distance)
+                            threshold=self.threshold)  # border peaks excluded by default
         if self.point_order == "quality":
             return peaks
         far = self.centre_distance(depth, peaks) > self.centre_tolerance
@@ -309,8 +305,7 @@ class HybGrasp:
         """(k,) distance (training-scale px) from each point to the centroid of the object
         pixels (``object_mask_from_depth`` of the whole image) within ``centre_window`` px of
         it: how far the grasp is from the middle of the object it is on (∞ with none)."""
-        obj = object_mask_from_depth(depth, min_height=self.min_height,
-                                     table_depth=table_plane(depth, min_height=self.min_height))
+        obj = object_mask_from_depth(depth, min_height=self.min_height)  # whole-image plane
         rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
         half = self.centre_window / 2
 
@@ -373,8 +368,7 @@ class HybGrasp:
         which other points are evaluated with it)."""
         wmin, wmax = self.spec.width_min, self.spec.width_max
         if self.variant == "pm":
-            w = jnp.clip(points.width / self.patch_scale, wmin, wmax)
-            return jnp.mod(points.theta, 2 * jnp.pi), w, points.quality
+            return (*self._pm_pose(points), points.quality)
         if self.variant == "rule":
             th, w, q = self.rule(masks)
             return th, w, jax.nn.sigmoid(q / 100.0)
@@ -391,6 +385,16 @@ class HybGrasp:
             th, w, _, _ = self.refine(masks, th, w)
         return th, w, score
 
+    def _pm_pose(self, points: GraspPeaks):
+        """GR-ConvNet's rectangle as the gripper's pose: θ (k,) in [0, 2π), w (k,) patch px."""
+        w = jnp.clip(points.width / self.patch_scale, self.spec.width_min, self.spec.width_max)
+        return jnp.mod(points.theta, 2 * jnp.pi), w
+
+    @staticmethod
+    def _valid(points: GraspPeaks, masks):
+        """(k,) a GR-ConvNet peak above the threshold with an object in its observed mask."""
+        return points.valid & jnp.any(masks, axis=(1, 2))
+
     def _feasible(self, masks, theta, width):
         return jax.vmap(lambda m, t, w: score_pose(m, self.spec, t, w, self.q_params).feasible
                         )(masks, theta, width)
@@ -406,13 +410,11 @@ class HybGrasp:
         (``evaluated`` False, pose = GR-ConvNet's rectangle, score 0, feasible False).
         """
         k = points.x.shape[0]
-        valid = points.valid & jnp.any(masks, axis=(1, 2))
+        valid = self._valid(points, masks)
         if not self.cascade:
             th, w, sc = self.poses(prgb, pdep, masks, points, jnp.arange(k))
             return th, w, sc, self._feasible(masks, th, w), jnp.ones(k, bool)
-        wmin, wmax = self.spec.width_min, self.spec.width_max
-        init = (jnp.int32(0), jnp.bool_(False), jnp.mod(points.theta, 2 * jnp.pi),
-                jnp.clip(points.width / self.patch_scale, wmin, wmax), jnp.zeros(k),
+        init = (jnp.int32(0), jnp.bool_(False), *self._pm_pose(points), jnp.zeros(k),
                 jnp.zeros(k, bool), jnp.zeros(k, bool))
 
         def body(c):
@@ -432,7 +434,7 @@ class HybGrasp:
     def choose(self, masks, points: GraspPeaks, theta, width, score, feasible, evaluated,
                scale) -> RankedGrasps:
         """Rank the candidates (module docstring, step 6) and map them to input pixels."""
-        valid = points.valid & jnp.any(masks, axis=(1, 2))  # a peak with an object in view
+        valid = self._valid(points, masks)
         key = 2 * valid.astype(jnp.int32) + (feasible & evaluated).astype(jnp.int32)
         order = jnp.argsort(-key, stable=True)  # points arrive in localize's order
         px = width * self.patch_scale / scale

@@ -39,11 +39,12 @@ def run_demo(*, grippers=PAPER_GRIPPERS, scenes: int = 3, seed: int = 0, variant
       variant: the pipeline variant. progress: a tqdm bar on stderr. size: tile side, px.
 
     Returns:
-      (results, picture): results = {gripper: {sr, cfr, trials, ms_per_grasp, trials_detail}}
+      (results, picture): results = {gripper: {sr, cfr, trials, causes, ms_per_grasp, trials_detail}}
       with ``ms_per_grasp`` the median pipeline time after the first (compiling) call;
       picture = (G·size, 2·scenes·size, 3) uint8 RGB.
     """
     from hybgrax.eval.rgbd import PipelineMethod
+    from hybgrax.eval.runner import _rates as rates  # SR / CFR exactly as eval sim counts them
     from hybgrax.sim.household import household_objects
     from hybgrax.sim.trials import Scene
     from hybgrax.viz.overlay import draw_grasp
@@ -80,13 +81,9 @@ def run_demo(*, grippers=PAPER_GRIPPERS, scenes: int = 3, seed: int = 0, variant
                     bar.set_postfix_str(f"{spec.name} {obj.name}: {r.cause}")
                     bar.update(1)
             rows.append(np.concatenate(tiles, axis=1))
-            n = len(recs)
-            succ = sum(r["success"] for r in recs)
-            coll = sum(r["cause"] == "collision" for r in recs)
             results[spec.name] = dict(
-                sr=succ / n, cfr=coll / (n - succ) if n > succ else 0.0, trials=n,
-                ms_per_grasp=float(np.median(times[1:] if n > 1 else times)),
-                trials_detail=recs)
+                rates(recs), trials_detail=recs,
+                ms_per_grasp=float(np.median(times[1:] if len(times) > 1 else times)))
     finally:
         scene.close()
         if bar is not None:

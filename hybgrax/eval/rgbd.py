@@ -29,6 +29,8 @@ __all__ = ["PipelineMethod", "PIPELINE_METHODS"]
 class PipelineMethod:
     """A ``hybgrax.pipeline`` variant as a physics method (module docstring)."""
 
+    DEFAULTS = {"threshold": 0.0}  # a trial always gets a grasp where the map has a peak
+
     def __init__(self, variant: str = "hybgrasp", k: int = 5, **options):
         from hybgrax.pipeline import VARIANTS
 
@@ -52,7 +54,7 @@ class PipelineMethod:
         skip = {"spec", "grconvnet", "gadanext", "policy", "coarse", "bank", "q_params",
                 "gadanext_config", "network", "patch_scale"}
         d = {f.name: f.default for f in dataclasses.fields(HybGrasp) if f.name not in skip}
-        d.update(dict(threshold=0.0), variant=self.variant, k=self.k, **self.options)
+        d.update(self.DEFAULTS, variant=self.variant, k=self.k, **self.options)
         return d
 
     def model(self, spec, px_per_m: float):
@@ -61,7 +63,7 @@ class PipelineMethod:
 
         key = (spec.name, float(px_per_m))
         if key not in self._models:
-            opts = dict(dict(threshold=0.0), **self.options)
+            opts = dict(self.DEFAULTS, **self.options)
             self._models[key] = HybGrasp.shipped(spec, self.variant, k=self.k,
                                                  input_px_per_m=float(px_per_m), **opts)
         return self._models[key]
