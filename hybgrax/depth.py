@@ -23,7 +23,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["object_mask_from_depth", "fill_depth_holes", "table_plane"]
+__all__ = ["object_mask_from_depth", "fill_depth_holes", "table_plane", "heights_above_table",
+           "reach_mask"]
 
 
 def _neighbour_sum(a):
@@ -145,6 +146,21 @@ def object_mask_from_depth(depth_patch, *, min_height: float = 0.01, table_depth
     Raises:
       ValueError: if the patch is not 2-D.
     """
+    h, valid = heights_above_table(depth_patch, min_height=min_height, table_depth=table_depth,
+                                   fill_iters=fill_iters, plane_iters=plane_iters)
+    obj = valid & (h > min_height)
+    return obj | (~valid if holes_are_object else False)
+
+
+def heights_above_table(depth_patch, *, min_height: float = 0.01, table_depth=None,
+                        fill_iters: int = 8, plane_iters: int = 3):
+    """Steps 1–2 of the module docstring: (H, W) float32 metres above the table plane (holes
+    filled where they can be) and (H, W) bool ``valid`` (False: a hole that stayed unfilled).
+    Arguments as in ``object_mask_from_depth``.
+
+    Raises:
+      ValueError: if the patch is not 2-D.
+    """
     depth_patch = jnp.asarray(depth_patch)
     if depth_patch.ndim != 2:
         raise ValueError(f"depth patch must be (H, W), got shape {depth_patch.shape} "
@@ -154,5 +170,38 @@ def object_mask_from_depth(depth_patch, *, min_height: float = 0.01, table_depth
         plane = _table_plane(d, valid, min_height, plane_iters)
     else:
         plane = jnp.broadcast_to(jnp.asarray(table_depth, jnp.float32), d.shape)
-    obj = valid & (plane - d > min_height)
-    return obj | (~valid if holes_are_object else False)
+    return plane - d, valid
+
+
+def reach_mask(depth_patch, *, grasp_depth: float = 0.03, tip_clearance: float = 0.003,
+               tolerance: float = 0.002, min_height: float = 0.01, table_depth=None,
+               fill_iters: int = 8, plane_iters: int = 3):
+    """What open fingers descending at the patch centre would hit: a (H, W) bool mask.
+
+    A top-down grasp is executed by lowering the open fingers to ``z = max(h_c − grasp_depth,
+    tip_clearance)`` above the table, ``h_c`` the highest surface in the 3 × 3 pixels at the
+    patch centre (4 × 4 for an even side): the rule of ``hybgrax.sim.trials.Scene.trial``, and
+    a real robot reads its grasp depth off the same image. Everything higher than
+    ``z − tolerance`` is in the fingers' way, unless it is within the table's own noise:
+    ``max(tolerance, 3σ)``, σ = 1.4826 × the median absolute height of the pixels within
+    ``min_height / 2`` of the table plane (the median, so that a cup's floor in that band does
+    not count as noise; the plane itself is fitted on a band of ± ``tolerance``): 0 for
+    rendered depth, a few mm for stereo depth, whose table would otherwise be one obstacle.
+    The plain object mask (``min_height`` above the table) misses the thin floor of a cup or
+    bowl (5–6 mm), which the fingers of a grasp centred over it hit at ``z = tip_clearance``,
+    and counts as obstacles the low parts under a grasp high on a tall object, which the
+    fingers never reach. Unfilled holes are obstacles.
+    """
+    # the plane refitted on a band of ± tolerance: the labeller's ± min_height / 2 takes in a
+    # cup's 5 mm floor, lifting the plane and the table's apparent noise with it
+    h, valid = heights_above_table(depth_patch, min_height=2 * tolerance,
+                                   table_depth=table_depth, fill_iters=fill_iters,
+                                   plane_iters=plane_iters)
+    (n, m) = h.shape  # the centre's 3 × 3 pixels (4 × 4 straddling it when a side is even)
+    h_c = jnp.max(h[max((n - 1) // 2 - 1, 0):n // 2 + 2, max((m - 1) // 2 - 1, 0):m // 2 + 2])
+    z = jnp.maximum(h_c - grasp_depth, tip_clearance)
+    table = valid & (jnp.abs(h) <= min_height / 2)  # the labeller's table band
+    mad = jnp.nanmedian(jnp.where(table, jnp.abs(h), jnp.nan))  # robust: a floor in the band
+    noise = jnp.where(jnp.isfinite(mad), 1.4826 * mad, 0.0)  # is a minority of the table band
+    floor = jnp.maximum(tolerance, 3.0 * noise)  # what the sensor tells apart from the table
+    return (valid & (h > jnp.maximum(z - tolerance, floor))) | ~valid

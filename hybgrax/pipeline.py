@@ -23,13 +23,24 @@ Stages, for one image (all inside one ``jax.jit``):
 2. **Localize.** GR-ConvNet's quality map, ``postprocess``: the ``k`` best local maxima at
    least ``min_distance`` apart, none within ``min_distance`` of the image border (the
    original's ``peak_local_max`` excludes them too; on real Jacquard images border peaks are
-   off the object).
+   off the object). After them come ``extra_points`` (16) fallback points: object pixels on
+   an ``extra_stride`` (6 px) grid, best GR-ConvNet quality first (``object_points``), tried
+   only when no peak gives a feasible pose (a bowl wider than the opening, a cup whose floor
+   the fingers would hit: the graspable rim is not where GR-ConvNet's peaks are).
 3. **Crop.** A ``S × S`` RGB-D patch at each point, at the scale the weak labels were made at:
    one patch pixel is ``1 / spec.px_per_m`` metres, i.e. ``TRAIN_PX_PER_M / spec.px_per_m``
    training-scale pixels (1 for the paper's grippers). ``crop_patch_jax`` follows the label
    cropper's index rule (``hybgrax.data.patches.box_indices``), so it returns the same pixels.
-   The observed object mask is ``object_mask_from_depth`` of the depth patch, dilated by
-   ``margin_px`` (below).
+   The observed mask is what the fingers would hit (``obstacles="reach"``,
+   ``depth.reach_mask``): the open fingers are lowered ``grasp_depth`` (3 cm) below the
+   surface at the point, never closer than ``tip_clearance`` (3 mm) to the table (the
+   simulator's protocol), and everything above that height is an obstacle; dilated by
+   ``margin_px`` (below). The labeller's object mask (1 cm above the table,
+   ``obstacles="object"``) misses a cup's 5 mm floor, under a grasp centred over it.
+   Measured on the dev objects (``python experiments/tune_pipeline_dev.py --trials 60 --set
+   obj:obstacles=object,extra_points=0 --set noextra:extra_points=0``; five grippers, mean
+   SR): household-dev 75.0 % (object mask, no extra points) → 78.7 % (reach) → 83.0 %
+   (reach + extra points); random-val 91.5 → 91.5 → 91.9 %.
 4. **Adapt.** GAdaNext coarse-to-fine with the clearance rule (``hybgrax.models.inference``).
 5. **Refine.** The gripper's DRLR policy, greedy, from GAdaNext's pose, on the observed mask
    (``hybgrax.rl.refine``: the best pose visited by Q on that mask).
@@ -90,11 +101,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hybgrax.depth import object_mask_from_depth, table_plane
+from hybgrax.depth import object_mask_from_depth, reach_mask, table_plane
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
 from hybgrax.models.gadanext import GAdaNextConfig
-from hybgrax.models.grconvnet import GRConvNet, GraspPeaks, postprocess
+from hybgrax.models.grconvnet import WIDTH_SCALE, GRConvNet, GraspPeaks, postprocess
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.models.inference import DEFAULT_CLEARANCE, candidate_masks, coarse_to_fine
 from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, dilate, prepare_image
@@ -189,6 +200,11 @@ class HybGrasp:
     # training-scale pixels per patch pixel, TRAIN_PX_PER_M / spec.px_per_m (1 for the paper's
     # grippers); static because it sets the crop's shape, kept in step with spec by configured()
     patch_scale: float = struct.field(pytree_node=False, default=1.0)
+    obstacles: str = struct.field(pytree_node=False, default="reach")
+    grasp_depth: float = struct.field(pytree_node=False, default=0.03)
+    tip_clearance: float = struct.field(pytree_node=False, default=0.003)
+    extra_points: int = struct.field(pytree_node=False, default=16)
+    extra_stride: int = struct.field(pytree_node=False, default=6)
 
     # ---------------------------------------------------------------- construction
 
@@ -260,6 +276,16 @@ class HybGrasp:
             raise ValueError(f"clearance must be an integer in [0, 8], got {self.clearance!r}")
         if self.table not in ("patch", "image"):
             raise ValueError(f"table must be 'patch' or 'image', got {self.table!r}")
+        for name, lo in (("extra_points", 0), ("extra_stride", 1)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, np.integer)) and lo <= v <= 256):
+                raise ValueError(f"{name} must be an integer in [{lo}, 256], got {v!r}")
+        if self.obstacles not in ("reach", "object"):
+            raise ValueError(f"obstacles must be 'reach' or 'object', got {self.obstacles!r}")
+        for name in ("grasp_depth", "tip_clearance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 0.5):
+                raise ValueError(f"{name} must be metres in [0, 0.5], got {v!r}")
         if self.point_order not in ("quality", "centre"):
             raise ValueError(f"point_order must be 'quality' or 'centre', got "
                              f"{self.point_order!r}")
@@ -289,23 +315,52 @@ class HybGrasp:
 
     def localize(self, rgb, depth) -> GraspPeaks:
         """Stage A on a prepared image: the ``k`` best GR-ConvNet peaks (training scale), in
-        the order the cascade tries them (``point_order``, module docstring step 6)."""
+        the order the cascade tries them (``point_order``, module docstring step 6), then the
+        ``extra_points`` fallback points (``object_points``); valid slots first."""
         maps = GRConvNet(grconvnet_config(self.grconvnet)).apply(
             self.grconvnet, rgb[None], depth[None], train=False)
         maps = jax.tree.map(lambda v: v[0], maps)
         peaks = postprocess(maps, n=self.k, min_distance=self.min_distance,
                             threshold=self.threshold)  # border peaks excluded by default
-        if self.point_order == "quality":
-            return peaks
-        far = self.centre_distance(depth, peaks) > self.centre_tolerance
-        order = jnp.argsort(2 * (~peaks.valid) + far, stable=True)  # then GR-ConvNet's order
+        obj = object_mask_from_depth(depth, min_height=self.min_height)  # whole-image plane
+        if self.point_order == "centre":
+            far = self.centre_distance(obj, peaks) > self.centre_tolerance
+            order = jnp.argsort(2 * (~peaks.valid) + far, stable=True)  # then quality order
+            peaks = jax.tree.map(lambda v: v[order], peaks)
+        if self.extra_points:
+            extra = self.object_points(maps, obj)
+            peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), peaks, extra)
+        order = jnp.argsort(~peaks.valid, stable=True)  # the cascade walks the valid prefix
         return jax.tree.map(lambda v: v[order], peaks)
 
-    def centre_distance(self, depth, points: GraspPeaks):
+    def object_points(self, maps, obj) -> GraspPeaks:
+        """The fallback points (``extra_points`` of them, tried when none of GR-ConvNet's ``k``
+        peaks gives a feasible pose): pixels of the whole-image object mask ``obj`` on a grid of
+        ``extra_stride`` px, by GR-ConvNet's raw quality there, best first, with its angle and
+        width (the PM pose); border pixels (``min_distance``) excluded. GR-ConvNet's peaks sit
+        where its training objects were grasped (their middles); on a bowl wider than the
+        opening, a box longer than it or a cup whose floor the fingers would hit, the graspable
+        places (a rim, an end) are elsewhere on the object, and only the object says where."""
+        h, w = obj.shape
+        st, b = self.extra_stride, self.min_distance
+        rows, cols = jnp.indices((h, w))
+        grid = ((rows - b) % st == 0) & ((cols - b) % st == 0)
+        grid &= (rows >= b) & (rows < h - b) & (cols >= b) & (cols < w - b)
+        q = maps["quality"]
+        score, flat = jax.lax.top_k(jnp.where(grid & obj, q, -jnp.inf).reshape(-1),
+                                    self.extra_points)
+        pick = lambda m: m.reshape(-1)[flat]  # noqa: E731
+        theta = 0.5 * jnp.arctan2(pick(maps["sin"]), pick(maps["cos"]))
+        width = pick(maps["width"]) * WIDTH_SCALE
+        return GraspPeaks(x=(flat % w).astype(jnp.float32), y=(flat // w).astype(jnp.float32),
+                          theta=theta, width=width, height=width / 2, quality=pick(q),
+                          valid=jnp.isfinite(score))
+
+    def centre_distance(self, obj, points: GraspPeaks):
         """(k,) distance (training-scale px) from each point to the centroid of the object
-        pixels (``object_mask_from_depth`` of the whole image) within ``centre_window`` px of
-        it: how far the grasp is from the middle of the object it is on (∞ with none)."""
-        obj = object_mask_from_depth(depth, min_height=self.min_height)  # whole-image plane
+        pixels ``obj`` (``object_mask_from_depth`` of the whole image) within
+        ``centre_window`` px of it: how far the grasp is from the middle of the object it is on
+        (∞ with none)."""
         rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
         half = self.centre_window / 2
 
@@ -332,10 +387,18 @@ class HybGrasp:
         return prgb, pdep, self.observe(pdep, table)
 
     def observe(self, pdep, table=None):
-        """Observed object masks of depth patches: (n, S, S) metres → (n, S, S) bool
-        (``object_mask_from_depth``, dilated by ``margin_px``); ``table`` (n, S, S): the table's
-        depth under each patch (fitted on the whole image), else each patch fits its own."""
-        mask = functools.partial(object_mask_from_depth, min_height=self.min_height)
+        """Observed obstacle masks of depth patches: (n, S, S) metres → (n, S, S) bool, dilated
+        by ``margin_px``; ``table`` (n, S, S): the table's depth under each patch (fitted on the
+        whole image), else each patch fits its own. ``obstacles="reach"`` (default):
+        ``depth.reach_mask``, what the fingers hit when lowered ``grasp_depth`` below the
+        surface at the point (never below ``tip_clearance``); ``"object"``: everything
+        ``min_height`` above the table (``object_mask_from_depth``, the labeller's mask)."""
+        if self.obstacles == "reach":
+            mask = functools.partial(reach_mask, grasp_depth=self.grasp_depth,
+                                     tip_clearance=self.tip_clearance,
+                                     min_height=self.min_height)
+        else:
+            mask = functools.partial(object_mask_from_depth, min_height=self.min_height)
         masks = (jax.vmap(mask)(pdep) if table is None else
                  jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, table))
         return jax.vmap(dilate, in_axes=(0, None))(masks, self.margin_px)
@@ -427,7 +490,7 @@ class HybGrasp:
             return (i + 1, f & valid[i], put(th, t[0]), put(w, ww[0]), put(sc, ss[0]),
                     put(feas, f), put(ev, jnp.bool_(True)))
 
-        n = jnp.sum(points.valid)  # peaks above the threshold come first (top_k order)
+        n = jnp.sum(points.valid)  # valid slots come first (localize's order)
         out = jax.lax.while_loop(lambda c: (c[0] < n) & ~c[1], body, init)
         return out[2:]
 
@@ -442,7 +505,7 @@ class HybGrasp:
                          theta=jnp.mod(theta, 2 * jnp.pi), width=px, width_px=width,
                          quality=points.quality, score=score, feasible=feasible & evaluated,
                          valid=valid, evaluated=evaluated)
-        return jax.tree.map(lambda v: v[order], g)
+        return jax.tree.map(lambda v: v[order][:self.k], g)  # the k best of k + extra_points
 
     def run_one(self, rgb, depth) -> RankedGrasps:
         """The whole pipeline on one input image (traceable; ``__call__`` jits and vmaps it)."""
@@ -494,7 +557,7 @@ class HybGrasp:
             pose = jax.block_until_ready(stages["pose"](self, prgb, pdep, masks, points))
             t["pose"] = time.perf_counter()
             out = jax.block_until_ready(stages["choose"](self, masks, points, *pose, scale))
-            evaluated = int(np.sum(np.asarray(out.evaluated)))
+            evaluated = int(np.sum(np.asarray(pose[4])))  # before choose keeps k
             t["choose"] = time.perf_counter()
             if rep:  # the first pass compiles
                 prev = t0

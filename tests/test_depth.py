@@ -86,3 +86,53 @@ def test_table_plane_recovers_a_tilted_table_under_objects():
     depth[30, 40] = np.nan  # a hole
     got = np.asarray(table_plane(depth))
     np.testing.assert_allclose(got, plane, atol=1e-4)
+
+
+def _reach_reference(d, table, grasp_depth=0.03, tip=0.003, tol=0.002, min_height=0.01):
+    """depth.reach_mask's rule in NumPy, for a known table depth."""
+    h = table - d
+    n = h.shape[0]
+    c = h[(n - 1) // 2 - 1:n // 2 + 2, (n - 1) // 2 - 1:n // 2 + 2].max()
+    z = max(c - grasp_depth, tip)
+    band = np.abs(h) <= min_height / 2
+    floor = max(tol, 3 * 1.4826 * np.median(np.abs(h[band])))
+    return h > max(z - tol, floor)
+
+
+def cup(noise=0.0, seed=0):
+    """A cup (Ø 40 px, 8 cm wall, 5 mm floor) on a table 0.7 m away; noise: table σ, metres."""
+    rows, cols = np.mgrid[0:64, 0:64].astype(np.float32)
+    r = np.hypot(rows - 31.5, cols - 31.5)
+    h = np.where(r < 20, np.where(r >= 17, 0.08, 0.005), 0.0)
+    h = h + np.random.default_rng(seed).normal(0, noise, h.shape) * (r >= 20)
+    return (0.7 - h).astype(np.float32), r
+
+
+def test_reach_mask_sees_a_cups_floor_under_a_centred_grasp_and_not_under_the_rim():
+    from hybgrax.depth import reach_mask
+
+    d, r = cup()
+    plain = np.asarray(object_mask_from_depth(d))
+    assert not plain[r < 16].any()  # the 5 mm floor is below the labeller's 1 cm
+    centred = np.asarray(reach_mask(d))
+    assert centred[r < 20].all() and not centred[r >= 21].any()  # fingers at 3 mm hit the floor
+    np.testing.assert_array_equal(centred, _reach_reference(d, 0.7))
+    rim = np.roll(d, (0, 18), axis=(0, 1))  # the patch centred on the wall: z = 5 cm
+    m = np.asarray(reach_mask(rim, table_depth=0.7))
+    np.testing.assert_array_equal(m, _reach_reference(rim, 0.7))
+    wall = np.roll((r >= 17) & (r < 20), (0, 18), axis=(0, 1))
+    assert (m == wall).all()  # only the wall reaches the fingertips
+    assert (np.asarray(jax.jit(reach_mask)(d)) == centred).all()
+
+
+def test_reach_mask_ignores_table_noise_but_not_objects():
+    from hybgrax.depth import reach_mask
+
+    d, r = cup(noise=0.002)  # stereo-like: a 2 mm σ table
+    m = np.asarray(reach_mask(d, table_depth=0.7))
+    np.testing.assert_array_equal(m, _reach_reference(d, 0.7))
+    wall = (r >= 17) & (r < 20)
+    assert m[wall].all() and m[r >= 21].mean() < 0.01  # 3σ = 6 mm: the table is not an obstacle
+    assert not m[r < 16].any()  # and a 5 mm floor cannot be told from the noise
+    own = np.asarray(reach_mask(d))  # with its own plane
+    assert own[wall].all() and own[r >= 21].mean() < 0.01

@@ -244,3 +244,37 @@ def test_depth_cleaning_removes_stereo_artefacts_and_keeps_objects():
     np.testing.assert_array_equal(d[20:30, 20:30], np.float32(1.45))  # untouched
     assert np.allclose(d[0:6, 0:8], 1.5) and d[50, 50] == pytest.approx(1.5)
     assert np.allclose(d[40:44, 5:9], 1.5) and np.isfinite(d).all()
+
+
+def test_object_points_are_object_pixels_on_the_grid_best_quality_first(hybgrasp):
+    """The fallback points: every one on the object and on the stride grid, by quality, the
+    rest invalid; a reference by brute force in NumPy."""
+    m = hybgrasp.configured(extra_points=6, extra_stride=4)
+    rng = np.random.default_rng(0)
+    q = rng.random((40, 48)).astype(np.float32)
+    maps = dict(quality=q, cos=np.ones_like(q), sin=np.zeros_like(q),
+                width=np.full_like(q, 0.1))
+    obj = np.zeros((40, 48), bool)
+    obj[10:16, 20:31] = True
+    p = jax.tree.map(np.asarray, m.object_points(maps, obj))
+    b = m.min_distance
+    cand = [(q[y, x], x, y) for y in range(b, 40 - b, 4) for x in range(b, 48 - b, 4)
+            if obj[y, x]]
+    want = sorted(cand, reverse=True)
+    assert len(want) == 3 and p.valid.tolist() == [True] * 3 + [False] * 3
+    assert [(x, y) for _, x, y in want] == list(zip(p.x[:3].astype(int), p.y[:3].astype(int)))
+    np.testing.assert_allclose(p.width[:3], 15.0, rtol=1e-6)  # 0.1 × WIDTH_SCALE
+    none = jax.tree.map(np.asarray, m.object_points(maps, np.zeros_like(obj)))
+    assert not none.valid.any()
+
+
+def test_extra_points_keep_k_ranked_grasps(scene, hybgrasp):
+    rgb, depth, _ = scene
+    out = hybgrasp(rgb, depth)
+    assert out.x.shape == (hybgrasp.k,)
+    _, ms = hybgrasp.timed(rgb, depth)
+    assert 1 <= ms["points_evaluated"] <= hybgrasp.k + hybgrasp.extra_points
+    with pytest.raises(ValueError, match="extra_points"):
+        hybgrasp.configured(extra_points=-1)
+    with pytest.raises(ValueError, match="obstacles"):
+        hybgrasp.configured(obstacles="walls")
