@@ -8,7 +8,8 @@ from importlib import resources
 import cv2
 import numpy as np
 
-__all__ = ["read_mask", "read_image", "write_image", "sample_mask_path", "sample_scene_paths"]
+__all__ = ["read_mask", "read_image", "read_depth", "write_image", "sample_mask_path",
+           "sample_scene_paths"]
 
 
 def sample_mask_path() -> str:
@@ -54,14 +55,59 @@ def read_mask(path: str | os.PathLike) -> np.ndarray:
     return mask
 
 
+def read_depth(path: str | os.PathLike) -> np.ndarray:
+    """A depth image in float metres: ``.npy`` or an image file (TIFF, as Jacquard's), (H, W)
+    float32. Holes (NaN, ±inf, ≤ 0) are kept for the pipeline to fill.
+
+    Raises:
+      ValueError: naming the file: missing, not a NumPy array / image, not single-channel, not
+        float (integer millimetres must be converted), or without a single valid reading.
+    """
+    path = os.fspath(path)
+    if path.lower().endswith(".npy"):
+        if not os.path.isfile(path):
+            raise ValueError(f"file not found: {path}")
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+        if magic != b"\x93NUMPY":
+            raise ValueError(f"not a NumPy array file ("
+                             f"{'empty file' if not magic else 'no .npy header'}): {path}")
+        try:
+            d = np.load(path, allow_pickle=False)
+        except (EOFError, ValueError, OSError) as e:
+            raise ValueError(f"not a readable NumPy array ({str(e).split('.')[0]}): "
+                             f"{path}") from None
+    else:
+        d = read_image(path, cv2.IMREAD_UNCHANGED)
+    if d.ndim != 2:
+        raise ValueError(f"depth must be a single-channel (H, W) image, got shape {d.shape}: "
+                         f"{path}")
+    if not np.issubdtype(d.dtype, np.floating):
+        raise ValueError(f"depth must be float metres, got {d.dtype} (convert integer "
+                         f"millimetres with depth / 1000): {path}")
+    d = d.astype(np.float32)
+    if not (np.isfinite(d) & (d > 0)).any():
+        raise ValueError(f"depth has no valid reading (all NaN, ±inf or ≤ 0): {path}")
+    return d
+
+
 def write_image(path: str | os.PathLike, img: np.ndarray) -> None:
-    """Write an image atomically; raise ValueError if OpenCV cannot encode it there."""
+    """Write an image atomically; raise ValueError if OpenCV cannot encode it there (nothing
+    is left behind) or the path is a directory."""
     path = os.fspath(path)
     root, ext = os.path.splitext(path)
     tmp = f"{root}.tmp{ext or '.png'}"
     d = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(d):
-        raise ValueError(f"output directory does not exist: {d}")
-    if not cv2.imwrite(tmp, img):
+        raise ValueError(f"output directory does not exist: {d} (for {path})")
+    if os.path.isdir(path):
+        raise ValueError(f"output is a directory, not an image file: {path}")
+    try:
+        ok = cv2.imwrite(tmp, img)
+    except cv2.error:
+        ok = False
+    if not ok:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
         raise ValueError(f"could not write image {path} (unsupported extension?)")
     os.replace(tmp, path)

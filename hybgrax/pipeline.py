@@ -84,7 +84,9 @@ the same GR-ConvNet points so that they differ only in (θ, w):
 * ``rule`` — the rule-based search: exhaustive (1°, 20 px) Q on the observed mask, the best
   feasible candidate (the best by Q when none is);
 * ``pm`` — the parallel model: GR-ConvNet's own angle and opening applied to the gripper as-is
-  (width converted to the gripper's pixels and clipped to its range).
+  (width converted to the gripper's pixels and clipped to its range), at the first valid point
+  in ``localize``'s order: PM has no feasibility check, so none chooses its point (the
+  ``feasible`` flag is still reported).
 """
 
 from __future__ import annotations
@@ -487,7 +489,8 @@ class HybGrasp:
                                    i[None])
             f = self._feasible(one(masks), t, ww)[0]
             put = lambda a, v: a.at[i].set(v.astype(a.dtype))  # noqa: E731
-            return (i + 1, f & valid[i], put(th, t[0]), put(w, ww[0]), put(sc, ss[0]),
+            done = valid[i] & (f | (self.variant == "pm"))  # PM: GR-ConvNet's first point
+            return (i + 1, done, put(th, t[0]), put(w, ww[0]), put(sc, ss[0]),
                     put(feas, f), put(ev, jnp.bool_(True)))
 
         n = jnp.sum(points.valid)  # valid slots come first (localize's order)
@@ -498,7 +501,8 @@ class HybGrasp:
                scale) -> RankedGrasps:
         """Rank the candidates (module docstring, step 6) and map them to input pixels."""
         valid = self._valid(points, masks)
-        key = 2 * valid.astype(jnp.int32) + (feasible & evaluated).astype(jnp.int32)
+        fits = (feasible & evaluated) if self.variant != "pm" else jnp.zeros_like(feasible)
+        key = 2 * valid.astype(jnp.int32) + fits.astype(jnp.int32)
         order = jnp.argsort(-key, stable=True)  # points arrive in localize's order
         px = width * self.patch_scale / scale
         g = RankedGrasps(x=points.x / scale, y=points.y / scale,

@@ -67,31 +67,12 @@ def _ckpt(kind: str, path: str | None, gripper: str) -> str:
     return path
 
 
-def _read_depth(path: str):
-    import numpy as np
-
-    if path.endswith(".npy"):
-        if not os.path.isfile(path):
-            raise ValueError(f"file not found: {path}")
-        d = np.load(path)
-    else:
-        import cv2
-
-        from hybgrax.images import read_image
-        d = read_image(path, cv2.IMREAD_UNCHANGED)
-    if d.ndim != 2:
-        raise ValueError(f"depth must be a single-channel image, got shape {d.shape}: {path}")
-    if not np.issubdtype(d.dtype, np.floating):
-        raise ValueError(f"depth must be float metres, got {d.dtype}: {path}")
-    return d.astype(np.float32)
-
-
 def _predict(args) -> int:
     import cv2
 
     from hybgrax.cli import CLIError
     from hybgrax.grippers import resolve_gripper
-    from hybgrax.images import read_image, sample_scene_paths, write_image
+    from hybgrax.images import read_depth, read_image, sample_scene_paths, write_image
     from hybgrax.models.inference import DEFAULT_CLEARANCE
     from hybgrax.pipeline import HybGrasp
 
@@ -101,9 +82,10 @@ def _predict(args) -> int:
         args.rgb, args.depth, _ = sample_scene_paths()
     spec = resolve_gripper(args.gripper)
     rgb = cv2.cvtColor(read_image(args.rgb, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-    depth = _read_depth(args.depth)
+    depth = read_depth(args.depth)
     if depth.shape != rgb.shape[:2]:
-        raise ValueError(f"depth {depth.shape} and rgb {rgb.shape[:2]} sizes differ")
+        raise ValueError(f"depth {depth.shape} and rgb {rgb.shape[:2]} sizes differ: "
+                         f"{args.depth}, {args.rgb}")
     ckpts = {k: _ckpt(k, getattr(args, f"{k}_ckpt"), spec.name)
              for k in ("grconvnet", "gadanext", "drlr")}
     clearance = DEFAULT_CLEARANCE if args.clearance is None else args.clearance
@@ -120,7 +102,7 @@ def _predict(args) -> int:
         write_image(args.out, _draw(rgb, spec, best))
     if args.json:
         print(json.dumps({"gripper": spec.name, "variant": args.variant, **best,
-                          "grasps": grasps}))
+                          "grasps": grasps}, allow_nan=False))  # never NaN in JSON
     else:
         print(f"{spec.name} ({args.variant}): grasp at (x={best['x']:.0f}, y={best['y']:.0f}) "
               f"px, θ = {best['theta_deg']:.1f}°, w = {best['width']:.1f} px "

@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 import cv2
 import numpy as np
-import pybullet as p
+from hybgrax.sim.bullet import p
 
 __all__ = ["Camera", "RGBD", "render", "crop_patch"]
 

@@ -167,13 +167,14 @@ def load_gripper_body(spec: GripperSpec, client: int, position=(0.0, 0.0, 0.0), 
     Returns:
       The body id; joint ``LIFT_JOINT`` is the lift, ``finger_joints(spec)`` the fingers.
     """
-    import pybullet as p
+    from hybgrax.sim.bullet import p, quiet
 
     path = write_gripper_urdf(spec, finger_height=finger_height, finger_force=finger_force,
                               finger_velocity=finger_velocity, palm_plate=palm_plate)
     try:
-        g = p.loadURDF(path, list(position), p.getQuaternionFromEuler([0, 0, yaw]),
-                       useFixedBase=True, physicsClientId=client)
+        with quiet():
+            g = p.loadURDF(path, list(position), p.getQuaternionFromEuler([0, 0, yaw]),
+                           useFixedBase=True, physicsClientId=client)
     finally:
         os.unlink(path)
     fj = finger_joints(spec)

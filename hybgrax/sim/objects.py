@@ -43,8 +43,7 @@ import warnings
 from typing import NamedTuple
 
 import numpy as np
-import pybullet as p
-import pybullet_data
+from hybgrax.sim.bullet import p, pybullet_data, quiet
 
 __all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects",
            "named_objects",
@@ -54,6 +53,7 @@ __all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_o
 DATA = pybullet_data.getDataPath()
 MIN_EXTENT, MAX_EXTENT = 0.003, 0.40  # m
 COLLISION_MARGIN = 0.001  # m
+VHACD_TIMEOUT = 120  # s; past it the mesh's convex hull is used (with a warning)
 RANDOM_SCALE = 0.5  # random_urdfs are 6–18 cm at their own scale; halved: 3–9 cm
 
 # name -> (path relative to pybullet_data, scale)
@@ -244,6 +244,7 @@ def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
             stl_to_obj(mesh_path, visual)
     if not _obj_has_faces(visual):
         raise ObjectLoadError(f"{mesh_path}: mesh has no faces")
+    _check_solid(mesh_path, _obj_vertices(visual))  # before V-HACD, which can take minutes
     out = os.path.join(d, f"{digest}_vhacd.obj")
     failed = out + ".failed"
     if os.path.exists(failed):
@@ -254,10 +255,10 @@ def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
         code = ("import sys, pybullet as p; p.connect(p.DIRECT); "
                 "p.vhacd(sys.argv[1], sys.argv[2], sys.argv[3], resolution=100000)")
         try:
-            subprocess.run([sys.executable, "-c", code, visual, tmp, log], timeout=300,
+            subprocess.run([sys.executable, "-c", code, visual, tmp, log], timeout=VHACD_TIMEOUT,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
-            pass
+            warnings.warn(f"{mesh_path}: V-HACD took over {VHACD_TIMEOUT} s", stacklevel=2)
         for f in (log,):
             if os.path.exists(f):
                 os.unlink(f)
@@ -281,6 +282,18 @@ def _obj_vertices(path: str) -> np.ndarray:
         return np.asarray(verts, np.float64).reshape(-1, 3)
     except ValueError:
         raise ObjectLoadError(f"{path}: unreadable vertices") from None
+
+
+def _check_solid(path: str, v: np.ndarray) -> None:
+    """Raise ObjectLoadError unless the vertices ``v`` (V, 3) span a volume: at least 4 finite
+    vertices, not all on a plane or a line (the smallest principal extent at least 1e-4 of the
+    largest)."""
+    v = v[np.all(np.isfinite(v), axis=1)]
+    if v.shape[0] < 4:
+        raise ObjectLoadError(f"{path}: mesh has fewer than 4 usable vertices")
+    sv = np.linalg.svd(v - v.mean(0), compute_uv=False)
+    if not sv[0] > 0 or sv[-1] < 1e-4 * sv[0]:
+        raise ObjectLoadError(f"{path}: degenerate (flat) mesh: its vertices span no volume")
 
 
 def _hull_body(mesh_path: str, scale, mass: float, rgba, client: int, position,
@@ -327,7 +340,13 @@ def _urdf_mesh(path: str):
 
 def load_object(obj: ObjectSpec, client: int, position=(0, 0, 0.1), orientation=(0, 0, 0, 1)
                 ) -> int:
-    """Load ``obj`` into ``client``; return its body id. Raises ObjectLoadError naming the file."""
+    """Load ``obj`` into ``client``; return its body id. Raises ObjectLoadError naming the file.
+    pybullet's own messages about the file go to stderr (``bullet.quiet``)."""
+    with quiet():
+        return _load_object(obj, client, position, orientation)
+
+
+def _load_object(obj, client, position, orientation):
     if not os.path.isfile(obj.path):
         raise ObjectLoadError(f"{obj.path}: file not found")
     try:

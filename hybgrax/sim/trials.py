@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-import pybullet as p
+from hybgrax.sim.bullet import p, pybullet_data, quiet
 
 from hybgrax.grippers import GripperSpec
 import hybgrax.sim.gripper_urdf as gu
@@ -142,7 +142,8 @@ class Scene:
 
     def __init__(self, params: SimParams = SimParams()):
         self.params = params
-        self.client = p.connect(p.DIRECT)
+        with quiet():
+            self.client = p.connect(p.DIRECT)
         self._grippers: dict[str, tuple[int, GripperSpec]] = {}
         self._state = None
         self.objects: list[int] = []
@@ -169,8 +170,9 @@ class Scene:
                                     numSolverIterations=prm.solver_iterations,
                                     deterministicOverlappingPairs=1, physicsClientId=c)
         p.setGravity(0, 0, -9.81, physicsClientId=c)
-        import pybullet_data
-        self.plane = p.loadURDF(f"{pybullet_data.getDataPath()}/plane.urdf", physicsClientId=c)
+        with quiet():
+            self.plane = p.loadURDF(f"{pybullet_data.getDataPath()}/plane.urdf",
+                                    physicsClientId=c)
         self._grippers = {}
         self._state = None
 
