@@ -23,7 +23,14 @@ Stages, for one image (all inside one ``jax.jit``):
 2. **Localize.** GR-ConvNet's quality map, ``postprocess``: the ``k`` best local maxima at
    least ``min_distance`` apart, none within ``min_distance`` of the image border (the
    original's ``peak_local_max`` excludes them too; on real Jacquard images border peaks are
-   off the object). After them come ``extra_points`` (16) fallback points: object pixels on
+   off the object). Before them (``centroid_first``) goes the centroid of the object pixels
+   around the first peak (``centroid_point``; not for PM, which is GR-ConvNet's own grasp):
+   GR-ConvNet's peaks sit 1–2 cm off the middle of small objects, where a two-finger grasp
+   lifts with a torque and slips off wedge-like sides (on random-val with 2f, even the
+   exhaustive rule at the pipeline's points slipped 11 times in 59); measured on the dev
+   objects (``--set cf:centroid_first=true`` before it was
+   the default): random-val 91.9 → 92.9 % (2f 88.1 → 93.2 %), household-dev 83.0 → 86.3 %.
+   After them come ``extra_points`` (16) fallback points: object pixels on
    an ``extra_stride`` (6 px) grid, best GR-ConvNet quality first (``object_points``), tried
    only when no peak gives a feasible pose (a bowl wider than the opening, a cup whose floor
    the fingers would hit: the graspable rim is not where GR-ConvNet's peaks are).
@@ -206,6 +213,7 @@ class HybGrasp:
     grasp_depth: float = struct.field(pytree_node=False, default=0.03)
     tip_clearance: float = struct.field(pytree_node=False, default=0.003)
     extra_points: int = struct.field(pytree_node=False, default=16)
+    centroid_first: bool = struct.field(pytree_node=False, default=True)
     extra_stride: int = struct.field(pytree_node=False, default=6)
 
     # ---------------------------------------------------------------- construction
@@ -329,6 +337,9 @@ class HybGrasp:
             far = self.centre_distance(obj, peaks) > self.centre_tolerance
             order = jnp.argsort(2 * (~peaks.valid) + far, stable=True)  # then quality order
             peaks = jax.tree.map(lambda v: v[order], peaks)
+        if self.centroid_first and self.variant != "pm":  # PM: GR-ConvNet's own grasp
+            first = self.centroid_point(maps, obj, peaks)
+            peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), first, peaks)
         if self.extra_points:
             extra = self.object_points(maps, obj)
             peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), peaks, extra)
@@ -358,11 +369,10 @@ class HybGrasp:
                           theta=theta, width=width, height=width / 2, quality=pick(q),
                           valid=jnp.isfinite(score))
 
-    def centre_distance(self, obj, points: GraspPeaks):
-        """(k,) distance (training-scale px) from each point to the centroid of the object
-        pixels ``obj`` (``object_mask_from_depth`` of the whole image) within
-        ``centre_window`` px of it: how far the grasp is from the middle of the object it is on
-        (∞ with none)."""
+    def centroids(self, obj, points: GraspPeaks):
+        """(cx, cy, n), each (k,): the centroid (training-scale px) of the object pixels
+        ``obj`` (``object_mask_from_depth`` of the whole image) within a ``centre_window`` px
+        square around each point, and their number."""
         rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
         half = self.centre_window / 2
 
@@ -370,9 +380,28 @@ class HybGrasp:
             near = obj & (jnp.abs(cols - x) <= half) & (jnp.abs(rows - y) <= half)
             n = jnp.sum(near)
             cx, cy = (jnp.sum(jnp.where(near, v, 0.0)) / jnp.maximum(n, 1) for v in (cols, rows))
-            return jnp.where(n > 0, jnp.hypot(cx - x, cy - y), jnp.inf)
+            return cx, cy, n
 
         return jax.vmap(one)(points.x, points.y)
+
+    def centre_distance(self, obj, points: GraspPeaks):
+        """(k,) distance (training-scale px) from each point to its ``centroids``: how far the
+        grasp is from the middle of the object it is on (∞ with none)."""
+        cx, cy, n = self.centroids(obj, points)
+        return jnp.where(n > 0, jnp.hypot(cx - points.x, cy - points.y), jnp.inf)
+
+    def centroid_point(self, maps, obj, peaks: GraspPeaks) -> GraspPeaks:
+        """One point: the ``centroids`` pixel of the first peak (GR-ConvNet's angle and width
+        there, the peak's quality), valid when the peak is and object pixels are near it."""
+        cx, cy, n = self.centroids(obj, jax.tree.map(lambda v: v[:1], peaks))
+        x, y = jnp.round(cx), jnp.round(cy)
+        h, w = obj.shape
+        flat = (jnp.clip(y, 0, h - 1) * w + jnp.clip(x, 0, w - 1)).astype(jnp.int32)
+        pick = lambda m: m.reshape(-1)[flat]  # noqa: E731
+        width = pick(maps["width"]) * WIDTH_SCALE
+        return GraspPeaks(x=x, y=y, theta=0.5 * jnp.arctan2(pick(maps["sin"]), pick(maps["cos"])),
+                          width=width, height=width / 2, quality=peaks.quality[:1],
+                          valid=peaks.valid[:1] & (n > 0))
 
     def crop(self, rgb, depth, points: GraspPeaks):
         """Patches at the points: rgb (k, S, S, 3) float32, depth (k, S, S), observed masks

@@ -55,9 +55,10 @@ def test_hybgrasp_grasps_the_sample_object(scene, hybgrasp):
 @pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "hybgrasp"])
 def test_every_variant_runs_at_the_same_points(scene, hybgrasp, variant):
     rgb, depth, _ = scene
-    ref = hybgrasp(rgb, depth)
+    # PM is GR-ConvNet's own grasp: its points are the peaks, without the centroid point
+    ref = (hybgrasp if variant != "pm" else hybgrasp.configured(centroid_first=False))(rgb, depth)
     g = hybgrasp.configured(variant=variant)(rgb, depth)
-    # same GR-ConvNet points (the variants differ only in θ and w), ranking aside
+    # same points (the variants differ only in θ and w), ranking aside
     assert set(np.asarray(g.x[g.valid])) == set(np.asarray(ref.x[ref.valid]))
     assert np.all(np.isfinite(np.asarray(g.theta))) and np.all(np.asarray(g.theta) >= 0)
     spec = hybgrasp.spec
@@ -278,3 +279,24 @@ def test_extra_points_keep_k_ranked_grasps(scene, hybgrasp):
         hybgrasp.configured(extra_points=-1)
     with pytest.raises(ValueError, match="obstacles"):
         hybgrasp.configured(obstacles="walls")
+
+
+def test_centroid_point_is_the_middle_of_the_object_under_the_first_peak(hybgrasp):
+    from hybgrax.models.grconvnet import GraspPeaks
+
+    q = np.zeros((60, 80), np.float32)
+    maps = dict(quality=q, cos=np.zeros_like(q), sin=np.ones_like(q), width=np.full_like(q, 0.2))
+    obj = np.zeros((60, 80), bool)
+    obj[20:31, 10:41] = True  # centroid (25, 25)
+    obj[0:5, 75:80] = True  # another object, outside a 40 px window around the peak
+    peaks = GraspPeaks(*(np.array(v, np.float32) for v in ([27.0, 60.0], [21.0, 40.0],
+                                                           [0.0, 0.0], [30.0, 30.0],
+                                                           [15.0, 15.0], [0.9, 0.5])),
+                       valid=np.array([True, True]))
+    p = jax.tree.map(np.asarray, hybgrasp.configured(centre_window=40).centroid_point(
+        maps, obj, peaks))
+    assert (p.x[0], p.y[0]) == (25.0, 25.0) and bool(p.valid[0])  # the far object is outside
+    assert p.quality[0] == np.float32(0.9) and p.width[0] == pytest.approx(30.0)
+    assert p.theta[0] == pytest.approx(np.pi / 4)  # 0.5 · atan2(sin 2θ = 1, cos 2θ = 0)
+    empty = hybgrasp.centroid_point(maps, np.zeros_like(obj), peaks)
+    assert not bool(np.asarray(empty.valid)[0])
