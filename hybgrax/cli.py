@@ -15,17 +15,50 @@ import importlib
 import pkgutil
 import sys
 
-__all__ = ["main", "CLIError", "build_parser"]
+__all__ = ["main", "CLIError", "build_parser", "number"]
 
 
 class CLIError(Exception):
     """A user error: printed as one line, exit code 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (the usage is one ``--help`` away)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False,
+           open_lo: bool = False):
+    """An argparse ``type``: a finite float (an int with ``integer``) within [lo, hi] (lo
+    excluded with ``open_lo``); anything else is a one-line error saying what was expected."""
+    import math
+
+    want = "an integer" if integer else "a finite number"
+    if lo is not None or hi is not None:
+        want += (f" {'>' if open_lo else '≥'} {lo:g}" if hi is None else
+                 f" ≤ {hi:g}" if lo is None else
+                 f" in {'(' if open_lo else '['}{lo:g}, {hi:g}]")
+
+    def parse(text: str):
+        try:
+            v = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {want}") from None
+        if not math.isfinite(v) or (lo is not None and (v <= lo if open_lo else v < lo)) or (
+                hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"{text!r} is not {want}")
+        return v
+
+    parse.__name__ = "integer" if integer else "number"
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     import hybgrax.commands as commands
 
-    parser = argparse.ArgumentParser(prog="hybgrax", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="hybgrax", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):

@@ -348,11 +348,35 @@ _TOP_KEYS = {"name", "width_min", "width_max", "close_distance", "px_per_m", "fi
 _FINGER_KEYS = {"angle_deg", "offset", "length", "thickness"}
 
 
+MAX_WIDTH_PX = 1000.0  # 2 m at the paper's 500 px/m: a larger opening is a units mistake
+
+
+def _number(v, where: str, source: str, *, positive: bool = False) -> float:
+    """``v`` as a finite float, else a ValueError naming the file and the field."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(f"{source}: {where} must be a number, got {v!r}")
+    if not math.isfinite(v):
+        raise ValueError(f"{source}: {where} must be finite, got {v!r}")
+    if positive and v <= 0:
+        raise ValueError(f"{source}: {where} must be positive, got {v!r}")
+    return float(v)
+
+
 def gripper_from_dict(d: dict, *, source: str = "gripper") -> GripperSpec:
-    """Inverse of ``gripper_to_dict``; unknown keys are an error (a typo must not pass)."""
+    """Inverse of ``gripper_to_dict``; unknown keys are an error (a typo must not pass), and so
+    are missing widths, non-numbers, non-finite values, widths under 1 px or over
+    ``MAX_WIDTH_PX``."""
     unknown = set(d) - _TOP_KEYS
     if unknown:
         raise ValueError(f"{source}: unknown keys {sorted(unknown)}; allowed: {sorted(_TOP_KEYS)}")
+    missing = [k for k in ("width_min", "width_max") if k not in d]
+    if missing:
+        raise ValueError(f"{source}: needs {' and '.join(missing)} (the opening range, gripper "
+                         f"px)")
+    wmin, wmax = (_number(d[k], k, source, positive=True) for k in ("width_min", "width_max"))
+    if wmin < 1.0 or wmax > MAX_WIDTH_PX:
+        raise ValueError(f"{source}: widths must be within [1, {MAX_WIDTH_PX:g}] px, got "
+                         f"width_min = {wmin:g}, width_max = {wmax:g}")
     fingers = d.get("fingers")
     if not isinstance(fingers, list) or not fingers:
         raise ValueError(f"{source}: needs at least one [[fingers]] table")
@@ -366,8 +390,13 @@ def gripper_from_dict(d: dict, *, source: str = "gripper") -> GripperSpec:
                 f"{source}: fingers[{i}] needs angle_deg, length, thickness (offset optional); "
                 f"got keys {sorted(f)}"
             )
-        rows.append(Finger(float(f["angle_deg"]), float(f.get("offset", 0.0)),
-                           float(f["length"]), float(f["thickness"])))
+        num = lambda k, pos=False: _number(f[k], f"fingers[{i}].{k}", source,  # noqa: E731
+                                           positive=pos)
+        row = Finger(num("angle_deg"), num("offset") if "offset" in f else 0.0,
+                     num("length", True), num("thickness", True))
+        if max(abs(row.offset), row.length, row.thickness) > MAX_WIDTH_PX:
+            raise ValueError(f"{source}: fingers[{i}] sizes must be at most {MAX_WIDTH_PX:g} px")
+        rows.append(row)
     palm = None
     if "palm" in d:
         p = d["palm"]
@@ -377,10 +406,11 @@ def gripper_from_dict(d: dict, *, source: str = "gripper") -> GripperSpec:
     try:
         return make_gripper(
             rows,
-            width_range=(float(d.get("width_min", 9.0)), float(d.get("width_max", 49.0))),
+            width_range=(wmin, wmax),
             palm=palm,
-            close_distance=float(d.get("close_distance", 0.0)),
-            px_per_m=float(d.get("px_per_m", DEFAULT_PX_PER_M)),
+            close_distance=_number(d.get("close_distance", 0.0), "close_distance", source),
+            px_per_m=_number(d.get("px_per_m", DEFAULT_PX_PER_M), "px_per_m", source,
+                             positive=True),
             name=str(d.get("name", "custom")),
         )
     except ValueError as e:
@@ -418,6 +448,12 @@ def load_gripper(path: str | os.PathLike) -> GripperSpec:
             d = tomllib.load(fh)
     except FileNotFoundError:
         raise ValueError(f"gripper file not found: {path}") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not a gripper TOML file") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not UTF-8 text (TOML must be UTF-8)") from None
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read it ({e.strerror})") from None
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"{path}: not valid TOML ({e})") from None
     return gripper_from_dict(d, source=path)
@@ -427,7 +463,7 @@ def resolve_gripper(name_or_path: str) -> GripperSpec:
     """A preset name or a path to a ``.toml`` file (what the CLI's ``--gripper`` takes)."""
     if name_or_path in _TABLE:
         return get_gripper(name_or_path)
-    if name_or_path.endswith(".toml") or os.path.sep in name_or_path:
+    if name_or_path.lower().endswith(".toml") or os.path.sep in name_or_path:
         return load_gripper(name_or_path)
     raise ValueError(
         f"unknown gripper {name_or_path!r}: not a preset ({', '.join(PRESETS)}) nor a .toml file"

@@ -112,3 +112,118 @@ def test_predict_bad_input_one_line_exit_2(capsys, tmp_path, depth, extra, needl
     named = depth if depth is not None else extra[-1].split("/")[-1]
     assert named in err  # the message names the input
     assert not list(tmp_path.rglob("*.tmp*"))  # nothing left behind
+
+
+GOOD_FINGERS = "\n[[fingers]]\nangle_deg = 0\nlength = 8\nthickness = 6\n" \
+               "\n[[fingers]]\nangle_deg = 180\nlength = 8\nthickness = 6\n"
+# (file name, TOML text or None for a directory, what the one-line message must say)
+TOML_CASES = [
+    ("dir.toml", None, "is a directory"),
+    ("latin1.toml", b"name = \"gr\xe9ifer\"\nwidth_min = 9\nwidth_max = 49\n", "not UTF-8"),
+    ("nowidth.toml", GOOD_FINGERS, "needs width_min and width_max"),
+    ("huge.toml", "width_min = 9\nwidth_max = 1e7\n" + GOOD_FINGERS, "within [1, 1000] px"),
+    ("inf.toml", "width_min = 9\nwidth_max = inf\n" + GOOD_FINGERS, "must be finite"),
+    ("tiny.toml", "width_min = 1e-6\nwidth_max = 49\n" + GOOD_FINGERS, "within [1, 1000] px"),
+    ("list.toml", "width_min = 9\nwidth_max = 49\n[[fingers]]\nangle_deg = 0\nlength = [8.0]\n"
+                  "thickness = 6\n", "fingers[0].length must be a number"),
+    ("word.toml", "width_min = 9\nwidth_max = 49\n[[fingers]]\nangle_deg = 0\n"
+                  "length = \"eight\"\nthickness = 6\n", "fingers[0].length must be a number"),
+    ("inffinger.toml", "width_min = 9\nwidth_max = 49\n[[fingers]]\nangle_deg = 0\n"
+                       "length = inf\nthickness = 6\n", "fingers[0].length must be finite"),
+    ("big.toml", "width_min = 9\nwidth_max = 49\n[[fingers]]\nangle_deg = 0\n"
+                 "length = 5000\nthickness = 6\n", "at most 1000 px"),
+    ("Upper.TOML", "width_min = 9\nwidth_max = 1e7\n" + GOOD_FINGERS, "within [1, 1000] px"),
+]
+
+
+@pytest.mark.parametrize("name,text,needle", TOML_CASES)
+def test_gripper_toml_bad_input_one_line_exit_2(capsys, tmp_path, name, text, needle):
+    from hybgrax.cli import main
+
+    path = tmp_path / name
+    if text is None:
+        path.mkdir()
+    elif isinstance(text, bytes):
+        path.write_bytes(text)
+    else:
+        path.write_text(text)
+    code = main(["score", "--gripper", str(path)])
+    _, err = capsys.readouterr()
+    assert code == 2, err
+    assert needle in err and name in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_good_gripper_toml_still_loads(tmp_path):
+    from hybgrax.grippers import load_gripper
+
+    (tmp_path / "ok.TOML").write_text("width_min = 9\nwidth_max = 49\n" + GOOD_FINGERS)
+    spec = load_gripper(tmp_path / "ok.TOML")
+    assert float(spec.width_max) == 49.0 and spec.finger_angle.shape == (2,)
+
+
+ARG_CASES = [
+    (["sim", "trial", "--gripper", "2f", "--objects", "named", "--x", "nan", "--width", "0.05"],
+     "--x: 'nan' is not a finite number"),
+    (["sim", "trial", "--gripper", "2f", "--objects", "named", "--theta", "inf", "--width",
+      "0.05"], "--theta: 'inf' is not a finite number"),
+    (["sim", "trial", "--gripper", "2f", "--objects", "named", "--width", "-1"],
+     "--width: '-1' is not a finite number > 0"),
+    (["synth", "--out", "o", "--scenes", "1", "--size", "0"], "--size: '0' is not an integer"),
+    (["synth", "--out", "o", "--scenes", "1", "--candidates", "-5"], "--candidates: '-5'"),
+    (["gripper", "show", "2f", "--widths", "-5", "--out", "x.png"], "--widths: '-5'"),
+    (["gripper", "show", "2f", "--widths", "nan", "--out", "x.png"], "--widths: 'nan'"),
+    (["gripper", "show", "2f", "--thetas", "inf", "--out", "x.png"], "--thetas: 'inf'"),
+    (["predict", "--gripper", "2f", "--k", "0"], "--k: '0' is not an integer in [1, 64]"),
+    (["eval", "sim", "--objects", "named", "--gripper", "2f", "--trials", "zero"],
+     "--trials: 'zero' is not an integer"),
+]
+
+
+@pytest.mark.parametrize("argv,needle", ARG_CASES)
+def test_nonsense_arguments_are_refused_in_one_line(capsys, tmp_path, monkeypatch, argv,
+                                                    needle):
+    from hybgrax.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    _, err = capsys.readouterr()
+    assert e.value.code == 2
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_workers_die_with_their_parent(tmp_path):
+    """A grandchild that called die_with_parent() is gone soon after its parent is SIGKILLed
+    (what synth, label and eval sim workers do in their initializers)."""
+    import signal
+    import time
+
+    pidfile = tmp_path / "child.pid"
+    parent_code = (
+        "import subprocess, sys, time\n"
+        "c = subprocess.Popen([sys.executable, '-c', 'from hybgrax.workers import "
+        "die_with_parent; die_with_parent(); import sys, time; print(1, flush=True); "
+        "time.sleep(60)'], stdout=subprocess.PIPE)\n"
+        "c.stdout.readline()\n"  # the child has called die_with_parent
+        f"open({str(pidfile)!r}, 'w').write(str(c.pid))\n"
+        "time.sleep(60)\n")
+    parent = subprocess.Popen([sys.executable, "-c", parent_code])
+    for _ in range(300):
+        if pidfile.exists() and pidfile.read_text():
+            break
+        time.sleep(0.1)
+    child = int(pidfile.read_text())
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+    for _ in range(50):
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        if open(f"/proc/{child}/stat").read().split()[2] == "Z":  # reaped by init later
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(child, signal.SIGKILL)
+        raise AssertionError("the worker outlived its parent")

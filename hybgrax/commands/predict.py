@@ -10,6 +10,8 @@ import json
 import os
 from importlib import resources
 
+from hybgrax.cli import number
+
 NO_GRASP = 3
 
 
@@ -28,13 +30,13 @@ def register(subparsers) -> None:
     p.add_argument("--variant", default="hybgrasp", choices=VARIANTS,
                    help="hybgrasp (GAdaNext + DRLR), gadanext, drlr (uniform start), rule "
                         "(exhaustive Q on the depth mask), pm (GR-ConvNet's rectangle as-is)")
-    p.add_argument("--k", type=int, default=5, help="GR-ConvNet points tried (default 5)")
-    p.add_argument("--px-per-m", type=float, default=None,
+    p.add_argument("--k", type=number(1, 64, integer=True), default=5, help="GR-ConvNet points tried (default 5)")
+    p.add_argument("--px-per-m", type=number(0, open_lo=True), default=None,
                    help="image pixels per metre on the table, if known (default: the image's "
                         "shorter side is brought to 224 px, Jacquard's scale)")
     p.add_argument("--out", help="write an overlay image with the best grasp")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--clearance", type=int, default=None,
+    p.add_argument("--clearance", type=number(0, 8, integer=True), default=None,
                    help="narrower fine widths (2 px each) GAdaNext must also accept for the "
                         "chosen pose (hybgrax.models.inference); 0 = the paper's argmax "
                         "(default: DEFAULT_CLEARANCE, 5)")

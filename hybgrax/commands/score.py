@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 
+from hybgrax.cli import number
+
 
 def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None) -> list[dict]:
     """Best feasible candidates of a mask, best first: [{"theta_deg", "width_px", "q"}, ...]."""
@@ -63,7 +65,7 @@ def register(sub) -> None:
     p.add_argument("--mask", help="binary mask image, non-zero = object, centre = grasp point "
                                   "(default: the packaged sample mask)")
     p.add_argument("--grid", choices=["train", "coarse", "exhaustive"], default="train")
-    p.add_argument("--top", type=int, default=10, help="how many candidates to print")
+    p.add_argument("--top", type=number(1, integer=True), default=10, help="how many candidates to print")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="also draw the printed candidates on the mask (PNG)")
     p.set_defaults(func=_score)

@@ -7,6 +7,8 @@ import json
 import math
 import sys
 
+from hybgrax.cli import number
+
 
 def _objects(args):
     from hybgrax.sim.objects import object_set
@@ -128,9 +130,9 @@ def _eval_sim(args) -> int:
 
 def _object_args(p, *, flag: str, help_: str) -> None:
     p.add_argument(flag, required=True, help=help_)
-    p.add_argument("--scale", type=float, default=1.0,
+    p.add_argument("--scale", type=number(0, open_lo=True), default=1.0,
                    help="scale of OBJ/STL meshes in a folder (0.001 for millimetres)")
-    p.add_argument("--mass", type=float, default=0.1, help="mass of OBJ/STL meshes, kg")
+    p.add_argument("--mass", type=number(0, open_lo=True), default=0.1, help="mass of OBJ/STL meshes, kg")
 
 
 def register(sub) -> None:
@@ -143,12 +145,12 @@ def register(sub) -> None:
     t.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     _object_args(t, flag="--object", help_="a named object (e.g. duck_vhacd), a random object "
                  "(random_019) or a URDF/OBJ/STL file")
-    t.add_argument("--x", type=float, default=0.0, help="grasp centre x, metres (table centre 0)")
-    t.add_argument("--y", type=float, default=0.0, help="grasp centre y, metres")
-    t.add_argument("--theta", type=float, default=0.0,
+    t.add_argument("--x", type=number(), default=0.0, help="grasp centre x, metres (table centre 0)")
+    t.add_argument("--y", type=number(), default=0.0, help="grasp centre y, metres")
+    t.add_argument("--theta", type=number(), default=0.0,
                    help="closing-axis angle, degrees, counter-clockwise from +x seen from above")
-    t.add_argument("--width", type=float, required=True, help="opening width, metres")
-    t.add_argument("--seed", type=int, default=0, help="scene seed (object pose)")
+    t.add_argument("--width", type=number(0, open_lo=True), required=True, help="opening width, metres")
+    t.add_argument("--seed", type=number(0, integer=True), default=0, help="scene seed (object pose)")
     t.add_argument("--out", help="write frames (top view, descended, closed, lifted) as PNG")
     t.add_argument("--json", action="store_true", help="print one JSON object")
     t.set_defaults(func=_trial)
@@ -156,7 +158,7 @@ def register(sub) -> None:
     u = simsub.add_parser("urdf", help="write the URDF the trials build from a gripper spec")
     u.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     u.add_argument("--out", required=True, help="URDF file to write")
-    u.add_argument("--finger-height", type=float, default=0.05, help="metres")
+    u.add_argument("--finger-height", type=number(0, 1, open_lo=True), default=0.05, help="metres")
     u.set_defaults(func=_urdf)
 
     e = eval_subparsers(sub).add_parser("sim", help="SR and CFR of a method in pybullet")
@@ -170,10 +172,10 @@ def register(sub) -> None:
                         "centroid (hybgrax.eval.methods): rule-oracle, rule-label, pm-oracle, "
                         "pm-antipodal, gadanext-oracle, gadanext-cN (N = 0…8), gadanext-random; "
                         "or a registered method")
-    e.add_argument("--trials", type=int, help="number of trials (default: one per object)")
-    e.add_argument("--workers", type=int, default=1, help="worker processes")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--clutter", type=int, default=1,
+    e.add_argument("--trials", type=number(1, integer=True), help="number of trials (default: one per object)")
+    e.add_argument("--workers", type=number(1, 256, integer=True), default=1, help="worker processes")
+    e.add_argument("--seed", type=number(0, integer=True), default=0)
+    e.add_argument("--clutter", type=number(1, 16, integer=True), default=1,
                    help="objects per scene (the first is the target; any lifted one counts)")
     e.add_argument("--mask", choices=("seg", "depth"),
                    help="object mask the rule-oracle/pm-oracle methods score on: rendered "

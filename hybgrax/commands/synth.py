@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from hybgrax.cli import number
+
 
 def _shard(text: str) -> tuple[int, int]:
     try:
@@ -41,13 +43,13 @@ def register(sub) -> None:
                                    "and stereo-like depth, mask) and labelled with parallel "
                                    "grasps verified in physics trials. Rerunning resumes.")
     p.add_argument("--out", required=True, help="dataset folder")
-    p.add_argument("--scenes", type=int, required=True, help="number of scenes (all shards)")
+    p.add_argument("--scenes", type=number(1, integer=True), required=True, help="number of scenes (all shards)")
     p.add_argument("--split", choices=("train", "val", "test"), default="train")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--seed", type=number(0, integer=True), default=0)
+    p.add_argument("--workers", type=number(1, 256, integer=True), default=1)
     p.add_argument("--shard", default="0/1", help="I/N: do the scenes with index %% N == I")
-    p.add_argument("--size", type=int, default=224, help="image size, px (2 mm/px on the table)")
-    p.add_argument("--candidates", type=int, default=48,
+    p.add_argument("--size", type=number(32, 4096, integer=True), default=224, help="image size, px (2 mm/px on the table)")
+    p.add_argument("--candidates", type=number(1, 4096, integer=True), default=48,
                    help="antipodal candidates verified per scene")
     p.add_argument("--no-named", action="store_true", help="random_urdfs objects only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")

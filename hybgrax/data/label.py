@@ -210,6 +210,10 @@ def _label_shard(root, out, cfg: LabelConfig, chash: str, index: int, refs, firs
 
 def _init_worker():
     import cv2
+
+    from hybgrax.workers import die_with_parent
+
+    die_with_parent()
     cv2.setNumThreads(1)
 
 

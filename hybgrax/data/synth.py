@@ -227,6 +227,9 @@ _W: dict = {}
 
 def _init(cfg):
     from hybgrax.sim.trials import Scene, SimParams
+    from hybgrax.workers import die_with_parent
+
+    die_with_parent()
     _W.update(scene=Scene(SimParams(camera=_camera(cfg.image_size))), cfg=cfg)
 
 

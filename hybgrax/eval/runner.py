@@ -55,6 +55,9 @@ _WORKER: dict = {}
 
 
 def _init(spec, method, params):
+    from hybgrax.workers import die_with_parent
+
+    die_with_parent()
     _WORKER.update(scene=Scene(params), spec=spec, method=method)
 
 
