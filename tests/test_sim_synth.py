@@ -79,6 +79,11 @@ def test_synth_is_deterministic_resumable_and_shardable(tmp_path):
             .read_bytes())
     with pytest.raises(ValueError):
         synthesize(tmp_path / "e", 2, cfg, shard=(2, 2))
+    import dataclasses  # resuming with other settings would mix scenes: refused, nothing made
+    for change in (dict(seed=4), dict(image_size=TINY.get("image_size", 224) + 32)):
+        with pytest.raises(ValueError, match=f"other settings: {next(iter(change))}"):
+            synthesize(tmp_path / "a", 3, dataclasses.replace(cfg, **change))
+    assert len(scan(tmp_path / "a")) == 2
 
 
 def test_synth_sample_contents_and_label_end_to_end(tmp_path):

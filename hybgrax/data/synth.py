@@ -225,11 +225,15 @@ def jacquard_camera(size: int) -> Intrinsics:
 _W: dict = {}
 
 
-def _init(cfg):
-    from hybgrax.sim.trials import Scene, SimParams
+def _init_worker(cfg):
     from hybgrax.workers import die_with_parent
 
     die_with_parent()
+    _init(cfg)
+
+
+def _init(cfg):
+    from hybgrax.sim.trials import Scene, SimParams
     _W.update(scene=Scene(SimParams(camera=_camera(cfg.image_size))), cfg=cfg)
 
 
@@ -242,6 +246,35 @@ def _job(args):
         return dict(scene=i, object=oid, error=str(e))
     write_sample(out, sample)
     return dict(scene=i, object=oid, index=index, **stats)
+
+
+SETTINGS = "synth.json"
+
+
+def _check_settings(out: Path, cfg: SynthConfig) -> None:
+    """Record ``cfg`` in ``out/synth.json``; on resume, refuse a folder made with other
+    settings (the old scenes would be kept and mixed with new ones). A folder from before
+    this record existed is taken as it is and gets one."""
+    import dataclasses
+    import json
+
+    now = json.loads(json.dumps(dataclasses.asdict(cfg)))  # tuples as lists, as stored
+    path = out / SETTINGS
+    if path.is_file():
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError):
+            raise ValueError(f"{path}: unreadable settings of an earlier run; remove it only if "
+                             f"the folder's scenes were made with the current ones") from None
+        diff = {k: (old.get(k), v) for k, v in now.items() if old.get(k) != v}
+        if diff:
+            said = ", ".join(f"{k} {a!r} (now {b!r})" for k, (a, b) in sorted(diff.items()))
+            raise ValueError(f"{out} holds scenes made with other settings: {said}; use "
+                             f"another --out or the same settings")
+        return
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(now, indent=1) + "\n")
+    tmp.replace(path)
 
 
 def synthesize(out, n_scenes: int, cfg: SynthConfig = SynthConfig(), *, workers: int = 1,
@@ -260,6 +293,7 @@ def synthesize(out, n_scenes: int, cfg: SynthConfig = SynthConfig(), *, workers:
     objs = split_objects(cfg.split, cfg.named)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    _check_settings(out, cfg)
     write_camera(out, jacquard_camera(cfg.image_size))
     jobs, skipped = [], 0
     for i in range(i_shard, n_scenes, n_shard):
@@ -285,7 +319,8 @@ def synthesize(out, n_scenes: int, cfg: SynthConfig = SynthConfig(), *, workers:
         finally:
             _W.pop("scene").close()
     else:
-        with mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(cfg,)) as pool:
+        with mp.get_context("spawn").Pool(workers, initializer=_init_worker,
+                                          initargs=(cfg,)) as pool:
             for r in pool.imap_unordered(_job, jobs):
                 results.append(r)
                 if bar is not None:
