@@ -227,3 +227,18 @@ def test_workers_die_with_their_parent(tmp_path):
     else:
         os.kill(child, signal.SIGKILL)
         raise AssertionError("the worker outlived its parent")
+
+
+def test_label_refuses_a_folder_with_nothing_to_label(capsys, tmp_path):
+    """An empty folder, a patch set and the wrong --format used to label 0 images, exit 0."""
+    from hybgrax.cli import main
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "patches").mkdir()
+    (tmp_path / "patches" / "manifest.json").write_text("{}")
+    for data, needle in (("empty", "wrong --format?"), ("patches", "labelled patch set")):
+        code = main(["label", "--data", str(tmp_path / data), "--out", str(tmp_path / "o"),
+                     "--gripper", "2f"])
+        err = capsys.readouterr().err
+        assert code == 2 and needle in err and data in err, err
+        assert len(err.strip().splitlines()) == 1

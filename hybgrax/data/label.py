@@ -230,9 +230,18 @@ def label_dataset(root, out, cfg: LabelConfig, *, workers: int = 1, progress: bo
         first image with a problem.
     """
     t0 = time.perf_counter()
+    if not os.path.isdir(root):
+        raise ValueError(f"dataset folder not found: {root}")
     refs, problems = find_images(root, cfg)
     if strict and problems:
         raise ValueError(f"{problems[0][0]}: {problems[0][1]}")
+    if not refs:
+        other = "cornell" if cfg.fmt == "jacquard" else "jacquard"
+        hint = ("it is a labelled patch set, with a manifest.json, not images"
+                if os.path.isfile(os.path.join(root, "manifest.json")) else
+                f"{len(problems)} incomplete, e.g. {problems[0][0]}: {problems[0][1]}"
+                if problems else f"wrong --format? this is {cfg.fmt}, the other is {other}")
+        raise ValueError(f"{root}: no complete {cfg.fmt} images to label ({hint})")
     cfg = dataclasses.replace(cfg, scale=resolve_scale(root, cfg, refs[0] if refs else None))
     keys = [r.key for r in refs]
     config = dict(cfg.to_json(), images_sha256=hashlib.sha256(
