@@ -136,3 +136,22 @@ def test_chunked_resume_equals_uninterrupted(disc, tmp_path):
     for k in straight.metrics:
         np.testing.assert_array_equal(resumed.metrics[k], straight.metrics[k])
     assert not np.array_equal(resumed.metrics["q"][:, 0], resumed.metrics["q"][:, 1])
+
+
+def test_resume_skips_a_damaged_newest_checkpoint(disc, tmp_path):
+    import warnings
+
+    cfg, params, _, _, _ = disc
+    cfg = dataclasses.replace(cfg, num_updates=15)
+    kw = dict(seeds=2, hparams=HP, chunk=5, progress=False)
+    train_chunked(cfg, params, str(tmp_path), max_chunks=2, **kw)  # checkpoints at 5 and 10
+    newest = [f for f in tmp_path.rglob("*") if f.is_file() and "/10/" in str(f)
+              and f.stat().st_size > 64]
+    assert newest
+    for f in newest:
+        f.write_bytes(f.read_bytes()[:16])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = train_chunked(cfg, params, str(tmp_path), **kw)
+    assert out.resumed_from == 5 and int(np.asarray(out.runner.update)[0]) == 15
+    assert sum("damaged checkpoint" in str(w.message) for w in caught) == 1

@@ -1,5 +1,6 @@
 """Training: Eq. 7, negative sampling, loss goes down, resume after a kill, data parallel."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -209,3 +210,31 @@ def test_eight_devices_equal_one_device():
 @pytest.mark.slow
 def test_eight_devices_equal_one_device_grconvnet():
     _parallel("grconvnet")
+
+
+def test_a_damaged_latest_checkpoint_falls_back_to_the_previous_one(tmp_path, patches):
+    """Truncating a data file of the newest step costs one checkpoint interval: resume warns
+    once and continues from the step before; a step asked for by number is an error naming it."""
+    import warnings
+
+    cfg = tg.GAdaNextTrainConfig(model=TINY, batch_size=8, num_steps=4, n_neg=8, ckpt_every=2,
+                                 log_every=1, eval_every=0, val_fraction=0.0, lr=3e-3)
+    tg.train_gadanext(cfg, patches, tmp_path, progress=False)
+    files = sorted(f for f in (tmp_path / "checkpoints" / "4").rglob("*")
+                   if f.is_file() and f.stat().st_size > 64 and "state" in str(f))
+    assert files
+    for f in files:  # every data file of the newest state: damage it for sure
+        f.write_bytes(f.read_bytes()[:16])
+    started = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tg.train_gadanext(dataclasses.replace(cfg, num_steps=6), patches, tmp_path,
+                          progress=False, on_step=started.append)
+    assert started == [3, 4, 5, 6]  # from step 2
+    said = [str(w.message) for w in caught if "damaged checkpoint" in str(w.message)]
+    assert len(said) == 1 and "/4" in said[0]
+    ck = common.Checkpointer(tmp_path)
+    try:
+        assert ck.latest_step() == 6
+    finally:
+        ck.close()

@@ -25,8 +25,8 @@ from flax import serialization
 from hybgrax.quality import QParams
 from hybgrax.rl.networks import make_network
 
-__all__ = ["save_runner", "restore_runner", "latest_step", "Policy", "save_policy",
-           "load_policy", "POLICY_FILE", "POLICY_META"]
+__all__ = ["save_runner", "restore_runner", "restore_intact", "latest_step", "Policy",
+           "save_policy", "load_policy", "POLICY_FILE", "POLICY_META"]
 
 POLICY_FILE = "policy.msgpack"
 POLICY_META = "policy.json"
@@ -60,6 +60,29 @@ def restore_runner(directory: str, like: Any, step: int | None = None) -> Any:
         if step is None:
             raise FileNotFoundError(f"no checkpoint in {directory}")
         return mgr.restore(step, args=ocp.args.StandardRestore(abstract))
+
+
+def restore_intact(directory: str, like: Any) -> tuple[Any, int] | None:
+    """(runner, step) of the newest checkpoint in ``directory`` that restores, or None when
+    there is none. A damaged one (a truncated data file, a deleted folder) is skipped with a
+    one-line warning, so it costs one checkpoint interval; ValueError when all are damaged."""
+    import warnings
+
+    if not os.path.isdir(directory):
+        return None
+    with _manager(directory) as mgr:
+        steps = sorted(mgr.all_steps(), reverse=True)
+    for step in steps:
+        try:
+            return restore_runner(directory, like, step), step
+        except Exception as e:  # orbax raises many kinds for a damaged step
+            msg = str(e).splitlines()[0][:160] if str(e) else ""
+            warnings.warn(f"{os.path.join(directory, str(step))}: damaged checkpoint "
+                          f"({type(e).__name__}: {msg}); trying the previous one", stacklevel=2)
+    if steps:
+        raise ValueError(f"{directory}: no intact checkpoint (steps "
+                         f"{', '.join(map(str, steps))} are all damaged)")
+    return None
 
 
 class Policy(NamedTuple):

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybgrax.rl.checkpointing import latest_step, restore_runner, save_runner
+from hybgrax.rl.checkpointing import restore_intact, save_runner
 from hybgrax.rl.env import EnvParams
 from hybgrax.rl.ppo import PPOConfig, PPOHParams, RunnerState, make_trainer
 
@@ -122,9 +122,10 @@ def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, see
     t_start = time.perf_counter()
     runner = init(seed_keys(seed, seeds), hp, env_params)
     ckpt_dir = os.path.join(workdir, CKPT_DIR)
-    resumed = latest_step(ckpt_dir) if resume else None
-    if resumed is not None:
-        runner = restore_runner(ckpt_dir, runner, resumed)
+    got = restore_intact(ckpt_dir, runner) if resume else None  # skips a damaged newest one
+    resumed = None
+    if got is not None:
+        runner, resumed = got
     rows = read_metrics(workdir, upto=resumed - 1 if resumed is not None else -1)
     done = int(np.asarray(runner.update)[0])
 

@@ -23,6 +23,7 @@ import dataclasses
 import json
 import os
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -177,21 +178,34 @@ class Checkpointer:
                                                         config=ocp.args.JsonSave(config)))
 
     def restore(self, like: TrainState, step: int | None = None) -> tuple[TrainState, dict]:
-        """Restore into the structure, shapes, dtypes and shardings of ``like``."""
-        step = self.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+        """Restore into the structure, shapes, dtypes and shardings of ``like``: ``step``, or
+        the newest intact checkpoint (a damaged one is skipped with a one-line warning, so a
+        truncated file costs one checkpoint interval, not the run)."""
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
-        out = self.manager.restore(step, args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(abstract), config=ocp.args.JsonRestore()))
+        out = self._first_intact(step, lambda s: self.manager.restore(s, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract), config=ocp.args.JsonRestore())))
         return out["state"], out["config"]
 
     def read_config(self, step: int | None = None) -> dict:
-        step = self.latest_step() if step is None else step
-        if step is None:
+        return self._first_intact(step, lambda s: self.manager.restore(s, args=ocp.args.Composite(
+            config=ocp.args.JsonRestore())))["config"]
+
+    def _first_intact(self, step, read):
+        steps = sorted(self.manager.all_steps(), reverse=True) if step is None else [step]
+        if not steps:
             raise FileNotFoundError(f"no checkpoint in {self.directory}")
-        return self.manager.restore(step, args=ocp.args.Composite(
-            config=ocp.args.JsonRestore()))["config"]
+        for s in steps:
+            try:
+                return read(s)
+            except Exception as e:  # orbax raises many kinds for a damaged step
+                why = f"{type(e).__name__}: {str(e).splitlines()[0][:160] if str(e) else ''}"
+                if step is not None:
+                    raise ValueError(f"{self.directory / str(s)}: damaged checkpoint "
+                                     f"({why})") from None
+                warnings.warn(f"{self.directory / str(s)}: damaged checkpoint ({why}); "
+                              f"trying the previous one", stacklevel=3)
+        raise ValueError(f"{self.directory}: no intact checkpoint (steps "
+                         f"{', '.join(map(str, steps))} are all damaged)")
 
     def wait(self) -> None:
         self.manager.wait_until_finished()
