@@ -70,7 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse: --help (0) or a usage error (2), already printed
+        return int(e.code or 0) if isinstance(e.code, (int, type(None))) else 2
     try:
         return int(args.func(args) or 0)
     except (CLIError, ValueError, FileNotFoundError) as e:

@@ -185,10 +185,9 @@ def test_nonsense_arguments_are_refused_in_one_line(capsys, tmp_path, monkeypatc
     from hybgrax.cli import main
 
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as e:
-        main(argv)
+    code = main(argv)
     _, err = capsys.readouterr()
-    assert e.value.code == 2
+    assert code == 2
     assert needle in err and len(err.strip().splitlines()) == 1, err
     assert not list(tmp_path.iterdir())  # nothing written
 

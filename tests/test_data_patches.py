@@ -110,3 +110,14 @@ def test_make_labeller_rejects_bad_shapes():
 def test_camera_helper_consistent():
     cam = make_camera(300)
     assert cam.fx == pytest.approx(500.0) and math.isclose(cam.cx, 149.5)
+
+
+def test_jacquard_span_is_the_1024_to_224_resize():
+    """Jacquard's images are 1024 px and GR-ConvNet's training scale is the 224 px resize
+    (``observe.TRAIN_SIDE``), so a 64 px patch spans 64 · 1024 / 224 image pixels."""
+    from hybgrax.data.patches import default_span
+    from hybgrax.observe import TRAIN_SIDE
+
+    assert TRAIN_SIDE == 224
+    assert default_span("jacquard") == pytest.approx(64 * 1024 / TRAIN_SIDE, rel=1e-12)
+    assert default_span("cornell") == 64.0  # Cornell's 640 × 480 images are used as they are

@@ -77,3 +77,32 @@ def test_toml_errors(tmp_path):
         load_gripper(overlap)
     with pytest.raises(ValueError, match="unknown gripper"):
         resolve_gripper("5f")
+
+
+# Each preset's fingers as ``hybgrax/grippers.py``'s docstring states them (angle°, offset,
+# length, thickness in px) and its width range: written from the text (the paper grippers'
+# table, "8 px long" for every paper finger; the Table II bullets), not copied from the code.
+DOCUMENTED = {
+    "2f": ([(0, 0, 8, 10), (180, 0, 8, 10)], (9, 49)),
+    "3f-v1": ([(0, 0, 8, 10), (180, 8, 8, 7), (180, -8, 8, 7)], (9, 49)),
+    "3f-v2": ([(0, 0, 8, 16), (150, 0, 8, 4), (210, 0, 8, 4)], (9, 49)),
+    "4f-v1": ([(0, 8, 8, 7), (0, -8, 8, 7), (180, 8, 8, 7), (180, -8, 8, 7)], (9, 49)),
+    "4f-v2": ([(a, 0, 8, 6) for a in (0, 90, 180, 270)], (9, 49)),
+    "robotiq-2f-85": ([(0, 0, 7, 11), (180, 0, 7, 11)], (9, 42.5)),  # 22 mm pads, 14 mm deep
+    "barrett": ([(0, 0, 10, 12), (180, 12.5, 10, 12), (180, -12.5, 10, 12)], (9, 49)),
+    "barrett-2f": ([(0, 0, 10, 12), (180, 0, 10, 12)], (9, 49)),
+    "barrett-b": ([(0, 0, 10, 12), (150, 0, 10, 12), (210, 0, 10, 12)], (30, 49)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED))
+def test_each_preset_has_the_documented_fingers_and_widths(name):
+    spec = get_gripper(name)
+    fingers, (wmin, wmax) = DOCUMENTED[name]
+    got = sorted(zip(*(np.asarray(getattr(spec, f"finger_{k}"), np.float64).round(6).tolist()
+                       for k in ("angle", "offset", "length", "thickness"))))
+    got_deg = sorted((round(float(np.degrees(a)) % 360, 4), o, ln, t) for a, o, ln, t in got)
+    want_deg = sorted((float(a) % 360, float(o), float(ln), float(t)) for a, o, ln, t in fingers)
+    assert got_deg == want_deg
+    assert (float(spec.width_min), float(spec.width_max)) == (wmin, wmax)
+    assert float(spec.px_per_m) == 500.0  # 2 mm per patch pixel

@@ -224,3 +224,20 @@ def test_postprocess_peaks_match_a_brute_force_window_maximum():
         assert order.size >= 2  # the check has peaks to compare
         np.testing.assert_array_equal(np.asarray(g.y)[:order.size], ys[order])
         np.testing.assert_array_equal(np.asarray(g.x)[:order.size], xs[order])
+
+
+def test_grasp_targets_mark_the_centre_third_of_each_rectangle():
+    """GR-ConvNet's training targets (its paper, §IV-B): the quality map is 1 on the centre
+    third of each rectangle along the closing axis and on its full height across it; θ and
+    the width are written there. Hand-derived pixel blocks for θ = 0 and θ = 90°."""
+    from hybgrax.models.grconvnet import WIDTH_SCALE, grasp_targets
+
+    rows, cols = np.mgrid[0:48, 0:64]
+    for theta, along, across in ((0.0, cols - 30, rows - 20), (np.pi / 2, rows - 20, cols - 30)):
+        rect = np.array([[30.0, 20.0, theta, 33.0, 13.0]], np.float32)  # edges between pixels
+        t = {k: np.asarray(v) for k, v in grasp_targets(rect, np.array([True]), (48, 64)).items()}
+        want = (np.abs(along) <= 5) & (np.abs(across) <= 6)  # 33 / 3 / 2 = 5.5; 13 / 2 = 6.5
+        np.testing.assert_array_equal(t["quality"] == 1, want)
+        np.testing.assert_allclose(t["cos"][want], np.cos(2 * theta), atol=1e-6)
+        np.testing.assert_allclose(t["width"][want], 33.0 / WIDTH_SCALE, rtol=1e-6)
+        assert not t["quality"][~want].any()

@@ -169,7 +169,7 @@ def test_vmap_over_masks_and_over_params():
 def test_weak_labels_match_reference(name):
     spec = get_gripper(name)
     grid = training_grid()
-    m = random_blob_masks(1, seed=hash(name) % 100)[0]
+    m = random_blob_masks(1, seed=PAPER_GRIPPERS.index(name))[0]  # hash() varies per process
     q, f = score_jit(m, spec, grid, QParams())
     wl = weak_labels(q, f, grid)
     rq, rf = score_grid_np(m, spec, grid.thetas, grid.widths)

@@ -155,3 +155,62 @@ def test_resume_skips_a_damaged_newest_checkpoint(disc, tmp_path):
         out = train_chunked(cfg, params, str(tmp_path), **kw)
     assert out.resumed_from == 5 and int(np.asarray(out.runner.update)[0]) == 15
     assert sum("damaged checkpoint" in str(w.message) for w in caught) == 1
+
+
+def _ppo_loss_np(logits, value, action, old_logp, adv, target, eps, vf, ent):
+    """PPO's loss written out in NumPy from its definition (Schulman et al. 2017, Eq. 9)."""
+    z = logits - logits.max(1, keepdims=True)
+    logp_all = z - np.log(np.exp(z).sum(1, keepdims=True))
+    ratio = np.exp(logp_all[np.arange(len(action)), action] - old_logp)
+    a = (adv - adv.mean()) / (adv.std() + 1e-8)
+    pg = -np.mean(np.minimum(ratio * a, np.clip(ratio, 1 - eps, 1 + eps) * a))
+    v_loss = 0.5 * np.mean((value - target) ** 2)
+    entropy = -np.mean(np.sum(np.exp(logp_all) * logp_all, 1))
+    return pg + vf * v_loss - ent * entropy, pg, ratio, a
+
+
+def test_ppo_loss_clips_the_ratio_and_stops_its_gradient():
+    """A hand-made minibatch where clipping is active both ways (ρ > 1 + ε with Â > 0, ρ < 1 − ε
+    with Â < 0): the loss equals the definition, and the clipped samples give the policy no
+    gradient (with the plain ratio they would)."""
+    from hybgrax.rl.ppo import PPOHParams, ppo_loss
+
+    logits = np.array([[2.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.5, 0.5, 0.5], [-1.0, 0.0, 3.0]],
+                      np.float32)
+    action = np.array([0, 1, 2, 2])
+    z = logits - logits.max(1, keepdims=True)
+    logp = (z - np.log(np.exp(z).sum(1, keepdims=True)))[np.arange(4), action]
+    old_logp = (logp - np.log([1.5, 0.6, 1.0, 1.05])).astype(np.float32)  # ρ = 1.5, 0.6, 1, 1.05
+    adv = np.array([1.0, -1.0, 0.5, -0.2], np.float32)
+    value = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
+    target = np.array([0.0, 1.0, 0.0, 1.0], np.float32)
+    hp = PPOHParams(clip_eps=0.2, vf_coef=0.5, ent_coef=0.01)
+    params = {"logits": jnp.asarray(logits), "value": jnp.asarray(value)}
+    apply = lambda p, obs: (p["logits"], p["value"])  # noqa: E731
+    batch = (jnp.zeros((4, 1)), jnp.asarray(action), jnp.asarray(old_logp), jnp.asarray(adv),
+             jnp.asarray(target))
+    total, (pg, v_loss, entropy, kl, clip_frac) = ppo_loss(params, hp, batch, apply)
+    want, want_pg, ratio, a = _ppo_loss_np(logits, value, action, old_logp, adv, target,
+                                           0.2, 0.5, 0.01)
+    np.testing.assert_allclose(ratio, [1.5, 0.6, 1.0, 1.05], rtol=1e-5)
+    assert a[0] > 0 and a[1] < 0  # so samples 0 and 1 are clipped
+    np.testing.assert_allclose(float(total), want, rtol=1e-5)
+    np.testing.assert_allclose(float(pg), want_pg, rtol=1e-5)
+    assert float(clip_frac) == 0.5
+    no_ent = PPOHParams(clip_eps=0.2, vf_coef=0.0, ent_coef=0.0)
+    g = jax.grad(lambda p: ppo_loss(p, no_ent, batch, apply)[0])(params)["logits"]
+    g = np.asarray(g)
+    np.testing.assert_array_equal(g[:2], 0.0)  # clipped: no policy gradient
+    assert np.abs(g[2:]).sum() > 1e-3  # unclipped samples still pull
+
+
+def test_bootstrap_adds_the_cut_states_value_only_to_truncated_steps():
+    from hybgrax.rl.ppo import bootstrap
+
+    r = jnp.array([1.0, 1.0, 1.0, 1.0])
+    term = jnp.array([False, True, False, True])
+    trunc = jnp.array([False, False, True, True])
+    v = jnp.array([10.0, 10.0, 10.0, 10.0])
+    np.testing.assert_allclose(np.asarray(bootstrap(r, term, trunc, v, 0.9)),
+                               [1.0, 1.0, 10.0, 1.0])  # ongoing, ended, cut (1 + 0.9·10), ended
+

@@ -45,7 +45,7 @@ def test_predict_clearance_option(capsys):
         "gripper", "variant", "x", "y", "theta_deg", "width", "width_px", "quality", "score",
         "feasible", "grasps"}
     assert main(["predict", "--gripper", "2f", "--clearance", "-1"]) == 2
-    assert "clearance must be" in capsys.readouterr().err
+    assert "--clearance: '-1' is not an integer in [0, 8]" in capsys.readouterr().err
 
 
 def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():

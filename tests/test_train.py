@@ -238,3 +238,23 @@ def test_a_damaged_latest_checkpoint_falls_back_to_the_previous_one(tmp_path, pa
         assert ck.latest_step() == 6
     finally:
         ck.close()
+
+
+def test_patch_success_fails_on_a_single_pixel_of_overlap():
+    """DESIGN.md: the open footprint must miss the object entirely; one object pixel under a
+    finger is a failure, the same mask without it a success."""
+    from hybgrax.grippers import get_gripper
+    from hybgrax.render import render_pose
+
+    spec = get_gripper("2f")
+    theta, width = jnp.float32(0.0), jnp.float32(21.0)
+    open_fp, sweep = (np.asarray(m) for m in render_pose(spec, theta, width, 64))
+    obj = np.zeros((64, 64), bool)
+    obj[28:36, 28:36] = True  # an 8 px block between the fingers: the sweep touches it
+    assert not (obj & open_fp).any() and (obj & sweep).any()
+    rows, cols = np.nonzero(open_fp)
+    touching = obj.copy()
+    touching[rows[0], cols[0]] = True  # one pixel under a finger
+    ok = tg.patch_success(jnp.stack([theta, theta]), jnp.stack([width, width]),
+                          jnp.asarray(np.stack([obj, touching])), spec)
+    assert np.asarray(ok).tolist() == [True, False]

@@ -37,7 +37,7 @@ from hybgrax.rl.env import EnvParams, RefineEnv
 from hybgrax.rl.networks import make_network
 
 __all__ = ["PPOConfig", "PPOHParams", "RunnerState", "Trainer", "make_trainer", "make_train",
-           "compute_gae", "stack_hparams"]
+           "compute_gae", "bootstrap", "ppo_loss", "stack_hparams"]
 
 
 @struct.dataclass
@@ -138,6 +138,45 @@ def compute_gae(rewards, values, dones, last_value, gamma, lam):
     return adv, adv + values
 
 
+def bootstrap(reward, terminated, truncated, final_value, gamma):
+    """The reward a step trains on: ``r + γ V(s_T)`` where the episode was *truncated* (cut by
+    the step limit, not ended: its future is the value of the state it was cut at,
+    ``final_value``), ``r`` where it terminated or goes on. Arrays of one shape."""
+    return reward + jnp.where(truncated & ~terminated, gamma * final_value, 0.0)
+
+
+def ppo_loss(params, hp: PPOHParams, batch, apply_fn):
+    """The PPO loss of one minibatch (Schulman et al. 2017, Eq. 9 with the value and entropy
+    terms): ``total = pg + vf_coef · v_loss − ent_coef · entropy``, with
+
+    * ``pg = −mean(min(ρ Â, clip(ρ, 1 − ε, 1 + ε) Â))``, ρ = π(a|s) / π_old(a|s) and Â the
+      advantages normalised over the minibatch;
+    * ``v_loss = ½ mean((V(s) − target)²)``; ``entropy`` the mean policy entropy.
+
+    Args:
+      params: network parameters. hp: PPOHParams (clip_eps, vf_coef, ent_coef).
+      batch: (obs, action, old_logp, adv, target). apply_fn: ``(params, obs) → (logits,
+        value)``.
+
+    Returns:
+      (total, (pg, v_loss, entropy, approx_kl, clip_frac)).
+    """
+    obs, action, old_logp, adv, target = batch
+    logits, value = apply_fn(params, obs)
+    logp_all = jax.nn.log_softmax(logits)
+    logp = jnp.take_along_axis(logp_all, action[:, None], 1)[:, 0]
+    ratio = jnp.exp(logp - old_logp)
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    pg = -jnp.minimum(ratio * adv,
+                      jnp.clip(ratio, 1 - hp.clip_eps, 1 + hp.clip_eps) * adv).mean()
+    v_loss = 0.5 * jnp.mean((value - target) ** 2)
+    entropy = -jnp.mean(jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1))
+    total = pg + hp.vf_coef * v_loss - hp.ent_coef * entropy
+    kl = jnp.mean((ratio - 1) - (logp - old_logp))
+    clip_frac = jnp.mean(jnp.abs(ratio - 1) > hp.clip_eps)
+    return total, (pg, v_loss, entropy, kl, clip_frac)
+
+
 def _optimizer(hp: PPOHParams, config: PPOConfig):
     total = config.num_updates * config.update_epochs * config.num_minibatches
 
@@ -187,10 +226,10 @@ def make_trainer(config: PPOConfig, env: RefineEnv | None = None) -> Trainer:
             nobs, env_state, reward, term, trunc, info = v_step(
                 jax.random.split(k_env, n_env), env_state, action, env_params)
             _, v_final = net.apply(runner.params, info["final_observation"])
-            boot = jnp.where(trunc & ~term, hp.gamma * v_final, 0.0)
             done = term | trunc
             ep_ret = ep_ret + reward
-            tr = Transition(obs, action, logp, value, reward + boot, done, info["q"],
+            tr = Transition(obs, action, logp, value,
+                            bootstrap(reward, term, trunc, v_final, hp.gamma), done, info["q"],
                             info["feasible"], ep_ret, info["feasible0"])
             return (env_state, nobs, jnp.where(done, 0.0, ep_ret)), tr
 
@@ -199,20 +238,7 @@ def make_trainer(config: PPOConfig, env: RefineEnv | None = None) -> Trainer:
         return runner.replace(env_state=env_state, obs=obs, ep_return=ep_ret), traj
 
     def loss_fn(params, hp: PPOHParams, b):
-        obs, action, old_logp, adv, target = b
-        logits, value = net.apply(params, obs)
-        logp_all = jax.nn.log_softmax(logits)
-        logp = jnp.take_along_axis(logp_all, action[:, None], 1)[:, 0]
-        ratio = jnp.exp(logp - old_logp)
-        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        pg = -jnp.minimum(ratio * adv,
-                          jnp.clip(ratio, 1 - hp.clip_eps, 1 + hp.clip_eps) * adv).mean()
-        v_loss = 0.5 * jnp.mean((value - target) ** 2)
-        entropy = -jnp.mean(jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1))
-        total = pg + hp.vf_coef * v_loss - hp.ent_coef * entropy
-        kl = jnp.mean((ratio - 1) - (logp - old_logp))
-        clip_frac = jnp.mean(jnp.abs(ratio - 1) > hp.clip_eps)
-        return total, (pg, v_loss, entropy, kl, clip_frac)
+        return ppo_loss(params, hp, b, net.apply)
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
