@@ -257,6 +257,8 @@ def test_object_points_are_object_pixels_on_the_grid_best_quality_first(hybgrasp
                 width=np.full_like(q, 0.1))
     obj = np.zeros((40, 48), bool)
     obj[10:16, 20:31] = True
+    obj[35:40, 43:48] = True  # at the border: its grid point (37, 45) is excluded
+    q[35:40, 43:48] = 2.0  # though its quality is the best
     p = jax.tree.map(np.asarray, m.object_points(maps, obj))
     b = m.min_distance
     cand = [(q[y, x], x, y) for y in range(b, 40 - b, 4) for x in range(b, 48 - b, 4)
