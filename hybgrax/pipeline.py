@@ -38,8 +38,8 @@ Stages, for one image (all inside one ``jax.jit``):
    one patch pixel is ``1 / spec.px_per_m`` metres, i.e. ``TRAIN_PX_PER_M / spec.px_per_m``
    training-scale pixels (1 for the paper's grippers). ``crop_patch_jax`` follows the label
    cropper's index rule (``hybgrax.data.patches.box_indices``), so it returns the same pixels.
-   The observed mask is what the fingers would hit (``obstacles="reach"``,
-   ``depth.reach_mask``): the open fingers are lowered ``grasp_depth`` (3 cm) below the
+   The observed mask, made only where the cascade evaluates a point, is what the fingers
+   would hit (``obstacles="reach"``, ``depth.reach_mask``): the open fingers are lowered ``grasp_depth`` (3 cm) below the
    surface at the point, never closer than ``tip_clearance`` (3 mm) to the table (the
    simulator's protocol), and everything above that height is an obstacle; dilated by
    ``margin_px`` (below). The labeller's object mask (1 cm above the table,
@@ -52,7 +52,8 @@ Stages, for one image (all inside one ``jax.jit``):
 5. **Refine.** The gripper's DRLR policy, greedy, from GAdaNext's pose, on the observed mask
    (``hybgrax.rl.refine``: the best pose visited by Q on that mask).
 6. **Choose.** Candidates are ranked by (a) a valid point: a GR-ConvNet peak above the
-   threshold whose observed mask holds an object (GR-ConvNet also fires on an empty table;
+   threshold whose patch holds object pixels (``has_object``, on the whole image's object
+   mask; GR-ConvNet also fires on an empty table;
    with no valid point the answer is "no grasp found"), (b) the final pose being
    *feasible on the observed mask* (no footprint collision, a non-empty sweep: the paper's own
    success check, on what the camera sees), (c) the point lying within ``centre_tolerance``
@@ -138,7 +139,7 @@ class RankedGrasps:
     pose's own score (GAdaNext's sigmoid for ``hybgrasp`` / ``gadanext``, feasibility-gated
     sigmoid of Q/100 for ``rule`` / ``drlr``, GR-ConvNet's quality for ``pm``); feasible: the
     pose passes the footprint/sweep check on the observed (dilated) mask; valid: the point is a
-    GR-ConvNet peak above the threshold *and* its observed mask holds an object (False: no
+    GR-ConvNet peak above the threshold *and* its patch holds object pixels (False: no
     grasp there; an image where no slot is valid is "no grasp found"); evaluated: the
     variant's pose was computed there (``HybGrasp.cascade`` stops at the first feasible one;
     an unevaluated slot holds GR-ConvNet's rectangle, score 0, feasible False).
@@ -343,8 +344,18 @@ class HybGrasp:
         if self.extra_points:
             extra = self.object_points(maps, obj)
             peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), peaks, extra)
+        peaks = peaks.replace(valid=peaks.valid & self.has_object(obj, peaks))
         order = jnp.argsort(~peaks.valid, stable=True)  # the cascade walks the valid prefix
         return jax.tree.map(lambda v: v[order], peaks)
+
+    def has_object(self, obj, points: GraspPeaks):
+        """(n,) whether the patch at each point (``gadanext_config.size × patch_scale``
+        training-scale px) holds object pixels of ``obj`` (the whole-image object mask):
+        GR-ConvNet also fires on an empty table, and there is no grasp there."""
+        rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
+        half = self.gadanext_config.size * self.patch_scale / 2
+        return jax.vmap(lambda x, y: jnp.any(obj & (jnp.abs(cols - x) < half)
+                                             & (jnp.abs(rows - y) < half)))(points.x, points.y)
 
     def object_points(self, maps, obj) -> GraspPeaks:
         """The fallback points (``extra_points`` of them, tried when none of GR-ConvNet's ``k``
@@ -404,18 +415,18 @@ class HybGrasp:
                           valid=peaks.valid[:1] & (n > 0))
 
     def crop(self, rgb, depth, points: GraspPeaks):
-        """Patches at the points: rgb (k, S, S, 3) float32, depth (k, S, S), observed masks
-        (k, S, S) bool (from depth, dilated by ``margin_px``; ``table="image"`` takes the
-        table plane from the whole image instead of each patch: measured on the dev objects
-        with ``min_height=0.005`` it changed the mean SR by < 1 point, so the default stays
-        the labeller's per-patch plane and 1 cm threshold)."""
+        """Patches at the points: rgb (n, S, S, 3) float32, depth (n, S, S) and the table's
+        depth under them, (n, S, S) with ``table="image"`` (the plane of the whole image) or
+        None (each patch fits its own; measured on the dev objects with ``min_height=0.005``
+        the whole-image plane changed the mean SR by < 1 point). The observed masks are made
+        from them (``observe``) only at the points the cascade evaluates."""
         size, s = self.gadanext_config.size, self.patch_scale
         cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
         prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
         table = None
         if self.table == "image":
             table = cut(table_plane(depth, min_height=self.min_height), points.x, points.y)
-        return prgb, pdep, self.observe(pdep, table)
+        return prgb, pdep, table
 
     def observe(self, pdep, table=None):
         """Observed obstacle masks of depth patches: (n, S, S) metres → (n, S, S) bool, dilated
@@ -484,16 +495,11 @@ class HybGrasp:
         w = jnp.clip(points.width / self.patch_scale, self.spec.width_min, self.spec.width_max)
         return jnp.mod(points.theta, 2 * jnp.pi), w
 
-    @staticmethod
-    def _valid(points: GraspPeaks, masks):
-        """(k,) a GR-ConvNet peak above the threshold with an object in its observed mask."""
-        return points.valid & jnp.any(masks, axis=(1, 2))
-
     def _feasible(self, masks, theta, width):
         return jax.vmap(lambda m, t, w: score_pose(m, self.spec, t, w, self.q_params).feasible
                         )(masks, theta, width)
 
-    def evaluate_points(self, prgb, pdep, masks, points: GraspPeaks):
+    def evaluate_points(self, prgb, pdep, ptable, points: GraspPeaks):
         """Poses at the k points → theta, width, score, feasible, evaluated, each (k,).
 
         ``cascade=False``: every point, as one batch. ``cascade=True``: one point at a time in
@@ -504,8 +510,9 @@ class HybGrasp:
         (``evaluated`` False, pose = GR-ConvNet's rectangle, score 0, feasible False).
         """
         k = points.x.shape[0]
-        valid = self._valid(points, masks)
+        valid = points.valid
         if not self.cascade:
+            masks = self.observe(pdep, ptable)
             th, w, sc = self.poses(prgb, pdep, masks, points, jnp.arange(k))
             return th, w, sc, self._feasible(masks, th, w), jnp.ones(k, bool)
         init = (jnp.int32(0), jnp.bool_(False), *self._pm_pose(points), jnp.zeros(k),
@@ -514,9 +521,10 @@ class HybGrasp:
         def body(c):
             i, _, th, w, sc, feas, ev = c
             one = lambda a: jax.lax.dynamic_slice_in_dim(a, i, 1)  # noqa: E731
-            t, ww, ss = self.poses(one(prgb), one(pdep), one(masks), jax.tree.map(one, points),
+            mask = self.observe(one(pdep), None if ptable is None else one(ptable))
+            t, ww, ss = self.poses(one(prgb), one(pdep), mask, jax.tree.map(one, points),
                                    i[None])
-            f = self._feasible(one(masks), t, ww)[0]
+            f = self._feasible(mask, t, ww)[0]
             put = lambda a, v: a.at[i].set(v.astype(a.dtype))  # noqa: E731
             done = valid[i] & (f | (self.variant == "pm"))  # PM: GR-ConvNet's first point
             return (i + 1, done, put(th, t[0]), put(w, ww[0]), put(sc, ss[0]),
@@ -526,10 +534,10 @@ class HybGrasp:
         out = jax.lax.while_loop(lambda c: (c[0] < n) & ~c[1], body, init)
         return out[2:]
 
-    def choose(self, masks, points: GraspPeaks, theta, width, score, feasible, evaluated,
+    def choose(self, points: GraspPeaks, theta, width, score, feasible, evaluated,
                scale) -> RankedGrasps:
         """Rank the candidates (module docstring, step 6) and map them to input pixels."""
-        valid = self._valid(points, masks)
+        valid = points.valid
         fits = (feasible & evaluated) if self.variant != "pm" else jnp.zeros_like(feasible)
         key = 2 * valid.astype(jnp.int32) + fits.astype(jnp.int32)
         order = jnp.argsort(-key, stable=True)  # points arrive in localize's order
@@ -546,8 +554,8 @@ class HybGrasp:
         scale = shape[1] / rgb.shape[1]
         rgb_t, depth_t = prepare_image(rgb, depth, shape)
         points = self.localize(rgb_t, depth_t)
-        prgb, pdep, masks = self.crop(rgb_t, depth_t, points)
-        return self.choose(masks, points, *self.evaluate_points(prgb, pdep, masks, points),
+        prgb, pdep, ptable = self.crop(rgb_t, depth_t, points)
+        return self.choose(points, *self.evaluate_points(prgb, pdep, ptable, points),
                            scale)
 
     # ---------------------------------------------------------------- entry points
@@ -585,11 +593,11 @@ class HybGrasp:
             t["prepare"] = time.perf_counter()
             points = jax.block_until_ready(stages["localize"](self, rgb_t, depth_t))
             t["localize"] = time.perf_counter()
-            prgb, pdep, masks = jax.block_until_ready(stages["crop"](self, rgb_t, depth_t, points))
+            prgb, pdep, ptab = jax.block_until_ready(stages["crop"](self, rgb_t, depth_t, points))
             t["crop"] = time.perf_counter()
-            pose = jax.block_until_ready(stages["pose"](self, prgb, pdep, masks, points))
+            pose = jax.block_until_ready(stages["pose"](self, prgb, pdep, ptab, points))
             t["pose"] = time.perf_counter()
-            out = jax.block_until_ready(stages["choose"](self, masks, points, *pose, scale))
+            out = jax.block_until_ready(stages["choose"](self, points, *pose, scale))
             evaluated = int(np.sum(np.asarray(pose[4])))  # before choose keeps k
             t["choose"] = time.perf_counter()
             if rep:  # the first pass compiles
@@ -632,8 +640,7 @@ def _stage_fns(shape):
         prepare=jax.jit(lambda rgb, depth: prepare_image(rgb, depth, shape)),
         localize=jax.jit(lambda m, rgb, depth: m.localize(rgb, depth)),
         crop=jax.jit(lambda m, rgb, depth, pts: m.crop(rgb, depth, pts)),
-        pose=jax.jit(lambda m, prgb, pdep, masks, pts: m.evaluate_points(prgb, pdep, masks,
-                                                                         pts)),
-        choose=jax.jit(lambda m, masks, pts, th, w, s, f, e, scale: m.choose(
-            masks, pts, th, w, s, f, e, scale), static_argnums=8),
+        pose=jax.jit(lambda m, prgb, pdep, ptab, pts: m.evaluate_points(prgb, pdep, ptab, pts)),
+        choose=jax.jit(lambda m, pts, th, w, s, f, e, scale: m.choose(
+            pts, th, w, s, f, e, scale), static_argnums=7),
     )
