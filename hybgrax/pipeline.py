@@ -373,12 +373,7 @@ class HybGrasp:
         q = maps["quality"]
         score, flat = jax.lax.top_k(jnp.where(grid & obj, q, -jnp.inf).reshape(-1),
                                     self.extra_points)
-        pick = lambda m: m.reshape(-1)[flat]  # noqa: E731
-        theta = 0.5 * jnp.arctan2(pick(maps["sin"]), pick(maps["cos"]))
-        width = pick(maps["width"]) * WIDTH_SCALE
-        return GraspPeaks(x=(flat % w).astype(jnp.float32), y=(flat // w).astype(jnp.float32),
-                          theta=theta, width=width, height=width / 2, quality=pick(q),
-                          valid=jnp.isfinite(score))
+        return _map_grasps(maps, flat, q.reshape(-1)[flat], jnp.isfinite(score))
 
     def centroids(self, obj, points: GraspPeaks):
         """(cx, cy, n), each (k,): the centroid (training-scale px) of the object pixels
@@ -405,14 +400,10 @@ class HybGrasp:
         """One point: the ``centroids`` pixel of the first peak (GR-ConvNet's angle and width
         there, the peak's quality), valid when the peak is and object pixels are near it."""
         cx, cy, n = self.centroids(obj, jax.tree.map(lambda v: v[:1], peaks))
-        x, y = jnp.round(cx), jnp.round(cy)
         h, w = obj.shape
-        flat = (jnp.clip(y, 0, h - 1) * w + jnp.clip(x, 0, w - 1)).astype(jnp.int32)
-        pick = lambda m: m.reshape(-1)[flat]  # noqa: E731
-        width = pick(maps["width"]) * WIDTH_SCALE
-        return GraspPeaks(x=x, y=y, theta=0.5 * jnp.arctan2(pick(maps["sin"]), pick(maps["cos"])),
-                          width=width, height=width / 2, quality=peaks.quality[:1],
-                          valid=peaks.valid[:1] & (n > 0))
+        x, y = jnp.clip(jnp.round(cx), 0, w - 1), jnp.clip(jnp.round(cy), 0, h - 1)
+        return _map_grasps(maps, (y * w + x).astype(jnp.int32), peaks.quality[:1],
+                           peaks.valid[:1] & (n > 0))
 
     def crop(self, rgb, depth, points: GraspPeaks):
         """Patches at the points: rgb (n, S, S, 3) float32, depth (n, S, S) and the table's
@@ -609,6 +600,18 @@ class HybGrasp:
         ms["total"] = float(sum(ms.values()))
         ms["points_evaluated"] = evaluated
         return out, ms
+
+
+def _map_grasps(maps, flat, quality, valid) -> GraspPeaks:
+    """GR-ConvNet's own grasps at the flat pixel indices ``flat`` (n,) of its (H, W) maps, as
+    ``postprocess`` reads them at its peaks (raw maps, not smoothed), with the given quality
+    and validity."""
+    w = maps["quality"].shape[1]
+    pick = lambda m: m.reshape(-1)[flat]  # noqa: E731
+    width = pick(maps["width"]) * WIDTH_SCALE
+    return GraspPeaks(x=(flat % w).astype(jnp.float32), y=(flat // w).astype(jnp.float32),
+                      theta=0.5 * jnp.arctan2(pick(maps["sin"]), pick(maps["cos"])),
+                      width=width, height=width / 2, quality=quality, valid=valid)
 
 
 def _check_images(rgb, depth):
