@@ -15,7 +15,8 @@ family         category     shape
 =============  ===========  ================================================================
 mug            concave      thin cylindrical wall (Ø 7–9 cm, 8–10 cm tall) + base + C handle
 cup            concave      wall only, no handle (Ø 6–8 cm, 7–10 cm), wall 3–5 mm
-bowl           concave      three stacked rings widening upwards (Ø 12–16 cm at the top)
+bowl           concave      three stacked rings widening upwards (Ø 12–16 cm at the top),
+                            each overlapping the one below, so no slit shows the table
 pitcher        tall         wall Ø 10–12 cm (wider than any opening), 14–18 cm, handle, spout
 bottle         tall         body Ø 6–7 cm, 16–20 cm tall (may topple: then it lies and rolls)
 hammer         tool         handle 16–19 × 2.4 × 2 cm, head 3 × 8–10 × 2.6 cm at one end
@@ -93,9 +94,9 @@ def _shape(family: str, rng: np.random.Generator):
         rt, h, wall = u(0.06, 0.08), u(0.04, 0.06), 0.005
         rb = 0.55 * rt
         parts = [_cyl(rb, 0.006, (0, 0, 0.003))]
-        for i in range(3):
-            r = rb + (rt - rb) * (i + 1) / 3
-            parts += _ring(r, h / 3, wall, 0.004 + i * h / 3, n=28)
+        for i in range(3):  # each ring reaches in over the one below: no slit to see or reach
+            r, r_below = rb + (rt - rb) * (i + 1) / 3, rb + (rt - rb) * i / 3  # the table through
+            parts += _ring(r, h / 3, r - r_below + wall, 0.004 + i * h / 3, n=28)
         return parts
     if family == "pitcher":
         r, h, wall = u(0.05, 0.06), u(0.14, 0.18), 0.006
