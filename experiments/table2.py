@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 
-from tablelib import bar_figure, pct, physics_run, write_table
+from tablelib import abstentions, bar_figure, pct, physics_run, write_table
 
 GRIPPERS = ("barrett-2f", "robotiq-2f-85", "barrett", "barrett-b")
 DRLR_FROM = {"barrett-2f": "2f", "robotiq-2f-85": "2f", "barrett": "3f-v1", "barrett-b": "3f-v2"}
@@ -46,12 +46,14 @@ def main() -> None:
             runs[g, m] = r
             print(f"{g:14s} {m:9s} SR {pct(r['sr']):>5} CFR {pct(r['cfr']):>5} "
                   f"{r['propose_ms_median']:6.0f} ms ({r['trials']} trials)", flush=True)
-    header = (["gripper", "DRLR policy"] + [f"{m} SR / CFR / ms" for m in args.methods]
+    header = (["gripper", "DRLR policy"]
+              + [f"{m} SR / CFR / ms / abstained" for m in args.methods]
               + ["paper AdaGrasp-2D SR / ms", "paper HybGrasp SR / ms"])
     rows = []
     for g in GRIPPERS:
         cells = [f"{pct(runs[g, m]['sr'])} / {pct(runs[g, m]['cfr'])} / "
-                 f"{runs[g, m]['propose_ms_median']:.0f}" for m in args.methods]
+                 f"{runs[g, m]['propose_ms_median']:.0f} / {abstentions(runs[g, m])}"
+                 for m in args.methods]
         a, at, h, ht = PAPER[g]
         rows.append([g, DRLR_FROM[g]] + cells + [f"{a} / {at}", f"{h} / {ht}"])
     print(write_table(
@@ -59,7 +61,9 @@ def main() -> None:
         f"Table II in physics on `{args.objects}`, from RGB-D alone: SR / CFR in %, ms = median"
         f" time of the method's proposal on this CPU (pipeline; trials excluded), {args.trials}"
         f" trials per cell, seed {args.seed}; `python experiments/table2.py --trials "
-        f"{args.trials}`. The paper's figures: its simulation, Dex-Net objects, Titan V."))
+        f"{args.trials}`. Abstained: trials where the method found no collision-free grasp "
+        f"and declined (failures, not collisions), with the SR / CFR had they been executed. "
+        f"The paper's figures: its simulation, Dex-Net objects, Titan V."))
     bar_figure("table2", list(GRIPPERS),
                {m: [100 * runs[g, m]["sr"] for g in GRIPPERS] for m in args.methods},
                "success rate (%)", f"Table II grippers, {args.objects}, from RGB-D")

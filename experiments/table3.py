@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 
-from tablelib import bar_figure, pct, physics_run, write_table
+from tablelib import abstentions, bar_figure, pct, physics_run, write_table
 
 GRIPPERS = ("2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2")
 PAPER = {  # Table III totals: SR, CFR (%), real robot
@@ -53,7 +53,8 @@ def main() -> None:
     for objs in args.objects:
         cats = sorted({c for (o, _, _), r in runs.items() if o == objs for c in r["by_category"]})
         header = (["gripper", "method"] + [f"{c} SR / CFR" for c in cats]
-                  + ["total SR", "CFR", "ms / grasp", "paper SR / CFR (real)"])
+                  + ["total SR", "CFR", "abstained (SR / CFR had all been executed)",
+                     "ms / grasp", "paper SR / CFR (real)"])
         rows = []
         for g in args.grippers:
             for m in args.methods:
@@ -64,7 +65,7 @@ def main() -> None:
                     cells.append("–" if v is None else
                                  f"{pct(v['sr'])} / {pct(v['cfr'])} ({v['trials']})")
                 paper = PAPER.get((g, m))
-                rows.append([g, m] + cells + [pct(r["sr"]), pct(r["cfr"]),
+                rows.append([g, m] + cells + [pct(r["sr"]), pct(r["cfr"]), abstentions(r),
                                               f"{r['propose_ms_median']:.0f}",
                                               "–" if paper is None else f"{paper[0]} / {paper[1]}"])
         text.append(write_table(
@@ -72,7 +73,8 @@ def main() -> None:
             f"Table III in physics on `{objs}`: SR / CFR in %, (graded trials), "
             f"`python experiments/table3.py --trials {args.trials}` (seed {args.seed}); "
             f"ms / grasp = median time of the method's proposal (pipeline on the rendered "
-            f"image) on this CPU."))
+            f"image) on this CPU; abstained: trials where the method found no collision-free "
+            f"grasp and declined (failures, not collisions; `hybgrax.eval.rgbd`)."))
         bar_figure(f"table3_{objs}", list(args.grippers),
                    {m: [100 * runs[objs, g, m]["sr"] for g in args.grippers]
                     for m in args.methods}, "success rate (%)",

@@ -35,9 +35,13 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
 
     from hybgrax.eval.methods import get_method
 
+    from hybgrax.sim.objects import object_set
+
     m = get_method(method, **options)
     conf = m.config() if hasattr(m, "config") else {}  # a default that changes, a new key
-    tag = hashlib.sha256(json.dumps(conf, sort_keys=True, default=str).encode()).hexdigest()
+    files = [o.path for o in object_set(objects)]  # household paths carry their URDF's digest
+    tag = hashlib.sha256(json.dumps([conf, files], sort_keys=True, default=str).encode()
+                         ).hexdigest()
     opt = "".join(f"__{k}={v}" for k, v in sorted(options.items()))
     key = f"{objects}__{gripper}__{method}__n{trials}__s{seed}{opt}__{tag[:8]}"
     path = os.path.join(RESULTS, "runs", key + ".json")
@@ -46,7 +50,6 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
             return json.load(fh)
     from hybgrax.eval.runner import evaluate
     from hybgrax.grippers import get_gripper
-    from hybgrax.sim.objects import object_set
 
     t0 = time.perf_counter()
     rep = evaluate(object_set(objects), get_gripper(gripper), m, trials=trials,
@@ -60,6 +63,15 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
         out["records"] = rep.records
     _atomic(path, json.dumps(out, indent=1) + "\n")
     return out
+
+
+def abstentions(run: dict) -> str:
+    """"n (SR / CFR had they been executed)" of a run's abstained trials, or "0"."""
+    n = sum(v["causes"].get("abstained", 0) for v in run["by_category"].values())
+    ex = run.get("executed")
+    if not n or not ex:
+        return str(n)
+    return f"{n} ({pct(ex['sr'])} / {pct(ex['cfr'])})"
 
 
 def write_table(name: str, header: list[str], rows: list[list], notes: str) -> str:

@@ -60,6 +60,23 @@ def test_pipeline_method_sees_only_rgbd_and_grasps_household_objects():
     assert clone._models == {} and m._models
 
 
+def test_pipeline_method_abstains_where_no_pose_fits():
+    """A box longer than 4f-v2's widest opening: no pose is collision-free on the observed mask,
+    so the method declines (a failure, not a collision) and the runner still records what the
+    executed guess did; ``abstain=False`` executes it."""
+    spec = get_gripper("4f-v2")
+    box = [o for o in household_objects("test") if o.name == "box_4"]
+    rep = evaluate(box, spec, get_method("hybgrasp"), trials=1, seed=0)
+    (r,) = rep.records
+    assert r["info"]["feasible"] is False and r["cause"] == "abstained" and not r["success"]
+    assert r["executed"]["cause"] == "collision"  # measured: a finger lands on the box
+    assert rep.cfr == 0.0 and rep.by_category["household-box"]["causes"]["abstained"] == 1
+    assert rep.executed["cfr"] == 1.0 and rep.executed["causes"]["abstained"] == 0
+    rep = evaluate(box, spec, get_method("hybgrasp", abstain=False), trials=1, seed=0)
+    assert rep.records[0]["cause"] == "collision" and "executed" not in rep.records[0]
+    assert rep.cfr == 1.0
+
+
 def test_eval_cli_pipeline_methods_and_oracles(capsys):
     from hybgrax.cli import main
 
@@ -71,6 +88,9 @@ def test_eval_cli_pipeline_methods_and_oracles(capsys):
     assert main(["eval", "sim", "--objects", "household-test", "--gripper", "2f", "--method",
                  "hybgrasp", "--mask", "depth", "--trials", "1"]) == 2
     assert "--mask applies to" in capsys.readouterr().err
+    assert main(["eval", "sim", "--objects", "named", "--gripper", "2f", "--method",
+                 "rule-oracle", "--execute-all", "--trials", "1"]) == 2
+    assert "--execute-all applies to" in capsys.readouterr().err
 
 
 def test_demo_quick_runs_and_draws(tmp_path, capsys):

@@ -147,6 +147,16 @@ def test_method_registry_is_extensible():
     rep = evaluate(named_objects(["cube_small"]), get_gripper("2f"), get_method("fixed-test"),
                    trials=1)
     assert rep.trials == 1 and rep.records[0]["cause"] == "collision"  # 2 cm < 5 cm cube
+    assert rep.cfr == 1.0 and rep.executed["cfr"] == 1.0
+
+    class Declines(Fixed):
+        def propose(self, obs, spec, verify):
+            return super().propose(obs, spec, verify)._replace(abstain=True)
+
+    rep = evaluate(named_objects(["cube_small"]), get_gripper("2f"), Declines(), trials=1)
+    (r,) = rep.records
+    assert (r["success"], r["cause"], r["executed"]["cause"]) == (False, "abstained", "collision")
+    assert rep.sr == 0.0 and rep.cfr == 0.0 and rep.executed["cfr"] == 1.0
     with pytest.raises(ValueError, match="unknown method"):
         get_method("nope")
 

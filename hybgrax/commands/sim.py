@@ -98,6 +98,12 @@ def _eval_sim(args) -> int:
         raise ValueError(f"--mask applies to rule-oracle and pm-oracle only, not "
                          f"{args.method!r} (the pipeline's methods see the RGB-D image)")
     opts = {} if args.mask is None else dict(mask_source=args.mask)
+    if args.execute_all:
+        from hybgrax.eval.rgbd import PIPELINE_METHODS
+        if args.method not in PIPELINE_METHODS:
+            raise ValueError(f"--execute-all applies to the pipeline's methods "
+                             f"({', '.join(PIPELINE_METHODS)}), not {args.method!r}")
+        opts["abstain"] = False
     method = get_method(args.method, **opts)
     rep = evaluate(objs, spec, method, trials=args.trials, seed=args.seed, workers=args.workers,
                    clutter=args.clutter, progress=not args.no_progress)
@@ -112,11 +118,16 @@ def _eval_sim(args) -> int:
         print(f"{method.name} / {spec.name} on {args.objects}: {rep.trials} trials, "
               f"SR {100 * rep.sr:.1f}%, CFR {100 * rep.cfr:.1f}% ({rep.seconds:.1f} s)")
         w = max([8] + [len(c) for c in rep.by_category])
-        print(f"  {'category':<{w}}  trials     SR    CFR  collision empty slipped")
+        print(f"  {'category':<{w}}  trials     SR    CFR  collision empty slipped abstained")
         for c, v in rep.by_category.items():
             k = v["causes"]
             print(f"  {c:<{w}}  {v['trials']:6d} {100 * v['sr']:5.1f}% {100 * v['cfr']:5.1f}%"
-                  f"  {k['collision']:9d} {k['empty']:5d} {k['slipped']:7d}")
+                  f"  {k['collision']:9d} {k['empty']:5d} {k['slipped']:7d} {k['abstained']:9d}")
+        n_abst = sum(v["causes"]["abstained"] for v in rep.by_category.values())
+        if n_abst:
+            ex = rep.executed
+            print(f"  had the {n_abst} abstained grasp(s) been executed: SR "
+                  f"{100 * ex['sr']:.1f}%, CFR {100 * ex['cfr']:.1f}%")
     if args.records:
         from hybgrax.eval.runner import write_records
         write_records(args.records, rep)
@@ -180,6 +191,10 @@ def register(sub) -> None:
     e.add_argument("--mask", choices=("seg", "depth"),
                    help="object mask the rule-oracle/pm-oracle methods score on: rendered "
                         "segmentation (default) or depth heights > 5 mm")
+    e.add_argument("--execute-all", action="store_true",
+                   help="the pipeline's methods execute their best grasp even when it collides "
+                        "on their own observed mask (default: they abstain, a failure that is "
+                        "not a collision; hybgrax.eval.rgbd)")
     e.add_argument("--records", help="write every trial's record as JSON lines to this file")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--json", action="store_true",

@@ -73,10 +73,13 @@ PATCH = 64
 
 
 class Proposal(NamedTuple):
-    """A method's answer: the world grasp and free-form info (JSON-able scalars)."""
+    """A method's answer: the world grasp and free-form info (JSON-able scalars); ``abstain``:
+    the method finds no grasp it expects to be collision-free and declines to execute
+    ``grasp`` (its best guess, which the runner still tries, for the record only)."""
 
     grasp: Grasp
     info: dict
+    abstain: bool = False
 
 
 Verify = Callable[[GripperSpec, Grasp], TrialResult]

@@ -10,8 +10,18 @@ given to the pipeline, so GR-ConvNet sees the image at its training scale.
 Registered as ``hybgrasp``, ``gadanext``, ``drlr``, ``rule`` and ``pm`` (the pipeline's
 variants; all at GR-ConvNet's points, so that they differ only in θ and w). GR-ConvNet's
 threshold is 0 here, so a trial always gets a grasp where the quality map has any peak; when
-it has none (a flat map) the method grasps at the image centre at full opening and says so
-(``info["no_grasp"]``), which the trial then grades like any other grasp.
+it has none (a flat map) the method's guess is the image centre at full opening
+(``info["no_grasp"]``).
+
+**Abstaining** (``abstain=True``, the default): when the pipeline's best grasp is not feasible
+on its own observed mask (no evaluated point has a collision-free pose), or there is no grasp
+at all, the method declines (``Proposal.abstain``; the runner counts a failure ``abstained``
+and still tries the guess for the record, ``hybgrax.eval.runner``). A robot that knows its
+gripper fits nowhere should not drive it into the object: on the household test objects the
+four-finger ``4f-v2`` meets boxes and lying cans longer than its widest opening, where every
+pose collides. PM never abstains on feasibility: it is the baseline that knows nothing of the
+gripper, so it executes GR-ConvNet's rectangle as it is. ``abstain=False`` executes every
+guess (what ``EvalReport.executed`` reports anyway).
 """
 
 from __future__ import annotations
@@ -31,13 +41,15 @@ class PipelineMethod:
 
     DEFAULTS = {"threshold": 0.0}  # a trial always gets a grasp where the map has a peak
 
-    def __init__(self, variant: str = "hybgrasp", k: int = 5, **options):
+    def __init__(self, variant: str = "hybgrasp", k: int = 5, abstain: bool = True,
+                 **options):
         from hybgrax.pipeline import VARIANTS
 
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
         self.name = variant
         self.variant, self.k, self.options = variant, int(k), dict(options)
+        self.abstain = bool(abstain)
         self._models: dict = {}
 
     def __getstate__(self):
@@ -55,6 +67,7 @@ class PipelineMethod:
                 "gadanext_config", "network", "patch_scale"}
         d = {f.name: f.default for f in dataclasses.fields(HybGrasp) if f.name not in skip}
         d.update(self.DEFAULTS, variant=self.variant, k=self.k, **self.options)
+        d["abstain"] = self.abstain
         return d
 
     def model(self, spec, px_per_m: float):
@@ -76,14 +89,16 @@ class PipelineMethod:
             x, y = cam.pixel_to_world((cam.size - 1) / 2, (cam.size - 1) / 2)
             w = float(spec.width_max)
             return Proposal(Grasp(float(x), float(y), 0.0, w / float(spec.px_per_m)),
-                            dict(no_grasp=True))
+                            dict(no_grasp=True), abstain=self.abstain)
         x, y = cam.pixel_to_world(float(g["x"][0]), float(g["y"][0]))
         th, w = float(g["theta"][0]), float(g["width_px"][0])
         info = dict(col=float(g["x"][0]), row=float(g["y"][0]),
                     theta_deg=float(np.degrees(th)), width_px=w,
                     quality=float(g["quality"][0]), score=float(g["score"][0]),
                     feasible=bool(g["feasible"][0]), candidates=int(g["valid"].sum()))
-        return Proposal(Grasp(float(x), float(y), th, w / float(spec.px_per_m)), info)
+        declines = self.abstain and self.variant != "pm" and not info["feasible"]
+        return Proposal(Grasp(float(x), float(y), th, w / float(spec.px_per_m)), info,
+                        abstain=bool(declines))
 
 
 PIPELINE_METHODS = {v: (lambda v: lambda **kw: PipelineMethod(v, **kw))(v)

@@ -10,6 +10,13 @@ SR and CFR.
 SR = successes / graded trials. CFR = collision failures / failures (the paper's "collision fail
 rate"; 0 when there is no failure).
 
+A method may **abstain** (``Proposal.abstain``: it finds no grasp it expects to be collision-free,
+e.g. a box longer than every opening of a four-finger gripper). An abstained trial is a failure
+with cause ``abstained`` — not a collision, since a robot that declines never touches the
+object. Its best guess is still executed, for the record only: the record's ``executed``
+holds that outcome, and ``EvalReport.executed`` the SR and CFR had every grasp been executed
+(what a method that never abstains would have scored), so both policies are read off one run.
+
 Clutter (``clutter=K > 1``): each scene holds the trial's object (the target, whose mask centroid
 the methods grasp at) and K − 1 others drawn from the set with the scene's seed, dropped within
 ±(4 + 2(K − 1)) cm; a trial succeeds when *any* object is lifted (the bin-picking criterion), and
@@ -35,7 +42,8 @@ __all__ = ["EvalReport", "evaluate", "run_task", "summarize", "write_records"]
 class EvalReport(NamedTuple):
     """sr, cfr: floats in [0, 1]; trials: graded trials; by_category: {cat: {sr, cfr, trials}};
     broken: {object name: message}; unsettled: {object name: message} of scenes that did not
-    settle; records: one dict per trial; seconds: wall time."""
+    settle; records: one dict per trial; seconds: wall time; executed: {sr, cfr, trials,
+    causes} had the abstained grasps been executed (module docstring)."""
 
     sr: float
     cfr: float
@@ -45,10 +53,12 @@ class EvalReport(NamedTuple):
     unsettled: dict
     records: list
     seconds: float
+    executed: dict | None = None
 
     def to_json(self) -> dict:
         return dict(sr=self.sr, cfr=self.cfr, trials=self.trials, by_category=self.by_category,
-                    broken=self.broken, unsettled=self.unsettled, seconds=round(self.seconds, 2))
+                    broken=self.broken, unsettled=self.unsettled, seconds=round(self.seconds, 2),
+                    executed=self.executed)
 
 
 _WORKER: dict = {}
@@ -79,11 +89,15 @@ def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpe
     r = scene.trial(spec, prop.grasp)
     t3 = time.perf_counter()
     g = prop.grasp
-    return dict(index=index, object=obj.name, category=scene.categories[0], seed=seed,
-                success=bool(r.success), cause=r.cause, hit=r.hit,
-                grasp=[round(float(v), 5) for v in (g.x, g.y, g.theta, g.width)],
-                z=round(r.z, 4), rise=round(r.rise, 4), info=prop.info,
-                seconds=dict(setup=t1 - t0, propose=t2 - t1, trial=t3 - t2))
+    out = dict(index=index, object=obj.name, category=scene.categories[0], seed=seed,
+               success=bool(r.success), cause=r.cause, hit=r.hit,
+               grasp=[round(float(v), 5) for v in (g.x, g.y, g.theta, g.width)],
+               z=round(r.z, 4), rise=round(r.rise, 4), info=prop.info,
+               seconds=dict(setup=t1 - t0, propose=t2 - t1, trial=t3 - t2))
+    if prop.abstain:  # the executed outcome is kept for the record only (module docstring)
+        out.update(success=False, cause="abstained", hit="",
+                   executed=dict(success=out["success"], cause=out["cause"], hit=out["hit"]))
+    return out
 
 
 def _task(args):
@@ -91,14 +105,21 @@ def _task(args):
     return run_task(_WORKER["scene"], _WORKER["spec"], _WORKER["method"], index, obj, seed)
 
 
+CAUSES = ("collision", "empty", "slipped", "abstained")
+
+
 def _rates(recs):
     n = len(recs)
     succ = sum(r["success"] for r in recs)
     fails = n - succ
     coll = sum(r["cause"] == "collision" for r in recs)
-    causes = {c: sum(r["cause"] == c for r in recs) for c in ("collision", "empty", "slipped")}
+    causes = {c: sum(r["cause"] == c for r in recs) for c in CAUSES}
     return dict(sr=succ / n if n else 0.0, cfr=coll / fails if fails else 0.0, trials=n,
                 causes=causes)
+
+
+def _as_executed(r):
+    return dict(r, **r["executed"]) if "executed" in r else r
 
 
 def summarize(records: list, seconds: float = 0.0) -> EvalReport:
@@ -112,7 +133,7 @@ def summarize(records: list, seconds: float = 0.0) -> EvalReport:
     return EvalReport(sr=tot["sr"], cfr=tot["cfr"], trials=tot["trials"], by_category=by_cat,
                       broken=broken, unsettled=unsettled,
                       records=sorted(records, key=lambda r: r["index"]),
-                      seconds=seconds)
+                      seconds=seconds, executed=_rates([_as_executed(r) for r in graded]))
 
 
 def _scene_objects(objects, i, seed, clutter):
