@@ -22,7 +22,7 @@ from hybgrax.data.patches import box_indices
 from hybgrax.depth import fill_depth_holes, table_plane
 
 __all__ = ["TRAIN_PX_PER_M", "TRAIN_SIDE", "SPECKLE_M", "MAX_HEIGHT_M", "crop_patch_jax",
-           "prepare_image", "dilate"]
+           "prepare_depth", "prepare_image", "dilate"]
 
 TRAIN_PX_PER_M = 500.0  # GR-ConvNet's training scale: our data, 2 mm per table pixel
 TRAIN_SIDE = 224  # the same scale for Jacquard: its 1024 px images resized to 224 px
@@ -106,17 +106,27 @@ def _despeckle(depth):
                     jnp.where(depth > hi + SPECKLE_M, hi, jnp.inf))
 
 
+def prepare_depth(depth, shape: tuple[int, int]):
+    """One depth image (H, W) metres, holes (NaN, ±inf, ≤ 0: Jacquard's stereo −1) allowed →
+    (h, w) float32 without holes or speckles at ``shape``: out-of-range readings made holes,
+    holes filled, nearest-neighbour resize, spikes clamped. GR-ConvNet's training loader
+    (``hybgrax.train.grconvnet.load_jacquard``) and the pipeline both call it, so the network
+    sees the same depth in training and at prediction."""
+    depth = _clean_depth(jnp.asarray(depth, jnp.float32))
+    if depth.shape != tuple(shape):
+        depth = jax.image.resize(depth, tuple(shape), "nearest")
+    return _despeckle(depth)
+
+
 def prepare_image(rgb, depth, shape: tuple[int, int]):
     """Bring one RGB-D image to GR-ConvNet's scale: (H, W, 3) uint8 / float [0, 1] and (H, W)
     metres (holes allowed) → rgb (h, w, 3) float32 [0, 1] and depth (h, w) float32 without
-    holes or speckles, ``shape = (h, w)`` (static; multiples of 4)."""
+    holes or speckles (``prepare_depth``), ``shape = (h, w)`` (static; multiples of 4)."""
     rgb = jnp.asarray(rgb)
     rgb = rgb.astype(jnp.float32) / 255.0 if rgb.dtype == jnp.uint8 else rgb.astype(jnp.float32)
-    depth = _clean_depth(jnp.asarray(depth, jnp.float32))
     if rgb.shape[:2] != tuple(shape):
         rgb = jax.image.resize(rgb, tuple(shape) + (3,), "linear", antialias=True)
-        depth = jax.image.resize(depth, tuple(shape), "nearest")
-    return rgb, _despeckle(depth)
+    return rgb, prepare_depth(depth, shape)
 
 
 def dilate(mask, m: int):

@@ -21,11 +21,34 @@ def test_resize_scales_rectangles_about_pixel_centres(dataset):
     for j, s in enumerate(samples):
         g = s.grasps.as_array()
         r = d.rects[j][d.valid[j]]
-        assert len(r) == min(len(g), 64)
-        k = np.linspace(0, len(g) - 1, len(r)).astype(int) if len(g) > 64 else slice(None)
-        np.testing.assert_allclose(r[:, :2], (g[k, :2] + 0.5) * 0.5 - 0.5, atol=1e-4)
-        np.testing.assert_allclose(r[:, 3:], g[k, 3:] * 0.5, atol=1e-4)
-        np.testing.assert_allclose(r[:, 2], g[k, 2], atol=1e-6)
+        assert len(r) == len(g)
+        np.testing.assert_allclose(r[:, :2], (g[:, :2] + 0.5) * 0.5 - 0.5, atol=1e-4)
+        np.testing.assert_allclose(r[:, 3:], g[:, 3:] * 0.5, atol=1e-4)
+        np.testing.assert_allclose(r[:, 2], g[:, 2], atol=1e-6)
+
+
+def test_every_rectangle_kept_and_stereo_holes_filled(tmp_path):
+    """Real Jacquard files hold up to 168 rectangles (all are kept and scored, unless
+    ``max_rects`` subsamples them) and mark invalid stereo depth −1 (filled from the
+    neighbours like the pipeline's depth, never fed to the network as −1 m)."""
+    from data_fixtures import make_sample
+    from hybgrax.data.jacquard import JacquardSample, write_sample
+
+    s = make_sample("obj", 0, seed=3, size=96, jaws=tuple(np.linspace(4.0, 20.0, 60)))
+    stereo = s.perfect_depth.copy()
+    stereo[40:43, 10:13] = -1.0  # a table hole
+    write_sample(tmp_path, JacquardSample(**{**s.__dict__, "stereo_depth": stereo}))
+    n = len(s.grasps.as_array())
+    assert n == 180
+    d = load_jacquard(tmp_path, size=96, depth="stereo")
+    assert d.rects.shape == (1, n, 5) and d.valid.all()
+    assert d.depth.min() > 0.9  # the 1 m table, filled in
+    np.testing.assert_allclose(d.depth[0, 40:43, 10:13], s.perfect_depth[40:43, 10:13])
+    few = load_jacquard(tmp_path, size=96, depth="stereo", max_rects=64)
+    assert few.rects.shape == (1, 64, 5) and few.valid.all()
+    np.testing.assert_allclose(few.rects[0], d.rects[0][np.linspace(0, n - 1, 64).astype(int)])
+    with pytest.raises(ValueError, match="max_rects"):
+        load_jacquard(tmp_path, size=96, max_rects=0)
 
 
 def test_centre_crop_shifts_rectangles_and_drops_outside(dataset):

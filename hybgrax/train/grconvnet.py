@@ -79,12 +79,16 @@ class GraspData:
                 "valid": self.valid[idx]}
 
 
-def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: int = 64,
-                  limit: int | None = None, crop: int | None = None) -> GraspData:
+def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
+                  max_rects: int | None = None, limit: int | None = None, crop: int | None = None) -> GraspData:
     """A Jacquard-format dataset resized to ``size``×``size`` (images must be square).
 
-    Rectangles are scaled with the image; each image keeps at most ``max_rects`` (evenly
-    subsampled) so batches have a static shape. ``crop``: then keep the central
+    Depth goes through the pipeline's own ``hybgrax.observe.prepare_depth`` (holes — NaN and
+    the stereo depth's −1 — filled, spikes clamped), so training and prediction see the same
+    depth. Rectangles are scaled with the image; every one is kept (padded to the largest
+    count, so batches have a static shape: real Jacquard images have up to 168, and the
+    rectangle metric is scored against all of them), or at most ``max_rects`` evenly
+    subsampled when it is given. ``crop``: then keep the central
     ``crop``×``crop`` pixels (same scale) and the rectangles centred inside it. GR-ConvNet is
     fully convolutional, so a model trained on crops runs on the whole image at the same
     scale; on our synthetic scenes (objects dropped within ±4 cm of the table centre, ≤ 9 cm)
@@ -92,15 +96,20 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: i
     """
     if crop is not None and not (0 < crop <= size and crop % 4 == 0):
         raise ValueError(f"crop must be a multiple of 4 in (0, {size}], got {crop}")
+    if max_rects is not None and max_rects < 1:
+        raise ValueError(f"max_rects must be >= 1 or None (keep all), got {max_rects}")
     import cv2
 
     from hybgrax.data import jacquard
+    from hybgrax.observe import prepare_depth
+
+    prep = jax.jit(prepare_depth, static_argnums=1)
 
     refs = [r for r in jacquard.scan(root) if not r.missing][:limit]
     if not refs:
         raise ValueError(f"no complete Jacquard samples under {root}")
     part = {"perfect": "perfect_depth", "stereo": "stereo_depth"}[depth]
-    rgbs, depths, rects, valid = [], [], [], []
+    rgbs, depths, rects = [], [], []
     for ref in refs:
         s = jacquard.read_sample(root, ref, parts=("rgb", part))
         img, d = s.rgb, getattr(s, part)
@@ -108,12 +117,10 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: i
             raise ValueError(f"{ref.key}: image {img.shape} is not square")
         k = size / img.shape[0]
         img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
-        d = np.nan_to_num(d, nan=float(np.nanmax(d)))
-        d = cv2.resize(d, (size, size), interpolation=cv2.INTER_NEAREST)
+        d = np.asarray(prep(d, (size, size)))
         g = s.grasps.as_array().astype(np.float32)
-        if len(g) > max_rects:
+        if max_rects is not None and len(g) > max_rects:
             g = g[np.linspace(0, len(g) - 1, max_rects).astype(int)]
-        r = np.zeros((max_rects, 5), np.float32)
         # pixel centres: image px i ↦ (i + 0.5)·k − 0.5
         g[:, :2] = (g[:, :2] + 0.5) * k - 0.5
         g[:, 3:] *= k
@@ -124,11 +131,15 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect", max_rects: i
             g = g[np.all((g[:, :2] >= 0) & (g[:, :2] <= crop - 1), axis=1)]
         rgbs.append(img)
         depths.append(d)
-        r[:len(g)] = g
-        rects.append(r)
-        valid.append(np.arange(max_rects) < len(g))
+        rects.append(g)
+    n = max([max_rects or 0] + [len(g) for g in rects])
+    n = max(n, 1)
+    pad = np.zeros((len(rects), n, 5), np.float32)
+    for j, g in enumerate(rects):
+        pad[j, :len(g)] = g
+    valid = np.arange(n)[None, :] < np.array([len(g) for g in rects])[:, None]
     return GraspData(rgb=np.stack(rgbs), depth=np.stack(depths).astype(np.float32),
-                     rects=np.stack(rects), valid=np.stack(valid))
+                     rects=pad, valid=valid)
 
 
 def augment_maps(k, flip, rgb, depth, maps):
