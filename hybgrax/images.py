@@ -55,14 +55,20 @@ def read_mask(path: str | os.PathLike) -> np.ndarray:
     return mask
 
 
-def read_depth(path: str | os.PathLike) -> np.ndarray:
+def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarray:
     """A depth image in float metres: ``.npy`` or an image file (TIFF, as Jacquard's), (H, W)
     float32. Holes (NaN, ±inf, ≤ 0) are kept for the pipeline to fill.
 
+    ``scale``: metres per stored unit (0.001 for a uint16 PNG in millimetres); the readings are
+    multiplied by it, whatever their type. Without it the file must hold float metres: integer
+    depth is refused, never guessed (a millimetre PNG read as metres moves every grasp).
+
     Raises:
-      ValueError: naming the file: missing, not a NumPy array / image, not single-channel, not
-        float (integer millimetres must be converted), or without a single valid reading.
+      ValueError: naming the file: missing, not a NumPy array / image, not single-channel,
+        integer without ``scale``, or without a single valid reading.
     """
+    if scale is not None and not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"depth scale must be a positive number of metres per unit, got {scale}")
     path = os.fspath(path)
     if path.lower().endswith(".npy"):
         if not os.path.isfile(path):
@@ -82,10 +88,12 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
     if d.ndim != 2:
         raise ValueError(f"depth must be a single-channel (H, W) image, got shape {d.shape}: "
                          f"{path}")
-    if not np.issubdtype(d.dtype, np.floating):
-        raise ValueError(f"depth must be float metres, got {d.dtype} (convert integer "
-                         f"millimetres with depth / 1000): {path}")
-    d = d.astype(np.float32)
+    if scale is None and not np.issubdtype(d.dtype, np.floating):
+        raise ValueError(f"depth must be float metres, got {d.dtype} (integer millimetres: "
+                         f"give a depth scale of 0.001, e.g. --depth-scale 0.001): {path}")
+    if not (np.issubdtype(d.dtype, np.floating) or np.issubdtype(d.dtype, np.integer)):
+        raise ValueError(f"depth must be numeric, got {d.dtype}: {path}")
+    d = d.astype(np.float32) * np.float32(1.0 if scale is None else scale)
     if not (np.isfinite(d) & (d > 0)).any():
         raise ValueError(f"depth has no valid reading (all NaN, ±inf or ≤ 0): {path}")
     return d

@@ -241,3 +241,102 @@ def test_label_refuses_a_folder_with_nothing_to_label(capsys, tmp_path):
         err = capsys.readouterr().err
         assert code == 2 and needle in err and data in err, err
         assert len(err.strip().splitlines()) == 1
+
+
+def test_predict_depth_scale_reads_millimetres_as_the_same_scene(capsys, tmp_path):
+    """A uint16 millimetre PNG with ``--depth-scale 0.001`` gives the grasp of the same scene in
+    float metres; without it the file is refused (never read as metres)."""
+    import json
+
+    import cv2
+    import numpy as np
+
+    from hybgrax.cli import main
+    from hybgrax.images import read_depth, sample_scene_paths
+
+    rgb, depth, _ = sample_scene_paths()
+    d = read_depth(depth)
+    mm = np.round(np.where(np.isfinite(d), d, 0) * 1000).astype(np.uint16)
+    cv2.imwrite(str(tmp_path / "mm.png"), mm)
+    np.save(tmp_path / "m.npy", mm.astype(np.float32) / 1000)
+    outs = []
+    for f, extra in (("m.npy", []), ("mm.png", ["--depth-scale", "0.001"])):
+        assert main(["predict", "--gripper", "2f", "--json", "--rgb", rgb,
+                     "--depth", str(tmp_path / f)] + extra) == 0
+        outs.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1]))
+    assert outs[0]["grasps"] == outs[1]["grasps"]
+    assert main(["predict", "--gripper", "2f", "--rgb", rgb, "--depth",
+                 str(tmp_path / "mm.png")]) == 2
+    assert "--depth-scale 0.001" in capsys.readouterr().err
+    assert main(["predict", "--gripper", "2f", "--rgb", rgb, "--depth", str(tmp_path / "mm.png"),
+                 "--depth-scale", "-1"]) == 2
+    assert "--depth-scale" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("side,needle", [(1, "smaller than the closed 2f gripper"),
+                                         (20, "smaller than the closed 2f gripper"),
+                                         (4000, "at most 256 px")])
+def test_score_refuses_masks_it_cannot_judge(capsys, tmp_path, side, needle):
+    """A 1×1 mask used to get "feasible" candidates (its fingers on unseen pixels); a 4000 px
+    one ended in a JaxRuntimeError."""
+    import cv2
+    import numpy as np
+
+    from hybgrax.cli import main
+
+    m = np.zeros((side, side), np.uint8)
+    m[side // 2, side // 2] = 255
+    cv2.imwrite(str(tmp_path / "m.png"), m)
+    assert main(["score", "--gripper", "2f", "--mask", str(tmp_path / "m.png"), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def _bad_sample(root, case):
+    import cv2
+    import numpy as np
+
+    from data_fixtures import make_sample
+    from hybgrax.data.jacquard import sample_path, write_sample
+
+    s = make_sample("obj", 0, seed=1, size=64)
+    write_sample(root, s)
+    if case == "mm":
+        cv2.imwrite(str(sample_path(root, "obj", 0, "perfect_depth.tiff")),
+                    np.full((64, 64), 1000, np.uint16))
+    elif case == "size":
+        cv2.imwrite(str(sample_path(root, "obj", 0, "perfect_depth.tiff")),
+                    np.ones((32, 32), np.float32))
+    elif case == "holes":
+        cv2.imwrite(str(sample_path(root, "obj", 0, "perfect_depth.tiff")),
+                    np.full((64, 64), -1.0, np.float32))
+    elif case == "outside":
+        with open(sample_path(root, "obj", 0, "grasps.txt"), "a") as fh:
+            fh.write("80.0;10.0;0.0;10.0;5.0\n")
+
+
+@pytest.mark.parametrize("case,needle", [
+    ("mm", "depth must be float metres, got uint16"),
+    ("size", "perfect_depth is 32×32 px but RGB.png is 64×64"),
+    ("holes", "no valid reading"),
+    ("outside", "centre (80, 10) outside the 64×64 px image")])
+def test_jacquard_reader_refuses_what_would_mislabel(tmp_path, case, needle):
+    """Depth in millimetres, of another size than the RGB, without a valid reading, and grasp
+    centres off the image: one message naming the file (label names the sample and goes on;
+    ``--strict`` stops), never labels made from them."""
+    from hybgrax.data.jacquard import DatasetFormatError, read_sample
+
+    _bad_sample(tmp_path, case)
+    with pytest.raises(DatasetFormatError, match="obj") as e:
+        read_sample(tmp_path, ("obj", 0), parts=("rgb", "perfect_depth", "mask"))
+    assert needle in str(e.value) and len(str(e.value).splitlines()) == 1
+
+
+def test_label_names_a_sample_it_cannot_read(capsys, tmp_path):
+    from hybgrax.cli import main
+
+    _bad_sample(tmp_path / "data", "mm")
+    code = main(["label", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "o"),
+                 "--gripper", "2f", "--strict"])
+    err = capsys.readouterr().err
+    assert code == 2 and "uint16" in err and "perfect_depth.tiff" in err, err

@@ -26,6 +26,9 @@ def register(subparsers) -> None:
                                  "sample scene (the first scene of our synthetic test split)")
     p.add_argument("--depth", help="depth in metres: .tiff (float) or .npy; NaN, inf, ≤ 0 "
                                    "(Jacquard's −1) are holes")
+    p.add_argument("--depth-scale", type=number(0, open_lo=True), default=None,
+                   help="metres per stored depth unit, for integer depth (0.001: a uint16 PNG "
+                        "in millimetres); default: the file must hold float metres")
     p.add_argument("--gripper", required=True, help="preset name or gripper .toml")
     p.add_argument("--variant", default="hybgrasp", choices=VARIANTS,
                    help="hybgrasp (GAdaNext + DRLR), gadanext, drlr (uniform start), rule "
@@ -84,7 +87,7 @@ def _predict(args) -> int:
         args.rgb, args.depth, _ = sample_scene_paths()
     spec = resolve_gripper(args.gripper)
     rgb = cv2.cvtColor(read_image(args.rgb, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-    depth = read_depth(args.depth)
+    depth = read_depth(args.depth, scale=args.depth_scale)
     if depth.shape != rgb.shape[:2]:
         raise ValueError(f"depth {depth.shape} and rgb {rgb.shape[:2]} sizes differ: "
                          f"{args.depth}, {args.rgb}")

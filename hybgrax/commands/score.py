@@ -8,12 +8,34 @@ import math
 from hybgrax.cli import number
 
 
+MAX_MASK_PX = 256  # Q renders every candidate at the mask's size: 4000 px would need ~100 GB
+
+
+def closed_reach(spec) -> float:
+    """The farthest any finger reaches from the centre when the gripper is closed (px)."""
+    r = float(spec.width_min) / 2
+    return max(math.hypot(r + f.length, abs(f.offset) + f.thickness / 2) for f in spec.fingers())
+
+
 def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None) -> list[dict]:
-    """Best feasible candidates of a mask, best first: [{"theta_deg", "width_px", "q"}, ...]."""
+    """Best feasible candidates of a mask, best first: [{"theta_deg", "width_px", "q"}, ...].
+
+    The mask is at the gripper's pixel scale (the patch is 64 px). It must hold the closed
+    gripper (a smaller one observes nothing around the fingers, which would then land on
+    unseen pixels and count as free) and be at most ``MAX_MASK_PX`` on a side; ValueError
+    otherwise."""
     import numpy as np
 
     from hybgrax.grids import named_grid
     from hybgrax.quality import QParams, make_candidate_bank, score_bank, weak_labels
+
+    side, need = mask.shape[0], 2 * math.ceil(closed_reach(spec)) + 1
+    if side < need:
+        raise ValueError(f"mask is {side}×{side} px, smaller than the closed {spec.name} gripper "
+                         f"({need} px across at the patch scale)")
+    if side > MAX_MASK_PX:
+        raise ValueError(f"mask is {side}×{side} px; score takes at most {MAX_MASK_PX} px at the "
+                         f"gripper's scale (the patch is 64 px): crop it around the grasp point")
 
     grid = named_grid(grid_name, spec)
     bank = make_candidate_bank(spec, grid, mask.shape[0])

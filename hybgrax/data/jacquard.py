@@ -353,13 +353,21 @@ def read_rgb(path) -> np.ndarray:
 
 
 def read_depth(path) -> np.ndarray:
-    """(H, W) float32 depth (metres) from a single-channel float TIFF."""
+    """(H, W) float32 depth (metres) from a single-channel float TIFF; NaN, ±inf and ≤ 0 (the
+    stereo depth's −1) are kept as holes. Integer depth is refused: the format stores float
+    metres, and millimetres read as metres would move every label."""
     img = cv2.imread(str(_need(Path(path))), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise DatasetFormatError(f"{path}: not a readable image")
     if img.ndim != 2:
         raise DatasetFormatError(f"{path}: depth must be single-channel, got shape {img.shape}")
-    return img.astype(np.float32, copy=False)
+    if not np.issubdtype(img.dtype, np.floating):
+        raise DatasetFormatError(f"{path}: depth must be float metres, got {img.dtype} "
+                                 f"(integer millimetres? divide by 1000 and save as float TIFF)")
+    img = img.astype(np.float32, copy=False)
+    if not (np.isfinite(img) & (img > 0)).any():
+        raise DatasetFormatError(f"{path}: depth has no valid reading (all NaN, ±inf or ≤ 0)")
+    return img
 
 
 def read_mask(path) -> np.ndarray:
@@ -403,12 +411,26 @@ def read_sample(root, ref: SampleRef | tuple[str, int], *,
         return sample_path(root, oid, idx, s)
 
     grasps = read_grasps_file(_need(p("grasps.txt")))
-    return JacquardSample(
-        object_id=oid, index=idx,
+    images = dict(
         rgb=read_rgb(p("RGB.png")) if "rgb" in parts else None,
         perfect_depth=read_depth(p("perfect_depth.tiff")) if "perfect_depth" in parts else None,
         stereo_depth=read_depth(p("stereo_depth.tiff")) if "stereo_depth" in parts else None,
-        mask=read_mask(p("mask.png")) if "mask" in parts else None,
-        grasps=grasps,
-        camera=read_camera(root, oid, idx),
-    )
+        mask=read_mask(p("mask.png")) if "mask" in parts else None)
+    files = dict(rgb="RGB.png", perfect_depth="perfect_depth.tiff",
+                 stereo_depth="stereo_depth.tiff", mask="mask.png")
+    shapes = {k: v.shape[:2] for k, v in images.items() if v is not None}
+    if len(set(shapes.values())) > 1:
+        first = next(iter(shapes))
+        odd = next(k for k, v in shapes.items() if v != shapes[first])
+        raise DatasetFormatError(f"{p(files[odd])}: {odd} is {shapes[odd][1]}×{shapes[odd][0]} px "
+                                 f"but {files[first]} is {shapes[first][1]}×{shapes[first][0]}")
+    g = grasps.as_array()
+    if len(g) and shapes:
+        h, w = next(iter(shapes.values()))
+        out = (g[:, 0] < -0.5) | (g[:, 0] > w - 0.5) | (g[:, 1] < -0.5) | (g[:, 1] > h - 0.5)
+        if out.any():
+            k = int(np.argmax(out))
+            raise DatasetFormatError(f"{p('grasps.txt')}: grasp {k + 1} has its centre "
+                                     f"({g[k, 0]:g}, {g[k, 1]:g}) outside the {w}×{h} px image")
+    return JacquardSample(object_id=oid, index=idx, grasps=grasps,
+                          camera=read_camera(root, oid, idx), **images)
