@@ -57,6 +57,18 @@ def test_label_end_to_end(dataset, tmp_path, capsys):
     assert _label(dataset, tmp_path / "b", "--json") == 0
     s3 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert s3["new_shards"] == 1 and s3["content_hash"] == summary["content_hash"]
+    # A truncated shard file is noticed on resume and relabelled (it used to be trusted: same
+    # content hash, and training failed later naming no file); the loader names the file.
+    f = tmp_path / "b" / "shard-00002" / "depth.npy"
+    f.write_bytes(f.read_bytes()[:-100])
+    with pytest.raises(ValueError, match="shard-00002/depth.npy.*truncated"):
+        load_patch_set(tmp_path / "b").shard_array(2, "depth")
+    capsys.readouterr()
+    assert _label(dataset, tmp_path / "b", "--json") == 0
+    out, err = capsys.readouterr()
+    s3 = json.loads(out.strip().splitlines()[-1])
+    assert s3["new_shards"] == 1 and s3["content_hash"] == summary["content_hash"]
+    assert "relabelling shard 2" in err and "depth.npy is truncated" in err
     # Another config in the same folder is refused.
     assert _label(dataset, tmp_path / "b", "--label-mask", "gt") == 2
     assert "another config" in capsys.readouterr().err

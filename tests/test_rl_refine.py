@@ -1,5 +1,6 @@
 """DRLR masks (generator, loader), refine, policy save/load, CLI wiring."""
 
+import json
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -107,7 +108,7 @@ def test_cli_has_train_drlr():
 
 
 @pytest.mark.slow
-def test_cli_train_drlr_tiny_run(tmp_path):
+def test_cli_train_drlr_tiny_run(tmp_path, capsys):
     from hybgrax.cli import main
 
     wd = tmp_path / "w"
@@ -118,7 +119,11 @@ def test_cli_train_drlr_tiny_run(tmp_path):
     assert main(argv) == 0
     pol = load_policy(str(wd / "policy"))
     assert pol.meta["card"]["eval"]["weak_labels"]["n"] == 4
-    assert main(argv) == 0  # resumes: nothing left to train, evaluates again
+    capsys.readouterr()
+    assert main(argv + ["--json"]) == 0  # resumes: nothing left to train, evaluates again
+    out = capsys.readouterr().out.strip().splitlines()
+    d = json.loads(out[-1])  # one strict-JSON object and no text before it
+    assert len(out) == 1 and d["eval"]["weak_labels"]["n"] == 4 and d["gripper"] == "2f"
     assert main(["train", "drlr", "--data", str(tmp_path / "none"), "--gripper", "2f",
                  "--workdir", str(wd)]) == 2
 

@@ -38,6 +38,8 @@ def register_train(sub) -> None:
                         "('Only DRLR')")
     p.add_argument("--eval-starts", type=int, default=4, help="starts per held-out mask")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (policy, patch success, wall time) and no text")
     p.set_defaults(func=run)
 
 
@@ -65,8 +67,12 @@ def run(args) -> int:
                       eval_starts=args.eval_starts, progress=not args.no_progress,
                       command="hybgrax " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     w, u = card["eval"]["weak_labels"], card["eval"]["uniform"]
+    if args.json:
+        print(json.dumps({"policy": f"{args.workdir}/policy", "gripper": spec.name,
+                          "eval": card["eval"], "wall_s": card["total_s"]}, allow_nan=False))
+        return 0
     print(f"held-out patch success ({w['n']} starts): weak labels {100 * w['success_before']:.1f}%"
           f" → {100 * w['success_after']:.1f}% refined; uniform {100 * u['success_before']:.1f}%"
           f" → {100 * u['success_after']:.1f}%")
-    print(json.dumps({"policy": f"{args.workdir}/policy", "wall_s": card["total_s"]}))
+    print(f"policy: {args.workdir}/policy ({card['total_s']:.0f} s)")
     return 0

@@ -17,6 +17,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from multiprocessing import get_context
@@ -26,7 +27,8 @@ import numpy as np
 
 from hybgrax.data import cornell, jacquard
 from hybgrax.data.patches import ImageRecord, ScaleRule, default_span, extract_patches
-from hybgrax.data.shards import (config_hash, read_shard_info, write_manifest, write_shard)
+from hybgrax.data.shards import (config_hash, read_shard_info, shard_damage, write_manifest,
+                                  write_shard)
 from hybgrax.grids import named_grid
 from hybgrax.grippers import GripperSpec, gripper_to_dict
 from hybgrax.quality import N_LABELS, QParams
@@ -267,10 +269,14 @@ def label_dataset(root, out, cfg: LabelConfig, *, workers: int = 1, progress: bo
     todo = []
     for i, chunk, s in tasks:
         info = read_shard_info(out, i)
+        damage = None
         if info is not None and info.get("config_hash") == chash:
-            metas[i] = info
-        else:
-            todo.append((i, chunk, s))
+            damage = shard_damage(out, i, info)  # a truncated shard is relabelled, not trusted
+            if damage is None:
+                metas[i] = info
+                continue
+            print(f"label: relabelling shard {i}: {damage}", file=sys.stderr)
+        todo.append((i, chunk, s))
     bar = None
     if progress:
         from tqdm import tqdm

@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["evenly_spaced", "shard_dir", "write_shard", "read_shard_info", "config_hash",
+__all__ = ["evenly_spaced", "shard_dir", "write_shard", "read_shard_info", "shard_damage",
+           "config_hash",
            "write_manifest", "PatchSet", "load_patch_set", "MANIFEST", "FORMAT_VERSION"]
 
 MANIFEST = "manifest.json"
@@ -102,6 +103,26 @@ def write_shard(out, index: int, arrays: dict[str, np.ndarray], info: dict) -> d
     return meta
 
 
+def shard_damage(out, index: int, info: dict) -> str | None:
+    """Why a written shard cannot be trusted (a file missing, truncated or changed since it was
+    written: its size, then its SHA-256 against ``shard.json``), or None when it is intact."""
+    d = shard_dir(out, index)
+    for name, f in sorted(info.get("files", {}).items()):
+        path = d / f"{name}.npy"
+        if not path.is_file():
+            return f"{path} is missing"
+        try:
+            a = np.load(path, mmap_mode="r")
+            ok = list(a.shape) == f["shape"] and a.dtype.str == f["dtype"]
+        except (ValueError, OSError, EOFError):
+            ok = False
+        if not ok:
+            return f"{path} is truncated or not the array shard.json describes"
+        if _file_hash(path) != f["sha256"]:
+            return f"{path} has changed since it was written (SHA-256 differs)"
+    return None
+
+
 def read_shard_info(out, index: int) -> dict | None:
     """The shard's metadata, or None when it is not (completely) written."""
     p = shard_dir(out, index) / "shard.json"
@@ -161,7 +182,19 @@ class PatchSet:
         key = (shard, field)
         if key not in self._maps:
             d = self.root / self.manifest["shards"][shard]["dir"]
-            self._maps[key] = np.load(d / f"{field}.npy", mmap_mode="r")
+            path = d / f"{field}.npy"
+            want = self.manifest["shards"][shard].get("files", {}).get(field)
+            try:
+                a = np.load(path, mmap_mode="r")
+            except (ValueError, OSError, EOFError) as e:
+                raise ValueError(f"{path}: unreadable patch-set file, truncated? "
+                                 f"({str(e).split('.')[0]});"
+                                 f" relabel with the same --out to rebuild it") from None
+            if want is not None and list(a.shape) != want["shape"]:
+                raise ValueError(f"{path}: shape {list(a.shape)}, the manifest says "
+                                 f"{want['shape']} (truncated?); relabel with the same --out "
+                                 f"to rebuild it")
+            self._maps[key] = a
         return self._maps[key]
 
     def get(self, indices, fields=None) -> dict[str, np.ndarray]:
