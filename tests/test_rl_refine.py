@@ -53,14 +53,26 @@ def policy():
     return net, params
 
 
-@pytest.mark.parametrize("select", ["best", "last"])
-def test_refine_returns_best_or_last_visited_pose(policy, select):
+def _shipped_policy():
+    from importlib import resources
+
+    pol = load_policy(str(resources.files("hybgrax") / "checkpoints" / "drlr" / "3f-v1"))
+    return pol.network, pol.params, pol.steps
+
+
+@pytest.mark.parametrize("select,steps", [("best", 7), ("last", 7), ("best", "shipped")])
+def test_refine_returns_best_or_last_visited_pose(policy, select, steps):
+    """Against a by-hand replay of every step. With the shipped 3f-v1 policy over its 100
+    steps the greedy rollouts enter their cycles and ``refine`` stops early (``steps_run``),
+    yet returns the pose the full replay picks, some found well after the start."""
     net, params = policy
+    if steps == "shipped":
+        net, params, steps = _shipped_policy()
     spec = get_gripper("3f-v1")
-    masks = jnp.asarray(shape_bank(jax.random.key(1), 6))
-    th0 = jnp.linspace(0, 3, 6)
-    w0 = jnp.full(6, 15.0)
-    steps = 7
+    n = 16
+    masks = jnp.asarray(shape_bank(jax.random.key(1), n))
+    th0 = jnp.linspace(0, 3, n)
+    w0 = jnp.linspace(10.0, 40.0, n)
     res = refine(params, masks, spec, th0, w0, network=net, steps=steps, select=select)
     # Replay the greedy rollout by hand, one jitted step at a time.
     frame = jax.jit(jax.vmap(lambda m, t, ww: pose_frame_and_terms(m, spec, t, ww, QParams())[0]))
@@ -76,13 +88,16 @@ def test_refine_returns_best_or_last_visited_pose(policy, select):
         qs.append(np.asarray(q_of(masks, th, w)))
         poses.append((np.asarray(th), np.asarray(w)))
     qs = np.stack(qs)
-    pick = np.argmax(qs, axis=0) if select == "best" else np.full(6, steps)
-    for i in range(6):
+    pick = np.argmax(qs, axis=0) if select == "best" else np.full(n, steps)
+    for i in range(n):
         assert float(res.theta[i]) == pytest.approx(poses[pick[i]][0][i], abs=1e-5)
         assert float(res.width[i]) == pytest.approx(poses[pick[i]][1][i])
         assert float(res.q[i]) == pytest.approx(qs[pick[i], i], abs=1e-3)
     if select == "best":
         assert (np.asarray(res.q) >= np.asarray(res.q0)).all()
+        np.testing.assert_array_equal(res.best_step, pick)
+    if steps == 100:
+        assert int(res.steps_run[0]) < steps and pick.max() >= 8, (res.steps_run, pick)
 
 
 def test_policy_roundtrip(tmp_path, policy):
