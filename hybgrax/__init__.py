@@ -5,8 +5,8 @@ The core is pure and jit/vmap-friendly: ``GripperSpec`` (what the gripper looks 
 heuristic Q of paper Eq. 2–3 over a (θ, w) grid) and ``weak_labels`` (the N_l best feasible
 candidates). ``HybGrasp`` (``hybgrax.pipeline``) is the whole system: GR-ConvNet → GAdaNext →
 DRLR on an RGB-D image; it is imported on first use (``hybgrax.HybGrasp``), because it pulls in
-Flax, the models and gymnax, which ``import hybgrax`` and every CLI command would otherwise pay
-for (≈ 3 s).
+the models, optax, orbax and gymnax, which ``import hybgrax`` and every CLI command would
+otherwise pay for (≈ 3 s on this 2-core CPU, on top of ≈ 2 s for JAX and Flax).
 """
 
 from hybgrax.depth import fill_depth_holes, object_mask_from_depth

@@ -1,9 +1,31 @@
+"""The package's public surface: what ``hybgrax`` exports, and that importing it stays light."""
+
+import inspect
+import subprocess
+import sys
+
+import pytest
+
 import hybgrax
-import hybgrax.quality
 
 
-def test_public_api_is_exported():
-    for name in hybgrax.__all__:
-        assert hasattr(hybgrax, name), name
-    assert callable(hybgrax.quality.object_mask_from_depth)
+def test_public_api_is_exported_documented_and_the_pipeline_is_lazy():
+    heavy = ("('hybgrax.pipeline', 'hybgrax.models.grconvnet', 'gymnax', 'optax', "
+             "'orbax.checkpoint')")
+    r = subprocess.run([sys.executable, "-c",
+                        f"import sys, hybgrax; print(sum(m in sys.modules for m in {heavy})); "
+                        f"hybgrax.HybGrasp; print(sum(m in sys.modules for m in {heavy}))"],
+                       capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["0", "5"], r  # the pipeline and what it pulls in: on first use
+    from hybgrax import pipeline
+
+    assert hybgrax.HybGrasp is pipeline.HybGrasp and hybgrax.VARIANTS == pipeline.VARIANTS
+    assert set(pipeline.VARIANTS) == {"hybgrasp", "gadanext", "drlr", "rule", "pm"}
+    undocumented = [n for n in hybgrax.__all__ if (inspect.isclass(getattr(hybgrax, n)) or
+                                                   inspect.isfunction(getattr(hybgrax, n)))
+                    and not inspect.getdoc(getattr(hybgrax, n))]
+    assert not undocumented
+    assert len(set(hybgrax.__all__)) == len(hybgrax.__all__)
     assert set(hybgrax.PAPER_GRIPPERS) <= set(hybgrax.PRESETS)
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        hybgrax.nope

@@ -83,6 +83,17 @@ def test_gripper_show_writes_png(capsys, tmp_path):
 
 
 def test_console_script_entry_point():
-    r = subprocess.run([sys.executable, "-m", "hybgrax.cli", "score", "--gripper", "bad"],
-                       capture_output=True, text=True)
-    assert r.returncode == 2 and "unknown gripper" in r.stderr
+    """The installed ``hybgrax`` script (not only ``python -m``) reaches ``cli.main`` and its
+    exit codes."""
+    import os
+    from importlib.metadata import entry_points
+
+    (ep,) = entry_points(group="console_scripts", name="hybgrax")
+    assert ep.value == "hybgrax.cli:main"
+    script = os.path.join(os.path.dirname(sys.executable), "hybgrax")
+    for cmd in ([script], [sys.executable, "-m", "hybgrax.cli"]):
+        r = subprocess.run(cmd + ["score", "--gripper", "bad"], capture_output=True, text=True)
+        assert r.returncode == 2 and "unknown gripper 'bad'" in r.stderr, (cmd, r.stderr)
+        r = subprocess.run(cmd + ["score", "--gripper", "2f", "--top", "1", "--json"],
+                           capture_output=True, text=True)
+        assert r.returncode == 0 and '"candidates"' in r.stdout, (cmd, r.stderr)

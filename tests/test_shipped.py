@@ -73,11 +73,41 @@ def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
     assert min(v[0] for v in got.values()) >= 0.8, got
 
 
-def test_shipped_model_cards_and_sizes():
+def _card_commands(card: str) -> list[str]:
+    """The ``hybgrax …`` commands of a model card's command(s) row."""
+    import re
+
+    row = next(ln for ln in card.splitlines() if re.match(r"\| commands? \|", ln))
+    return re.findall(r"`(hybgrax [^`]+)`", row)
+
+
+def test_shipped_model_cards_match_their_checkpoints_and_sizes():
+    """Each card's training command is one our CLI accepts, its steps are the checkpoint's,
+    and GR-ConvNet's card reports the validation accuracies its own log holds."""
+    import json
+    import re
+    import shlex
+
+    from hybgrax.cli import build_parser
+
     total = 0
     for name in ("grconvnet", "gadanext"):
         card = (CKPT / name / "MODEL_CARD.md").read_text()
-        assert "command" in card.lower() and "wall" in card.lower()
+        assert "wall" in card.lower()
+        (cmd, *_) = _card_commands(card)
+        cmd = re.sub(r"\{([^,}]+)[^}]*\}", r"\1", re.sub(r"\([^)]*\)", "", cmd))  # one --data
+        argv = shlex.split(cmd)[1:]
+        args = build_parser().parse_args(argv[:argv.index("--workdir") + 2] + ["--steps", "1"])
+        assert args.model == name
+        steps = sorted(int(d) for d in os.listdir(CKPT / name / "checkpoints") if d.isdigit())
+        log = [json.loads(ln) for ln in (CKPT / name / "metrics.jsonl").read_text().splitlines()]
+        assert steps[-1] == max(r["step"] for r in log)
+        assert f"--steps {steps[-1]}" in card
+    log = [json.loads(ln) for ln in (CKPT / "grconvnet" / "metrics.jsonl").read_text().splitlines()]
+    val = [f"{100 * r['rect_accuracy']:.1f}" for r in log if r["split"] == "val"]
+    card = (CKPT / "grconvnet" / "MODEL_CARD.md").read_text()
+    assert re.search(r"\| ([\d. /]+) % \| logged in `metrics.jsonl`", card).group(1).split(
+        " / ") == val
     for f in glob.glob(str(CKPT / "**" / "*"), recursive=True):
         if os.path.isfile(f):
             total += os.path.getsize(f)
