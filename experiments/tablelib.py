@@ -9,6 +9,7 @@ without re-running. ``--fresh`` in the scripts ignores the cache.
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import os
@@ -26,6 +27,26 @@ def _atomic(path: str, text: str) -> None:
     os.replace(tmp, path)
 
 
+@functools.lru_cache(maxsize=None)
+def _code_digest() -> str:
+    """SHA-256 of the package's files (sources, shipped checkpoints, assets): a cached run is
+    reused only by the code that made it."""
+    import hashlib
+
+    import hybgrax
+
+    root = os.path.dirname(hybgrax.__file__)
+    h = hashlib.sha256()
+    for d, dirs, files in os.walk(root):
+        dirs[:] = sorted(x for x in dirs if x != "__pycache__")
+        for f in sorted(files):
+            if not f.endswith(".pyc"):
+                with open(os.path.join(d, f), "rb") as fh:
+                    h.update(os.path.relpath(os.path.join(d, f), root).encode() + b"\0"
+                             + fh.read())
+    return h.hexdigest()
+
+
 def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int = 0,
                 workers: int = 2, fresh: bool = False, records: bool = False,
                 **options) -> dict:
@@ -40,8 +61,8 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
     m = get_method(method, **options)
     conf = m.config() if hasattr(m, "config") else {}  # a default that changes, a new key
     files = [o.path for o in object_set(objects)]  # household paths carry their URDF's digest
-    tag = hashlib.sha256(json.dumps([conf, files], sort_keys=True, default=str).encode()
-                         ).hexdigest()
+    tag = hashlib.sha256(json.dumps([conf, files, _code_digest()], sort_keys=True,
+                                    default=str).encode()).hexdigest()
     opt = "".join(f"__{k}={v}" for k, v in sorted(options.items()))
     key = f"{objects}__{gripper}__{method}__n{trials}__s{seed}{opt}__{tag[:8]}"
     path = os.path.join(RESULTS, "runs", key + ".json")

@@ -20,6 +20,8 @@ Pure JAX, jit- and vmap-friendly.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -180,8 +182,13 @@ def reach_mask(depth_patch, *, grasp_depth: float = 0.03, tip_clearance: float =
 
     A top-down grasp is executed by lowering the open fingers to ``z = max(h_c − grasp_depth,
     tip_clearance)`` above the table, ``h_c`` the highest surface in the 3 × 3 pixels at the
-    patch centre (4 × 4 for an even side): the rule of ``hybgrax.sim.trials.Scene.trial``, and
-    a real robot reads its grasp depth off the same image. Everything higher than
+    grasp point: the rule of ``hybgrax.sim.trials.Scene.trial``, and a real robot reads its
+    grasp depth off the same image. For an odd side that is the centre's 3 × 3; an even
+    patch's centre lies between four pixels, so the executor may read any of the four 3 × 3
+    windows of the central 4 × 4, and the lowest of their maxima is taken (the deepest
+    descent, so the most obstacles: on a stepped bowl the 4 × 4's maximum reached the next
+    step up, the mask freed the floor, and the executor, reading the lower step, drove the
+    fingers onto it). Everything higher than
     ``z − tolerance`` is in the fingers' way, unless it is within the table's own noise:
     ``max(tolerance, 3σ)``, σ = 1.4826 × the median absolute height of the pixels within
     ``min_height / 2`` of the table plane (the median, so that a cup's floor in that band does
@@ -197,8 +204,11 @@ def reach_mask(depth_patch, *, grasp_depth: float = 0.03, tip_clearance: float =
     h, valid = heights_above_table(depth_patch, min_height=2 * tolerance,
                                    table_depth=table_depth, fill_iters=fill_iters,
                                    plane_iters=plane_iters)
-    (n, m) = h.shape  # the centre's 3 × 3 pixels (4 × 4 straddling it when a side is even)
-    h_c = jnp.max(h[max((n - 1) // 2 - 1, 0):n // 2 + 2, max((m - 1) // 2 - 1, 0):m // 2 + 2])
+    (n, m) = h.shape  # the 3 × 3 windows the executor may read (docstring)
+    r0, c0 = max((n - 1) // 2 - 1, 0), max((m - 1) // 2 - 1, 0)
+    h_c = functools.reduce(jnp.minimum, [jnp.max(h[r:r + 3, c:c + 3])
+                                         for r in range(r0, max(n // 2 - 1, r0) + 1)
+                                         for c in range(c0, max(m // 2 - 1, c0) + 1)])
     z = jnp.maximum(h_c - grasp_depth, tip_clearance)
     table = valid & (jnp.abs(h) <= min_height / 2)  # the labeller's table band
     mad = jnp.nanmedian(jnp.where(table, jnp.abs(h), jnp.nan))  # robust: a floor in the band

@@ -50,7 +50,12 @@ Stages, for one image (all inside one ``jax.jit``):
    (reach + extra points); random-val 91.5 → 91.5 → 91.9 %.
 4. **Adapt.** GAdaNext coarse-to-fine with the clearance rule (``hybgrax.models.inference``).
 5. **Refine.** The gripper's DRLR policy, greedy, from GAdaNext's pose, on the observed mask
-   (``hybgrax.rl.refine``: the best pose visited by Q on that mask).
+   (``hybgrax.rl.refine``: the best pose visited by Q on that mask). When that pose is still
+   infeasible on the mask, DRLR runs once more from the uniform start the ``drlr`` variant
+   uses at that point (``restart=True``, ours) and its pose is taken if feasible: GAdaNext's
+   weakest starts (4f-v1) left DRLR stuck where a fresh start is not, so HybGrasp scored
+   below only-DRLR in Table I (94.3 vs 97.9 % on 4f-v1); with the restart it cannot be
+   infeasible where only DRLR is feasible. It costs a second refinement (≈ 5 ms) only then.
 6. **Choose.** Candidates are ranked by (a) a valid point: a GR-ConvNet peak above the
    threshold whose patch holds object pixels (``has_object``, on the whole image's object
    mask; GR-ConvNet also fires on an empty table;
@@ -216,6 +221,7 @@ class HybGrasp:
     extra_points: int = struct.field(pytree_node=False, default=16)
     centroid_first: bool = struct.field(pytree_node=False, default=True)
     extra_stride: int = struct.field(pytree_node=False, default=6)
+    restart: bool = struct.field(pytree_node=False, default=True)
 
     # ---------------------------------------------------------------- construction
 
@@ -462,24 +468,36 @@ class HybGrasp:
         """(θ, w, score) of this variant at n points: (n,) each; ``index`` (n,) int32 is each
         point's rank (it seeds ``drlr``'s uniform start, so a point's pose does not depend on
         which other points are evaluated with it)."""
-        wmin, wmax = self.spec.width_min, self.spec.width_max
         if self.variant == "pm":
             return (*self._pm_pose(points), points.quality)
         if self.variant == "rule":
             th, w, q = self.rule(masks)
             return th, w, jax.nn.sigmoid(q / 100.0)
         if self.variant == "drlr":
-            def start(i):
-                kt, kw = jax.random.split(jax.random.fold_in(jax.random.key(self.seed), i))
-                return (jax.random.uniform(kt, (), maxval=2 * jnp.pi),
-                        jax.random.uniform(kw, (), minval=wmin, maxval=wmax))
-            th0, w0 = jax.vmap(start)(index)
-            th, w, q, _ = self.refine(masks, th0, w0)
+            th, w, q, _ = self.refine(masks, *self._uniform_start(index))
             return th, w, jax.nn.sigmoid(q / 100.0)
         th, w, score = self.adapt(prgb, pdep)
         if self.variant == "hybgrasp":
-            th, w, _, _ = self.refine(masks, th, w)
+            th, w, _, feas = self.refine(masks, th, w)
+            if self.restart:  # module docstring, step 5
+                def again(_):
+                    th2, w2, _, f2 = self.refine(masks, *self._uniform_start(index))
+                    take = ~feas & f2
+                    return jnp.where(take, th2, th), jnp.where(take, w2, w)
+
+                th, w = jax.lax.cond(jnp.all(feas), lambda _: (th, w), again, None)
         return th, w, score
+
+    def _uniform_start(self, index):
+        """The ``drlr`` variant's start at points of rank ``index`` (n,): θ0, w0, each (n,)."""
+        wmin, wmax = self.spec.width_min, self.spec.width_max
+
+        def start(i):
+            kt, kw = jax.random.split(jax.random.fold_in(jax.random.key(self.seed), i))
+            return (jax.random.uniform(kt, (), maxval=2 * jnp.pi),
+                    jax.random.uniform(kw, (), minval=wmin, maxval=wmax))
+
+        return jax.vmap(start)(index)
 
     def _pm_pose(self, points: GraspPeaks):
         """GR-ConvNet's rectangle as the gripper's pose: θ (k,) in [0, 2π), w (k,) patch px."""

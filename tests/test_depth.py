@@ -92,7 +92,8 @@ def _reach_reference(d, table, grasp_depth=0.03, tip=0.003, tol=0.002, min_heigh
     """depth.reach_mask's rule in NumPy, for a known table depth."""
     h = table - d
     n = h.shape[0]
-    c = h[(n - 1) // 2 - 1:n // 2 + 2, (n - 1) // 2 - 1:n // 2 + 2].max()
+    starts = [n // 2 - 2, n // 2 - 1] if n % 2 == 0 else [(n - 1) // 2 - 1]  # 3 × 3 windows the
+    c = min(h[r:r + 3, k:k + 3].max() for r in starts for k in starts)  # executor may read
     z = max(c - grasp_depth, tip)
     band = np.abs(h) <= min_height / 2
     floor = max(tol, 3 * 1.4826 * np.median(np.abs(h[band])))
@@ -123,6 +124,24 @@ def test_reach_mask_sees_a_cups_floor_under_a_centred_grasp_and_not_under_the_ri
     wall = np.roll((r >= 17) & (r < 20), (0, 18), axis=(0, 1))
     assert (m == wall).all()  # only the wall reaches the fingertips
     assert (np.asarray(jax.jit(reach_mask)(d)) == centred).all()
+
+
+def test_reach_mask_assumes_the_lowest_window_an_even_patch_straddles():
+    """A stepped bowl: the point sits on a 22 mm step whose next step up (40 mm) starts one
+    pixel left of the even patch's central 4 × 4 window's right-hand 3 × 3. The executor may
+    read 22 mm (fingers to 3 mm: the 6 mm floor is in the way); the 4 × 4 maximum (40 mm, so
+    fingers to 10 mm and a free floor) sent fingers onto the floor of household bowls."""
+    from hybgrax.depth import reach_mask
+
+    h = np.zeros((64, 64), np.float32)
+    h[:, 20:31], h[:, 31:50], h[:, 52:60] = 0.040, 0.022, 0.006
+    d = 0.7 - h
+    m = np.asarray(reach_mask(d, table_depth=0.7))
+    np.testing.assert_array_equal(m, _reach_reference(d, 0.7))
+    assert m[:, 52:60].all() and m[:, 20:50].all() and not m[:, :20].any()
+    odd = np.asarray(reach_mask(d[:63, 1:], table_depth=0.7))  # centre pixel on the 22 mm step
+    np.testing.assert_array_equal(odd, _reach_reference(d[:63, 1:], 0.7))
+    assert odd[:, 51:59].all()
 
 
 def test_reach_mask_ignores_table_noise_but_not_objects():
