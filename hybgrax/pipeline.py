@@ -413,10 +413,19 @@ class HybGrasp:
 
     def crop(self, rgb, depth, points: GraspPeaks):
         """Patches at the points: rgb (n, S, S, 3) float32, depth (n, S, S) and the table's
-        depth under them, (n, S, S) with ``table="image"`` (the plane of the whole image) or
-        None (each patch fits its own; measured on the dev objects with ``min_height=0.005``
-        the whole-image plane changed the mean SR by < 1 point). The observed masks are made
-        from them (``observe``) only at the points the cascade evaluates."""
+        depth under them, (n, S, S) with ``table="image"`` (the plane fitted on the whole
+        image) or None (``"patch"``, the default: each patch fits its own). The trade-off,
+        measured: a large object leaves a patch little table, so its own plane sits a few mm
+        high and its noise estimate takes in a bowl's floor as table noise, freeing the floor
+        for the fingers; on the dev objects (``python experiments/tune_pipeline_dev.py
+        --trials 60 --set img:table=image``) the whole-image plane took household-dev from
+        92.0 % mean SR and 5 collisions in 300 trials (all on bowls) to 93.7 % and none,
+        random-val unchanged (92.9 %). But on real Jacquard stereo depth (the 8 shared
+        development samples, 2f) it moved 2 of 8 best grasps 1–2 cm off the object, where
+        the table is not one plane to within the noise; on-object grasps on real images
+        weigh more than bowls in our simulator, so the default stays ``"patch"``. The
+        observed masks are made from them (``observe``) only at the points the cascade
+        evaluates."""
         size, s = self.gadanext_config.size, self.patch_scale
         cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
         prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
