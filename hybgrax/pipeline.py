@@ -52,10 +52,11 @@ Stages, for one image (all inside one ``jax.jit``):
 5. **Refine.** The gripper's DRLR policy, greedy, from GAdaNext's pose, on the observed mask
    (``hybgrax.rl.refine``: the best pose visited by Q on that mask). When that pose is still
    infeasible on the mask, DRLR runs once more from the uniform start the ``drlr`` variant
-   uses at that point (``restart=True``, ours) and its pose is taken if feasible: GAdaNext's
-   weakest starts (4f-v1) left DRLR stuck where a fresh start is not, so HybGrasp scored
-   below only-DRLR in Table I (94.3 vs 97.9 % on 4f-v1); with the restart it cannot be
-   infeasible where only DRLR is feasible. It costs a second refinement (≈ 5 ms) only then.
+   uses at that point (``restart=True``, ours) and its pose is taken if feasible, so HybGrasp
+   is never infeasible on the mask where only DRLR is feasible; it costs a second refinement
+   (≈ 5 ms) only then. It does not close Table I's 4f-v1 gap (HybGrasp 94.3 vs only DRLR
+   97.9 %): 27 of HybGrasp's 29 failures there are poses *feasible* on the observed (dilated
+   depth) mask that fail the patch check on the true mask, and only DRLR succeeds on all 27.
 6. **Choose.** Candidates are ranked by (a) a valid point: a GR-ConvNet peak above the
    threshold whose patch holds object pixels (``has_object``, on the whole image's object
    mask; GR-ConvNet also fires on an empty table;

@@ -70,15 +70,19 @@ def run_demo(*, grippers=PAPER_GRIPPERS, scenes: int = 3, seed: int = 0, variant
                 times.append(1e3 * (time.perf_counter() - t0))
                 frames: list = []
                 r = scene.trial(spec, prop.grasp, frames=frames)
-                recs.append(dict(object=obj.name, success=bool(r.success), cause=r.cause))
+                rec = dict(object=obj.name, success=bool(r.success), cause=r.cause)
+                if prop.abstain:  # declined: a failure, not a collision (hybgrax.eval.runner)
+                    rec.update(success=False, cause="abstained",
+                               executed=dict(success=bool(r.success), cause=r.cause))
+                recs.append(rec)
                 info = prop.info
                 top = obs.frame.rgb
                 if "col" in info:
                     top = draw_grasp(top, spec, info["col"], info["row"],
                                      np.radians(info["theta_deg"]), info["width_px"])[..., ::-1]
-                tiles += [_tile(top, size), _tile(frames[-1], size, r.success)]
+                tiles += [_tile(top, size), _tile(frames[-1], size, rec["success"])]
                 if bar is not None:
-                    bar.set_postfix_str(f"{spec.name} {obj.name}: {r.cause}")
+                    bar.set_postfix_str(f"{spec.name} {obj.name}: {rec['cause']}")
                     bar.update(1)
             rows.append(np.concatenate(tiles, axis=1))
             results[spec.name] = dict(
