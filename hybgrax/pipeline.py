@@ -587,8 +587,9 @@ class HybGrasp:
           ValueError: for mismatched or malformed shapes, or an image smaller than 16 px.
         """
         rgb, depth, single = _check_images(rgb, depth)
-        out = _run_batch(self, rgb, depth)
-        return jax.tree.map(lambda v: v[0], out) if single else out
+        if single:  # unbatched: the cascade's and the restart's branches stay branches (under
+            return _run_single(self, rgb[0], depth[0])  # vmap a cond computes both sides)
+        return _run_batch(self, rgb, depth)
 
     def timed(self, rgb, depth, repeats: int = 1) -> tuple[RankedGrasps, dict]:
         """One image through the stages one at a time, each jitted and timed (after a warm-up
@@ -663,6 +664,11 @@ def _check_images(rgb, depth):
 @jax.jit
 def _run_batch(model: HybGrasp, rgb, depth) -> RankedGrasps:
     return jax.vmap(model.run_one)(rgb, depth)
+
+
+@jax.jit
+def _run_single(model: HybGrasp, rgb, depth) -> RankedGrasps:
+    return model.run_one(rgb, depth)
 
 
 @functools.lru_cache(maxsize=8)
