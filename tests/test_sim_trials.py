@@ -65,6 +65,22 @@ def test_descent_onto_object_is_collision_and_air_is_empty(box_scene):
     assert radial.cause == "collision", radial
 
 
+@pytest.mark.parametrize("name", ["2f", "3f-v1"])
+def test_fingers_inside_the_box_by_half_a_mm_collide_1_mm_outside_do_not(box_scene, name):
+    """The descent's contact check at its definition: open fingers whose inner faces would
+    come down 0.5 or 1.5 mm inside the box's sides collide (bullet reports the overlap as
+    the contact distance: −0.5, −1.5 mm); 1 mm outside they reach the table and the grasp
+    holds. A check that tolerated 2 mm of penetration (a 2 mm overlap reads −2.0 mm, on the
+    edge of such a tolerance) passed every other trial test."""
+    scene, pos, yaw, _ = box_scene
+    spec = get_gripper(name)
+    for mm in (0.5, 1.5):
+        inside = scene.trial(spec, _grasp(pos, yaw, width=BOX[1] - 2 * mm / 1000))
+        assert inside.cause == "collision" and inside.hit.startswith("object:finger"), inside
+    outside = scene.trial(spec, _grasp(pos, yaw, width=BOX[1] + 2 * 0.001))
+    assert outside.cause == "ok" and outside.success, outside
+
+
 def test_width_is_clamped_and_trials_do_not_disturb_each_other(box_scene):
     scene, pos, yaw, _ = box_scene
     spec = get_gripper("2f")
