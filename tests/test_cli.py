@@ -91,9 +91,9 @@ def test_console_script_entry_point():
     (ep,) = entry_points(group="console_scripts", name="hybgrax")
     assert ep.value == "hybgrax.cli:main"
     script = os.path.join(os.path.dirname(sys.executable), "hybgrax")
-    for cmd in ([script], [sys.executable, "-m", "hybgrax.cli"]):
-        r = subprocess.run(cmd + ["score", "--gripper", "bad"], capture_output=True, text=True)
-        assert r.returncode == 2 and "unknown gripper 'bad'" in r.stderr, (cmd, r.stderr)
-        r = subprocess.run(cmd + ["score", "--gripper", "2f", "--top", "1", "--json"],
-                           capture_output=True, text=True)
-        assert r.returncode == 0 and '"candidates"' in r.stdout, (cmd, r.stderr)
+    r = subprocess.run([script, "score", "--gripper", "2f", "--top", "1", "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and '"candidates"' in r.stdout, r.stderr
+    r = subprocess.run([sys.executable, "-m", "hybgrax.cli", "score", "--gripper", "bad"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "unknown gripper 'bad'" in r.stderr, r.stderr

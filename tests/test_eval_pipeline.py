@@ -66,13 +66,16 @@ def test_pipeline_method_abstains_where_no_pose_fits():
     executed guess did; ``abstain=False`` executes it."""
     spec = get_gripper("4f-v2")
     box = [o for o in household_objects("test") if o.name == "box_4"]
-    rep = evaluate(box, spec, get_method("hybgrasp"), trials=1, seed=0)
+    m = get_method("hybgrasp")
+    rep = evaluate(box, spec, m, trials=1, seed=0)
     (r,) = rep.records
     assert r["info"]["feasible"] is False and r["cause"] == "abstained" and not r["success"]
     assert r["executed"]["cause"] == "collision"  # measured: a finger lands on the box
     assert rep.cfr == 0.0 and rep.by_category["household-box"]["causes"]["abstained"] == 1
     assert rep.executed["cfr"] == 1.0 and rep.executed["causes"]["abstained"] == 0
-    rep = evaluate(box, spec, get_method("hybgrasp", abstain=False), trials=1, seed=0)
+    assert get_method("hybgrasp", abstain=False).abstain is False
+    m.abstain = False  # the same models, executing every guess
+    rep = evaluate(box, spec, m, trials=1, seed=0)
     assert rep.records[0]["cause"] == "collision" and "executed" not in rep.records[0]
     assert rep.cfr == 1.0
 
