@@ -203,6 +203,34 @@ def test_cli_predict_runs_the_pipeline(capsys, tmp_path):
     assert "float metres" in capsys.readouterr().err
 
 
+def test_predicts_printed_pose_is_the_best_q_on_the_mask_at_its_point(capsys):
+    """``predict --variant rule`` prints θ in degrees and the width in gripper pixels: that
+    pose, scored independently on the observed mask cropped at the printed point, has the
+    exhaustive grid's best feasible Q (a sign or unit slip in the printout would not: the
+    mirrored angle scores 0.13 lower on the sample scene)."""
+    import math
+
+    from hybgrax.cli import main
+    from hybgrax.observe import crop_patch_jax, prepare_image
+    from hybgrax.pipeline import HybGrasp
+    from hybgrax.quality import score_bank, score_pose
+
+    assert main(["predict", "--gripper", "2f", "--variant", "rule", "--k", "2", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    r, d, _ = sample_scene_paths()
+    rgb = cv2.cvtColor(read_image(r, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    depth = read_image(d).astype(np.float32)
+    m = HybGrasp.shipped("2f", "rule", k=2)
+    assert depth.shape == (224, 224)  # the training scale: input pixels are patch pixels
+    _, dep = prepare_image(rgb, depth, m.working_shape(depth.shape))
+    mask = m.observe(crop_patch_jax(dep, res["x"], res["y"], 1.0, 64)[None])[0]
+    printed = score_pose(mask, m.spec, math.radians(res["theta_deg"]), res["width_px"],
+                         m.q_params)
+    terms = score_bank(mask, m.bank, m.q_params)
+    best = float(np.max(np.where(np.asarray(terms.feasible), np.asarray(terms.q), -np.inf)))
+    assert bool(printed.feasible) and float(printed.q) == pytest.approx(best, abs=1e-3)
+
+
 JACQUARD = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "data" / \
     "jacquard-samples"
 
