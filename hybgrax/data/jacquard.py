@@ -411,13 +411,10 @@ def read_sample(root, ref: SampleRef | tuple[str, int], *,
         return sample_path(root, oid, idx, s)
 
     grasps = read_grasps_file(_need(p("grasps.txt")))
-    images = dict(
-        rgb=read_rgb(p("RGB.png")) if "rgb" in parts else None,
-        perfect_depth=read_depth(p("perfect_depth.tiff")) if "perfect_depth" in parts else None,
-        stereo_depth=read_depth(p("stereo_depth.tiff")) if "stereo_depth" in parts else None,
-        mask=read_mask(p("mask.png")) if "mask" in parts else None)
-    files = dict(rgb="RGB.png", perfect_depth="perfect_depth.tiff",
-                 stereo_depth="stereo_depth.tiff", mask="mask.png")
+    files = dict(zip(("rgb", "perfect_depth", "stereo_depth", "mask"), FILES))
+    readers = dict(rgb=read_rgb, perfect_depth=read_depth, stereo_depth=read_depth,
+                   mask=read_mask)
+    images = {k: readers[k](p(f)) if k in parts else None for k, f in files.items()}
     shapes = {k: v.shape[:2] for k, v in images.items() if v is not None}
     if len(set(shapes.values())) > 1:
         first = next(iter(shapes))

@@ -103,6 +103,18 @@ def write_shard(out, index: int, arrays: dict[str, np.ndarray], info: dict) -> d
     return meta
 
 
+def _open_field(path: Path, want: dict | None):
+    """(memory-mapped array, None) or (None, why not): unreadable, or not the shape (and
+    dtype) ``want`` — a ``shard.json`` files entry — describes."""
+    try:
+        a = np.load(path, mmap_mode="r")
+    except (ValueError, OSError, EOFError) as e:
+        return None, f"unreadable, truncated? ({str(e).split('.')[0]})"
+    if want is not None and (list(a.shape) != want["shape"] or a.dtype.str != want["dtype"]):
+        return None, f"shape {list(a.shape)}, shard.json says {want['shape']} (truncated?)"
+    return a, None
+
+
 def shard_damage(out, index: int, info: dict) -> str | None:
     """Why a written shard cannot be trusted (a file missing, truncated or changed since it was
     written: its size, then its SHA-256 against ``shard.json``), or None when it is intact."""
@@ -111,12 +123,7 @@ def shard_damage(out, index: int, info: dict) -> str | None:
         path = d / f"{name}.npy"
         if not path.is_file():
             return f"{path} is missing"
-        try:
-            a = np.load(path, mmap_mode="r")
-            ok = list(a.shape) == f["shape"] and a.dtype.str == f["dtype"]
-        except (ValueError, OSError, EOFError):
-            ok = False
-        if not ok:
+        if _open_field(path, f)[1] is not None:
             return f"{path} is truncated or not the array shard.json describes"
         if _file_hash(path) != f["sha256"]:
             return f"{path} has changed since it was written (SHA-256 differs)"
@@ -183,16 +190,9 @@ class PatchSet:
         if key not in self._maps:
             d = self.root / self.manifest["shards"][shard]["dir"]
             path = d / f"{field}.npy"
-            want = self.manifest["shards"][shard].get("files", {}).get(field)
-            try:
-                a = np.load(path, mmap_mode="r")
-            except (ValueError, OSError, EOFError) as e:
-                raise ValueError(f"{path}: unreadable patch-set file, truncated? "
-                                 f"({str(e).split('.')[0]});"
-                                 f" relabel with the same --out to rebuild it") from None
-            if want is not None and list(a.shape) != want["shape"]:
-                raise ValueError(f"{path}: shape {list(a.shape)}, the manifest says "
-                                 f"{want['shape']} (truncated?); relabel with the same --out "
+            a, why = _open_field(path, self.manifest["shards"][shard].get("files", {}).get(field))
+            if why is not None:
+                raise ValueError(f"{path}: patch-set file {why}; relabel with the same --out "
                                  f"to rebuild it")
             self._maps[key] = a
         return self._maps[key]

@@ -44,7 +44,7 @@ def run_demo(*, grippers=PAPER_GRIPPERS, scenes: int = 3, seed: int = 0, variant
       picture = (G·size, 2·scenes·size, 3) uint8 RGB.
     """
     from hybgrax.eval.rgbd import PipelineMethod
-    from hybgrax.eval.runner import _rates as rates  # SR / CFR exactly as eval sim counts them
+    from hybgrax.eval.runner import _rates as rates, outcome  # as eval sim counts them
     from hybgrax.sim.household import household_objects
     from hybgrax.sim.trials import Scene
     from hybgrax.viz.overlay import draw_grasp
@@ -70,10 +70,7 @@ def run_demo(*, grippers=PAPER_GRIPPERS, scenes: int = 3, seed: int = 0, variant
                 times.append(1e3 * (time.perf_counter() - t0))
                 frames: list = []
                 r = scene.trial(spec, prop.grasp, frames=frames)
-                rec = dict(object=obj.name, success=bool(r.success), cause=r.cause)
-                if prop.abstain:  # declined: a failure, not a collision (hybgrax.eval.runner)
-                    rec.update(success=False, cause="abstained",
-                               executed=dict(success=bool(r.success), cause=r.cause))
+                rec = dict(object=obj.name, **outcome(prop, r))
                 recs.append(rec)
                 info = prop.info
                 top = obs.frame.rgb

@@ -36,7 +36,7 @@ from hybgrax.grippers import GripperSpec
 from hybgrax.sim.objects import ObjectLoadError, ObjectSpec, SettleError
 from hybgrax.sim.trials import Scene, SimParams
 
-__all__ = ["EvalReport", "evaluate", "run_task", "summarize", "write_records"]
+__all__ = ["EvalReport", "evaluate", "outcome", "run_task", "summarize", "write_records"]
 
 
 class EvalReport(NamedTuple):
@@ -89,14 +89,20 @@ def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpe
     r = scene.trial(spec, prop.grasp)
     t3 = time.perf_counter()
     g = prop.grasp
-    out = dict(index=index, object=obj.name, category=scene.categories[0], seed=seed,
-               success=bool(r.success), cause=r.cause, hit=r.hit,
-               grasp=[round(float(v), 5) for v in (g.x, g.y, g.theta, g.width)],
-               z=round(r.z, 4), rise=round(r.rise, 4), info=prop.info,
-               seconds=dict(setup=t1 - t0, propose=t2 - t1, trial=t3 - t2))
-    if prop.abstain:  # the executed outcome is kept for the record only (module docstring)
-        out.update(success=False, cause="abstained", hit="",
-                   executed=dict(success=out["success"], cause=out["cause"], hit=out["hit"]))
+    return dict(index=index, object=obj.name, category=scene.categories[0], seed=seed,
+                **outcome(prop, r),
+                grasp=[round(float(v), 5) for v in (g.x, g.y, g.theta, g.width)],
+                z=round(r.z, 4), rise=round(r.rise, 4), info=prop.info,
+                seconds=dict(setup=t1 - t0, propose=t2 - t1, trial=t3 - t2))
+
+
+def outcome(prop, result) -> dict:
+    """A trial's graded outcome {success, cause, hit}: the executed result's, or, when the
+    method abstained, a failure ``abstained`` with the executed result kept under
+    ``executed`` for the record (module docstring)."""
+    out = dict(success=bool(result.success), cause=result.cause, hit=result.hit)
+    if prop.abstain:
+        return dict(success=False, cause="abstained", hit="", executed=out)
     return out
 
 
