@@ -15,7 +15,9 @@ import importlib
 import pkgutil
 import sys
 
-__all__ = ["main", "CLIError", "build_parser", "number"]
+__all__ = ["main", "CLIError", "build_parser", "number", "add_q_arguments", "q_from_args"]
+
+Q_PRESET_NAMES = ("paper", "authors")  # hybgrax.quality.Q_PRESETS (not imported: keeps --help fast)
 
 
 class CLIError(Exception):
@@ -53,6 +55,23 @@ def number(lo: float | None = None, hi: float | None = None, *, integer: bool = 
 
     parse.__name__ = "integer" if integer else "number"
     return parse
+
+
+def add_q_arguments(p: argparse.ArgumentParser) -> None:
+    """``--q PRESET`` and ``--margin PX``: the heuristic Q a command scores with."""
+    p.add_argument("--q", choices=Q_PRESET_NAMES, default="paper",
+                   help="Q's weights and terms: paper (our default) or authors (the authors' "
+                        "public labeller; see hybgrax.quality)")
+    p.add_argument("--margin", type=number(0, 8), default=None,
+                   help="collision clearance in patch px (default: the preset's, 0)")
+
+
+def q_from_args(args: argparse.Namespace):
+    """The QParams that ``--q`` and ``--margin`` select."""
+    from hybgrax.quality import q_preset
+
+    params = q_preset(args.q)
+    return params if args.margin is None else params.replace(margin=float(args.margin))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,6 +10,7 @@ grid               steps (θ, w)           size for the width range [9, 49]
 ``coarse``         20°, 8 px               18 × 6  (first pass of coarse-to-fine)
 ``fine``           5°, 2 px around centre  5 × 5   (±10°, ±4 px: one coarse cell)
 ``exhaustive``     1°, 20 px               360 × 3 (the paper's rule-based baseline)
+``authors``        5°, 10/3 px             72 × 13 (the authors' labeller: w_a step 5)
 =================  =====================  ==========================================
 
 Widths run from the range minimum up in steps while they stay within the maximum.
@@ -31,6 +32,7 @@ __all__ = [
     "exhaustive_grid",
     "fine_grid",
     "named_grid",
+    "authors_grid",
     "GRIDS",
 ]
 
@@ -76,7 +78,7 @@ def make_grid(theta_step_deg: float, width_step: float, width_range=(9.0, 49.0))
     lo, hi = _width_range(width_range)
     n_theta = int(math.ceil(360.0 / theta_step_deg - 1e-9))
     thetas = np.deg2rad(np.arange(n_theta, dtype=np.float64) * theta_step_deg)
-    n_w = int(math.floor((hi - lo) / width_step + 1e-9)) + 1
+    n_w = int(math.floor((hi - lo) / width_step + 1e-6)) + 1
     widths = lo + np.arange(n_w, dtype=np.float64) * width_step
     return CandidateGrid(thetas=np.asarray(thetas, np.float32), widths=np.asarray(widths, np.float32))
 
@@ -119,11 +121,18 @@ def fine_grid(theta_center, width_center, width_range=(9.0, 49.0), *, theta_step
     return CandidateGrid(thetas=thetas, widths=widths)
 
 
-GRIDS = {"train": training_grid, "coarse": coarse_grid, "exhaustive": exhaustive_grid}
+def authors_grid(width_range=(9.0, 49.0)) -> CandidateGrid:
+    """(5°, 10/3 px): the authors' labelling grid (θ every 5°, their width scale w_a every 5,
+    i.e. 10/3 px of opening); 72 × 28 on the ``2f-authors`` range."""
+    return make_grid(5.0, 10.0 / 3.0, width_range)
+
+
+GRIDS = {"train": training_grid, "coarse": coarse_grid, "exhaustive": exhaustive_grid,
+         "authors": authors_grid}
 
 
 def named_grid(name: str, width_range=(9.0, 49.0)) -> CandidateGrid:
-    """``train``, ``coarse`` or ``exhaustive``."""
+    """``train``, ``coarse``, ``exhaustive`` or ``authors``."""
     if name not in GRIDS:
         raise ValueError(f"unknown grid {name!r}; choose one of {', '.join(GRIDS)}")
     return GRIDS[name](width_range)

@@ -38,6 +38,13 @@ dimensions (vendor datasheets as recalled, not measured here; users can refine t
   from 150° and 210° against finger 3. The paper does not define "Barrett Hand-B"; this is our
   reading, stated so that it can be changed.
 
+The authors' public labeller (GitHub NamJunHee/Robot_Grasping, ``configs/gripper_info.yml``)
+defines its grippers on a 64 px patch; ``2f-authors`` and ``3f-authors`` are those fingers
+(4 px along the closing axis, 6 px across; the 3-finger's pair at ±10 px), with their
+labelling grid's openings as the width range (16.7–106.7 px: their width is a scale parameter
+w_a = 31…166 with inner gap 2 w_a/3 − 4). With ``Q_PRESETS["authors"]`` and the ``authors``
+grid they reproduce that labeller (``hybgrax.quality``).
+
 TOML
 ----
 ``save_gripper`` / ``load_gripper`` use this layout (angles in degrees, sizes in pixels)::
@@ -305,12 +312,20 @@ def _preset_table() -> dict[str, dict]:
         fingers=[(0, 0, 10, 12), (150, 0, 10, 12), (210, 0, 10, 12)],
         width_range=(30.0, 49.0),  # at 30° spread fingers 1 and 2 touch below ~30 px
     )
+    # The authors' labeller (configs/gripper_info.yml, 2f_64 / 3f_64): 4 × 6 px fingers whose
+    # centres sit at ±15·w_a/45 for the scale parameter w_a, so the inner gap is 2 w_a/3 − 4;
+    # their labelling grid w_a = 31, 36, …, 166 is the width range below.
+    authors_range = (2 * 31 / 3 - 4, 2 * 166 / 3 - 4)
+    table["2f-authors"] = dict(fingers=[(0, 0, 4, 6), (180, 0, 4, 6)], width_range=authors_range)
+    table["3f-authors"] = dict(fingers=[(0, 0, 4, 6), (180, 10, 4, 6), (180, -10, 4, 6)],
+                               width_range=authors_range)
     return table
 
 
 PAPER_GRIPPERS = ("2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2")
 SIM_GRIPPERS = ("barrett-2f", "robotiq-2f-85", "barrett", "barrett-b")
-PRESETS = PAPER_GRIPPERS + SIM_GRIPPERS
+AUTHOR_GRIPPERS = ("2f-authors", "3f-authors")
+PRESETS = PAPER_GRIPPERS + SIM_GRIPPERS + AUTHOR_GRIPPERS
 _TABLE = _preset_table()
 
 

@@ -281,7 +281,7 @@ class HybGrasp:
         if new.variant == "rule" and new.bank is None:
             size = new.gadanext_config.size
             new = dataclasses.replace(new, bank=jax.jit(make_candidate_bank, static_argnums=2)(
-                new.spec, exhaustive_grid(new.spec), size))
+                new.spec, exhaustive_grid(new.spec), size, new.q_params.margin))
         return new
 
     def _check(self):

@@ -21,6 +21,46 @@ paper (prefer the smallest feasible width) wins over a larger overlap: a bar is 
 its short side, not end to end (a case in ``tests/test_quality.py``). A larger λ2 (e.g. 0.01)
 flips that and grasps the bar along its length.
 
+Beyond the paper (all off by default, so ``QParams()`` is the Q above):
+
+* ``margin`` (px ≥ 0): the collision term tests the open footprint grown by this clearance on
+  every side (``hybgrax.render``). At 0 a finger collides only with object pixels whose centre
+  it covers, so the narrowest free opening can sit up to a pixel inside the object's edge; the
+  labels then teach networks to graze edges. The margin puts the clearance into the labels.
+* ``centre_power`` p: R3 = −‖ctr − c‖^p (2: the paper's squared distance; 1: plain distance).
+* ``overlap_bonus`` b: ± b for a non-empty / empty sweep overlap.
+* ``through`` t with ``through_offset`` o, ``through_spread`` s and ``through_pad`` a: the
+  *through check* — at −o, 0 and +o px along the gripper's closing axis (its x axis), at least
+  one of five points spaced s·(w + a) px across that axis (w the opening) must be on the
+  object; ± t by the outcome, and with t > 0 a candidate that fails it is not feasible.
+* ``min_q``: a candidate is feasible only if also Q ≥ min_q.
+
+``Q_PRESETS`` holds ``"paper"`` (= ``QParams()``) and ``"authors"``: the rules of the authors'
+public labeller (GitHub NamJunHee/Robot_Grasping, ``gripper_labeling/auto_labeling_revised.py``,
+run on 224 px crops), restated on our 64 px patch (lengths ÷ 3.5, pixel counts ÷ 12.25):
+
+=================  ==================================  =====================================
+term               authors (224 px, their units)       ``Q_PRESETS["authors"]`` (64 px)
+=================  ==================================  =====================================
+collision          ±30                                 r1 = 30, λ1 = 1
+overlap            0.01 · pixels                       λ2 = 0.01 · 12.25 = 0.1225
+centre             −0.5 · plain distance               λ3 = 0.5 · 3.5 = 1.75, p = 1
+width              −0.5 · w_a, gap = 2 w_a/3 − 4       λ4 = 0.75 (w_a = 1.5 (w + 4))
+overlap non-empty  ±10                                 overlap_bonus = 10
+through check      ±10, lines at ±10 px, d = w_a/8     through = 10, o = 10/3.5, s = 1.5/28,
+                                                       a = 4 (d = 1.5 (w + 4) / 28)
+label if           score ≥ 0, grasped, free, through   min_q = 3 (the −0.75·4 of w_a moved)
+=================  ==================================  =====================================
+
+Where the preset differs from their code, on purpose: membership at pixel centres (theirs:
+``cv2.drawContours`` of integer-rounded corners, which adds about 0.67 px of clearance; use
+``margin`` for that), a continuous closing sweep (theirs: the union of the fingers every 5
+width units), the centroid measured from the geometric patch centre (S−1)/2 (theirs: S/2), the
+through points rounded to the nearest pixel and indexed (row, col) (theirs: truncated, and
+indexed (x, y), i.e. transposed; their spacing int(w_a)/8 loses the int), and a binary
+object mask (theirs: a depth threshold tried at four depths). Their fingers and grid are the
+``2f-authors`` / ``3f-authors`` grippers and the ``authors`` grid (``hybgrax.grids``).
+
 Scoring a fixed grid is done with a *candidate bank*: the O and C masks of every candidate,
 rendered once, flattened to (K, S·S) float32 matrices, so that the counts and centroid sums of
 all K candidates are two matrix products with the mask (exact: every product and sum is an
@@ -31,7 +71,9 @@ outside the hot loop, ``score_bank`` inside. ``score_candidates`` does both and,
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -54,28 +96,117 @@ __all__ = [
     "score_candidates",
     "weak_labels",
     "N_LABELS",
+    "Q_PRESETS",
+    "q_preset",
+    "stack_q_params",
+    "q_params_dict",
+    "through_hits",
 ]
 
 N_LABELS = 10
 _HIGHEST = jax.lax.Precision.HIGHEST
 
 
+_WEIGHTS = ("lam1", "lam2", "lam3", "lam4", "r1", "overlap_bonus", "through", "through_pad",
+            "min_q")
+
+
+def _concrete(v):
+    """v as a NumPy array when it is a concrete number or array; None for tracers etc."""
+    if isinstance(v, jax.core.Tracer):
+        return None
+    try:
+        a = np.asarray(v)
+    except Exception:  # noqa: BLE001 (jax rebuilds pytrees with placeholder leaves)
+        return None
+    return a if a.dtype.kind in "biuf" else None
+
+
 @struct.dataclass
 class QParams:
-    """Weights of Q (pytree: vmap over them for an ablation). See the module docstring."""
+    """Weights and options of Q (pytree: vmap over them for an ablation). See the module
+    docstring; the defaults are the paper's Q with our weights, every extra term off.
+
+    Raises ValueError, naming the field, for a NaN weight, a negative ``margin``,
+    ``through_offset`` or ``through_spread``, or a ``centre_power`` that is not positive
+    (checked for concrete values; traced ones, as inside ``jit``, pass through).
+    """
 
     lam1: float = 1.0
     lam2: float = 0.002
     lam3: float = 0.02
     lam4: float = 0.1
     r1: float = 50.0
+    margin: float = 0.0
+    centre_power: float = 2.0
+    overlap_bonus: float = 0.0
+    through: float = 0.0
+    through_offset: float = 10.0 / 3.5
+    through_spread: float = 1.5 / 28
+    through_pad: float = 0.0
+    min_q: float = -math.inf
+
+    def __post_init__(self):
+        for name in _WEIGHTS + ("margin", "centre_power", "through_offset", "through_spread"):
+            a = _concrete(getattr(self, name))
+            if a is None:
+                continue
+            if np.isnan(a).any():
+                raise ValueError(f"QParams.{name} is NaN")
+            if name != "min_q" and np.isinf(a).any():
+                raise ValueError(f"QParams.{name} must be finite, got {getattr(self, name)!r}")
+            if name in ("margin", "through_offset", "through_spread") and (a < 0).any():
+                raise ValueError(f"QParams.{name} must be >= 0 px, got {getattr(self, name)!r}")
+            if name == "centre_power" and (a <= 0).any():
+                raise ValueError(f"QParams.centre_power must be > 0, got {self.centre_power!r}")
+
+
+_BASE = ("lam1", "lam2", "lam3", "lam4", "r1")
+
+
+def q_params_dict(params: QParams) -> dict:
+    """The paper's five weights, plus every extra field that differs from its default, as
+    floats (what manifests and policy cards record: a default Q keeps its old record, and
+    ``QParams(**d)`` restores it)."""
+    d = {k: float(getattr(params, k)) for k in _BASE}
+    ref = QParams()
+    for f in dataclasses.fields(QParams):
+        if f.name not in d and float(getattr(params, f.name)) != float(getattr(ref, f.name)):
+            d[f.name] = float(getattr(params, f.name))
+    return d
+
+
+Q_PRESETS = {
+    "paper": QParams(),
+    "authors": QParams(lam1=1.0, lam2=0.01 * 3.5 ** 2, lam3=0.5 * 3.5, lam4=0.75, r1=30.0,
+                       centre_power=1.0, overlap_bonus=10.0, through=10.0,
+                       through_offset=10.0 / 3.5, through_spread=1.5 / 28, through_pad=4.0,
+                       min_q=3.0),
+}
+
+
+def stack_q_params(settings) -> QParams:
+    """Many QParams as one whose every field is a (N,) float32 array: ``jax.vmap`` over it
+    (in_axes 0) scores all N settings in one call (``experiments/ablate_q.py``)."""
+    settings = list(settings)
+    if not settings:
+        raise ValueError("stack_q_params needs at least one QParams")
+    return jax.tree.map(lambda *v: jnp.asarray(np.asarray(v, np.float32)), *settings)
+
+
+def q_preset(name: str) -> QParams:
+    """``Q_PRESETS[name]``; a ValueError listing the presets for an unknown name."""
+    if name not in Q_PRESETS:
+        raise ValueError(f"unknown Q preset {name!r}; presets are: {', '.join(Q_PRESETS)}")
+    return Q_PRESETS[name]
 
 
 @struct.dataclass
 class QTerms:
     """Q and its parts for one or many candidates (all arrays of the candidates' shape).
 
-    q, r1, r2, r3, r4: float32. collision, feasible: bool.
+    q, r1, r2, r3, r4: float32. collision, through, feasible: bool (``through``: the through
+    check passed; True wherever it was not evaluated).
     """
 
     q: jnp.ndarray
@@ -85,6 +216,7 @@ class QTerms:
     r4: jnp.ndarray
     collision: jnp.ndarray
     feasible: jnp.ndarray
+    through: jnp.ndarray
 
 
 def _centred_coords(size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -93,15 +225,18 @@ def _centred_coords(size: int) -> tuple[np.ndarray, np.ndarray]:
     return x, -y
 
 
-def compute_terms(n_open, n_sweep, sum_x, sum_y, width, params: QParams, size: int) -> QTerms:
+def compute_terms(n_open, n_sweep, sum_x, sum_y, width, params: QParams, size: int,
+                  through_ok=True) -> QTerms:
     """Q from the counts of one or many candidates (broadcasting).
 
     Args:
-      n_open: |O ∩ M|. n_sweep: |C ∩ M|.
+      n_open: |O ∩ M| (O grown by ``params.margin``). n_sweep: |C ∩ M|.
       sum_x, sum_y: sums over C ∩ M of the pixels' (col − c) and (row − c).
       width: the candidates' widths, px.
       params: QParams.
       size: static patch size S.
+      through_ok: bool, the through check's outcome (``through_hits``); only read when
+        ``params.through`` is non-zero.
     """
     n_open = jnp.asarray(n_open, jnp.float32)
     n_sweep = jnp.asarray(n_sweep, jnp.float32)
@@ -110,12 +245,61 @@ def compute_terms(n_open, n_sweep, sum_x, sum_y, width, params: QParams, size: i
     has = n_sweep > 0
     denom = jnp.maximum(n_sweep, 1.0)
     cx, cy = sum_x / denom, sum_y / denom
-    worst = 2.0 * ((size - 1) / 2.0) ** 2
-    r3 = jnp.where(has, -(cx * cx + cy * cy), -worst)
+    p = jnp.asarray(params.centre_power, jnp.float32)
+    d2 = jnp.where(has, cx * cx + cy * cy, 2.0 * ((size - 1) / 2.0) ** 2)
+    # p = 2 (the default) stays exactly the squared distance; p = 1 exactly its root.
+    r3 = -jnp.where(p == 2.0, d2, jnp.where(p == 1.0, jnp.sqrt(d2),
+                                            jnp.power(d2, p / 2.0)))
     r4 = -jnp.asarray(width, jnp.float32)
     q = params.lam1 * r1 + params.lam2 * n_sweep + params.lam3 * r3 + params.lam4 * r4
+    through_on = jnp.asarray(params.through) != 0
+    ok = jnp.asarray(through_ok, bool) | ~through_on
+    q = q + jnp.where(has, params.overlap_bonus, -params.overlap_bonus)
+    q = q + jnp.where(through_on, jnp.where(ok, params.through, -params.through), 0.0)
+    feasible = ~collision & has & ok & (q >= params.min_q)
     return QTerms(q=q, r1=r1, r2=n_sweep, r3=r3, r4=r4, collision=collision,
-                  feasible=~collision & has)
+                  feasible=feasible, through=ok)
+
+
+def through_points(theta, width, params: QParams, size: int):
+    """Flat pixel indices of the through check's sample points (module docstring).
+
+    Args:
+      theta, width: candidates' angles (rad) and openings (px), any equal shape (...).
+
+    Returns:
+      (..., 3, 5) int32 indices into the flattened (S·S) patch, −1 for points off the patch;
+      axis −2 runs over the offsets −o, 0, +o along the closing axis.
+    """
+    theta = jnp.asarray(theta, jnp.float32)[..., None, None]
+    width = jnp.asarray(width, jnp.float32)[..., None, None]
+    k = jnp.array([-1.0, 0.0, 1.0])[:, None]
+    j = jnp.array([-2.0, -1.0, 0.0, 1.0, 2.0])[None, :]
+    along = k * params.through_offset
+    across = j * params.through_spread * (width + params.through_pad)
+    ct, st = jnp.cos(theta), jnp.sin(theta)
+    x = along * ct - across * st  # math frame, y up
+    y = along * st + across * ct
+    c = (size - 1) / 2.0
+    col = jnp.floor(c + x + 0.5).astype(jnp.int32)
+    row = jnp.floor(c - y + 0.5).astype(jnp.int32)
+    inside = (col >= 0) & (col < size) & (row >= 0) & (row < size)
+    return jnp.where(inside, row * size + col, -1)
+
+
+def through_hits(mask_flat, theta, width, params: QParams, size: int):
+    """Whether each candidate passes the through check on one mask.
+
+    Args:
+      mask_flat: (S·S,) bool or 0/1, the flattened object mask.
+      theta, width: (...) candidates.
+
+    Returns:
+      (...) bool: on each of the three lines at least one sample point is on the object.
+    """
+    idx = through_points(theta, width, params, size)
+    on = jnp.asarray(mask_flat).astype(bool)[jnp.maximum(idx, 0)] & (idx >= 0)
+    return jnp.all(jnp.any(on, axis=-1), axis=-1)
 
 
 def _check_mask(mask):
@@ -134,11 +318,12 @@ def score_pose(mask, spec: GripperSpec, theta, width, params: QParams = QParams(
     _check_mask(mask)
     size = mask.shape[0]
     m = mask.astype(bool)
-    open_mask, sweep = render_pose(spec, theta, width, size)
+    open_mask, sweep = render_pose(spec, theta, width, size, params.margin)
     xs, ys = _centred_coords(size)
     hit = sweep & m
+    ok = through_hits(m.reshape(-1), theta, width, params, size)
     return compute_terms(jnp.sum(open_mask & m), jnp.sum(hit), jnp.sum(jnp.where(hit, xs, 0.0)),
-                         jnp.sum(jnp.where(hit, ys, 0.0)), width, params, size)
+                         jnp.sum(jnp.where(hit, ys, 0.0)), width, params, size, ok)
 
 
 @struct.dataclass
@@ -146,9 +331,11 @@ class CandidateBank:
     """Every candidate of a grid, rendered.
 
     Attributes:
-      open_flat: (K, S*S) float32 0/1, O of each candidate (K = A*W, row-major over the grid).
+      open_flat: (K, S*S) float32 0/1, O of each candidate (K = A*W, row-major over the grid),
+        grown by ``margin``.
       sweep_flat: (K, S*S) float32 0/1, C of each candidate.
       widths: (K,) float32 px. thetas: (K,) float32 rad.
+      margin: () float32, the clearance O was rendered with (px).
       grid_shape: static (A, W). size: static S.
     """
 
@@ -158,17 +345,22 @@ class CandidateBank:
     widths: jnp.ndarray
     grid_shape: tuple = struct.field(pytree_node=False)
     size: int = struct.field(pytree_node=False)
+    margin: jnp.ndarray = 0.0
 
 
 @functools.partial(jax.jit, static_argnums=3)
-def _render_all(spec, thetas, widths, size):
-    return jax.vmap(render_pose, in_axes=(None, 0, 0, None))(spec, thetas, widths, size)
+def _render_all(spec, thetas, widths, size, margin):
+    return jax.vmap(render_pose, in_axes=(None, 0, 0, None, None))(spec, thetas, widths, size,
+                                                                   margin)
 
 
-def make_candidate_bank(spec: GripperSpec, grid: CandidateGrid, size: int = 64) -> CandidateBank:
-    """Render O and C for every candidate of ``grid`` (jit-able; spec and grid may be traced)."""
+def make_candidate_bank(spec: GripperSpec, grid: CandidateGrid, size: int = 64,
+                        margin=0.0) -> CandidateBank:
+    """Render O and C for every candidate of ``grid`` (jit-able; spec, grid and margin may be
+    traced). ``margin``: the clearance of Q's collision term, px (``QParams.margin``); a bank
+    scores only with QParams of the same margin (``score_bank`` checks when it can)."""
     thetas, widths = grid.flat()
-    o, c = _render_all(spec, thetas, widths, size)
+    o, c = _render_all(spec, thetas, widths, size, jnp.asarray(margin, jnp.float32))
     k = thetas.shape[0]
     return CandidateBank(
         open_flat=o.reshape(k, size * size).astype(jnp.float32),
@@ -177,6 +369,7 @@ def make_candidate_bank(spec: GripperSpec, grid: CandidateGrid, size: int = 64) 
         widths=widths,
         grid_shape=grid.shape,
         size=size,
+        margin=jnp.asarray(margin, jnp.float32),
     )
 
 
@@ -193,13 +386,19 @@ def score_bank(mask, bank: CandidateBank, params: QParams = QParams()) -> QTerms
     _check_mask(mask)
     if mask.shape[0] != bank.size:
         raise ValueError(f"mask is {mask.shape}, candidate bank was rendered for {bank.size}")
+    bm, pm = _concrete(bank.margin), _concrete(params.margin)
+    if bm is not None and pm is not None and not np.array_equal(np.float32(bm), np.float32(pm)):
+        raise ValueError(f"the candidate bank was rendered with margin {float(bm)} px but "
+                         f"QParams.margin is {float(pm)}: build it with "
+                         f"make_candidate_bank(..., margin=params.margin)")
     m = mask.astype(jnp.float32).reshape(-1)
     xs, ys = (v.reshape(-1) for v in _centred_coords(bank.size))
     cols = jnp.stack([m, m * xs, m * ys], axis=1)  # (S*S, 3)
     n_open = jnp.dot(bank.open_flat, m, precision=_HIGHEST)
     sweep = jnp.dot(bank.sweep_flat, cols, precision=_HIGHEST)
+    ok = through_hits(m, bank.thetas, bank.widths, params, bank.size)
     terms = compute_terms(n_open, sweep[:, 0], sweep[:, 1], sweep[:, 2], bank.widths, params,
-                          bank.size)
+                          bank.size, ok)
     return jax.tree.map(lambda v: v.reshape(bank.grid_shape), terms)
 
 
@@ -220,7 +419,8 @@ def score_candidates(mask, spec: GripperSpec, grid: CandidateGrid,
     """
     mask = jnp.asarray(mask)
     _check_mask(mask)
-    terms = score_bank(mask, make_candidate_bank(spec, grid, mask.shape[0]), params)
+    bank = make_candidate_bank(spec, grid, mask.shape[0], params.margin)
+    terms = score_bank(mask, bank, params)
     return terms.q, terms.feasible
 
 

@@ -14,6 +14,14 @@ length and thickness and ``d = w / 2``:
 i.e. the sweep is every pixel a finger passes over on its way from w to closed (it contains the
 open finger). The palm, if any, belongs to O only: ``|p - c| <= size / 2`` in the gripper frame.
 
+A clearance ``margin`` m ≥ 0 (px) grows the open footprint O on every side, in each finger's
+own frame: ``d - m <= s < d + L + m`` and ``|l - o| <= t / 2 + m`` (the palm's half-sizes grow
+by m too). It is how Q's collision term keeps a stated distance from the object
+(``QParams.margin``): at m = 0 a finger collides only with pixels whose centre it covers, so the
+narrowest collision-free opening can sit up to a pixel inside an object's edge; m = 0.5 makes
+any overlap of an axis-aligned finger with an object pixel a collision, m = √2/2 any overlap at
+all. The sweep C is the region grasped and does not grow.
+
 ``s`` and ``l`` are snapped to 1/1024 px before the comparisons, so the boundary ties that
 axis-aligned poses produce (pixel centres exactly on a finger edge) resolve the same way in this
 code, in the NumPy reference and under any XLA fusion. What no float code can promise is the
@@ -73,24 +81,24 @@ def finger_coords(spec: GripperSpec, theta, size: int):
     return _snap(s), _snap(l)
 
 
-def _lateral(spec: GripperSpec, l):
+def _lateral(spec: GripperSpec, l, margin=0.0):
     off = jnp.asarray(spec.finger_offset, jnp.float32)[:, None, None]
     half = jnp.asarray(spec.finger_thickness, jnp.float32)[:, None, None] / 2
-    return jnp.abs(l - off) <= half
+    return jnp.abs(l - off) <= half + margin
 
 
-def _palm(spec: GripperSpec, theta, size: int):
+def _palm(spec: GripperSpec, theta, size: int, margin=0.0):
     x, y = pixel_grid(size)
     ct, st = jnp.cos(theta), jnp.sin(theta)
     px = _snap(x * ct + y * st)
     py = _snap(y * ct - x * st)
     c = jnp.asarray(spec.palm_center, jnp.float32)
     half = jnp.asarray(spec.palm_size, jnp.float32) / 2
-    inside = (jnp.abs(px - c[0]) <= half[0]) & (jnp.abs(py - c[1]) <= half[1])
+    inside = (jnp.abs(px - c[0]) <= half[0] + margin) & (jnp.abs(py - c[1]) <= half[1] + margin)
     return inside & jnp.all(half > 0)
 
 
-def render_pose(spec: GripperSpec, theta, width, size: int = 64):
+def render_pose(spec: GripperSpec, theta, width, size: int = 64, margin=0.0):
     """Open footprint and closing sweep of one pose.
 
     Args:
@@ -98,24 +106,26 @@ def render_pose(spec: GripperSpec, theta, width, size: int = 64):
       theta: () float, radians.
       width: () float, opening width in patch pixels.
       size: static patch size S.
+      margin: () float ≥ 0, clearance in px added around the open footprint (module docstring).
 
     Returns:
-      open_mask: (S, S) bool, O(θ, w): fingers at width w, plus the palm.
+      open_mask: (S, S) bool, O(θ, w): fingers at width w, plus the palm, grown by ``margin``.
       sweep_mask: (S, S) bool, C(θ, w): the region the fingers cover while closing.
     """
     s, l = finger_coords(spec, theta, size)
     lateral = _lateral(spec, l)
+    m = jnp.asarray(margin, jnp.float32)
     inner = jnp.asarray(width, jnp.float32) / 2
     outer = inner + jnp.asarray(spec.finger_length, jnp.float32)[:, None, None]
-    fingers = lateral & (s >= inner) & (s < outer)
+    fingers = _lateral(spec, l, m) & (s >= inner - m) & (s < outer + m)
     sweep = lateral & (s >= jnp.asarray(spec.close_distance, jnp.float32)) & (s < outer)
-    open_mask = jnp.any(fingers, axis=0) | _palm(spec, theta, size)
+    open_mask = jnp.any(fingers, axis=0) | _palm(spec, theta, size, m)
     return open_mask, jnp.any(sweep, axis=0)
 
 
-def render_open(spec: GripperSpec, theta, width, size: int = 64):
+def render_open(spec: GripperSpec, theta, width, size: int = 64, margin=0.0):
     """O(θ, w): (S, S) bool. See ``render_pose``."""
-    return render_pose(spec, theta, width, size)[0]
+    return render_pose(spec, theta, width, size, margin)[0]
 
 
 def render_sweep(spec: GripperSpec, theta, width, size: int = 64):

@@ -20,7 +20,8 @@ def test_presets_valid_and_roundtrip_toml(name, tmp_path):
 def test_preset_finger_counts():
     counts = {n: get_gripper(n).num_fingers for n in PRESETS}
     assert counts == {"2f": 2, "3f-v1": 3, "3f-v2": 3, "4f-v1": 4, "4f-v2": 4,
-                      "barrett-2f": 2, "robotiq-2f-85": 2, "barrett": 3, "barrett-b": 3}
+                      "barrett-2f": 2, "robotiq-2f-85": 2, "barrett": 3, "barrett-b": 3,
+                      "2f-authors": 2, "3f-authors": 3}
 
 
 def test_palm_roundtrip(tmp_path):

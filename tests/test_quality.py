@@ -12,7 +12,7 @@ from hybgrax.grids import (coarse_grid, exhaustive_grid, fine_grid, make_grid, n
                            training_grid)
 from hybgrax.grippers import PAPER_GRIPPERS, get_gripper, make_gripper
 from hybgrax.quality import (QParams, make_candidate_bank, score_bank, score_candidates,
-                             score_pose, weak_labels)
+                             score_pose, stack_q_params, weak_labels)
 
 score_jit = jax.jit(score_candidates)
 
@@ -157,9 +157,7 @@ def test_vmap_over_masks_and_over_params():
     for i in range(4):
         qi, fi = score_candidates(masks[i], spec, grid, QParams())
         np.testing.assert_allclose(qb[i], qi, rtol=1e-6)
-    params = QParams(lam1=jnp.array([1.0, 2.0]), lam2=jnp.array([0.002, 0.0]),
-                     lam3=jnp.array([0.02, 0.0]), lam4=jnp.array([0.1, 0.0]),
-                     r1=jnp.array([50.0, 1.0]))
+    params = stack_q_params([QParams(), QParams(lam1=2.0, lam2=0.0, lam3=0.0, lam4=0.0, r1=1.0)])
     qp, _ = jax.vmap(score_candidates, in_axes=(None, None, None, 0))(masks[0], spec, grid, params)
     feas = np.asarray(fb[0])
     np.testing.assert_allclose(np.asarray(qp[1])[feas], 2.0)  # only R1 counts: 2 * (+1)

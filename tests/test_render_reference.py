@@ -52,7 +52,7 @@ def test_render_pose_matches_point_in_polygon(name):
     spec = get_gripper(name)
     assert not spec.has_palm  # the presets have none; the palm is checked in test_render
     rng = np.random.default_rng(sum(map(ord, name)))
-    lo, hi = float(spec.width_min), float(spec.width_max)
+    lo, hi = float(spec.width_min), min(float(spec.width_max), S - 12.0)  # fingers on the patch
     for theta, width in [(0.0, hi), (math.radians(37.0), lo)] + [
             (float(rng.uniform(0, 2 * math.pi)), float(rng.uniform(lo, hi)))]:
         got = [np.asarray(m) for m in render_pose(spec, theta, width, S)]

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from hybgrax.cli import add_q_arguments, q_from_args
+
 __all__ = ["register", "run_label"]
 
 
@@ -21,7 +23,8 @@ def register(subparsers) -> None:
     p.add_argument("--gripper", required=True, help="preset name or TOML file")
     p.add_argument("--out", required=True, help="output folder of the patch set")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
-    p.add_argument("--grid", choices=("train", "coarse", "exhaustive"), default="train",
+    add_q_arguments(p)
+    p.add_argument("--grid", choices=("train", "coarse", "exhaustive", "authors"), default="train",
                    help="candidate grid (default: train, 10° × 4 px)")
     p.add_argument("--depth", choices=("perfect", "stereo"), default="perfect",
                    help="Jacquard depth image for the patches (default perfect)")
@@ -55,7 +58,7 @@ def run_label(args: argparse.Namespace) -> int:
     elif args.scale == "span" or args.span is not None:
         scale = ScaleRule("span", span=args.span or default_span(args.format))
     cfg = LabelConfig(gripper=spec, fmt=args.format, grid=args.grid, depth=args.depth,
-                      label_mask=args.label_mask, scale=scale,
+                      label_mask=args.label_mask, scale=scale, params=q_from_args(args),
                       images_per_shard=args.images_per_shard)
     m = label_dataset(args.dataset, args.out, cfg, workers=args.workers,
                       progress=not (args.no_progress or args.json), strict=args.strict)

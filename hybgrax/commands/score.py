@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 
-from hybgrax.cli import number
+from hybgrax.cli import add_q_arguments, number, q_from_args
 
 
 MAX_MASK_PX = 256  # Q renders every candidate at the mask's size: 4000 px would need ~100 GB
@@ -38,8 +38,9 @@ def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None)
                          f"gripper's scale (the patch is 64 px): crop it around the grasp point")
 
     grid = named_grid(grid_name, spec)
-    bank = make_candidate_bank(spec, grid, mask.shape[0])
-    terms = score_bank(mask, bank, params or QParams())
+    params = params or QParams()
+    bank = make_candidate_bank(spec, grid, mask.shape[0], params.margin)
+    terms = score_bank(mask, bank, params)
     a, w = grid.shape
     labels = weak_labels(terms.q, terms.feasible, grid, n=min(top, a * w))
     out = []
@@ -60,7 +61,7 @@ def _score(args) -> int:
     spec = resolve_gripper(args.gripper)
     path = args.mask or sample_mask_path()
     mask = read_mask(path)
-    cands = score_mask(mask, spec, args.grid, args.top)
+    cands = score_mask(mask, spec, args.grid, args.top, q_from_args(args))
     if args.out:
         from hybgrax.images import write_image
         from hybgrax.viz.gripper import draw_candidates
@@ -86,7 +87,8 @@ def register(sub) -> None:
     p.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     p.add_argument("--mask", help="binary mask image, non-zero = object, centre = grasp point "
                                   "(default: the packaged sample mask)")
-    p.add_argument("--grid", choices=["train", "coarse", "exhaustive"], default="train")
+    p.add_argument("--grid", choices=["train", "coarse", "exhaustive", "authors"], default="train")
+    add_q_arguments(p)
     p.add_argument("--top", type=number(1, integer=True), default=10, help="how many candidates to print")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="also draw the printed candidates on the mask (PNG)")

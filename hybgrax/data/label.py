@@ -31,7 +31,7 @@ from hybgrax.data.shards import (config_hash, read_shard_info, shard_damage, wri
                                   write_shard)
 from hybgrax.grids import named_grid
 from hybgrax.grippers import GripperSpec, gripper_to_dict
-from hybgrax.quality import N_LABELS, QParams
+from hybgrax.quality import N_LABELS, QParams, q_params_dict
 
 __all__ = ["LabelConfig", "find_images", "label_dataset", "resolve_scale"]
 
@@ -75,8 +75,7 @@ class LabelConfig:
             "grid": {"name": self.grid,
                      "thetas_deg": [round(float(v), 4) for v in np.degrees(g.thetas)],
                      "widths_px": [float(v) for v in np.asarray(g.widths)]},
-            "q_params": {k: float(getattr(self.params, k))
-                         for k in ("lam1", "lam2", "lam3", "lam4", "r1")},
+            "q_params": q_params_dict(self.params),
             "patch_size": self.size, "n_labels": self.n_labels,
             "depth": self.depth if self.fmt == "jacquard" else "sensor",
             "label_mask": self.label_mask, "min_height_m": self.min_height,

@@ -199,7 +199,7 @@ def make_labeller(spec: GripperSpec, grid: CandidateGrid, params: QParams = QPar
     """
     if label_mask not in ("depth", "gt"):
         raise ValueError(f"label_mask must be 'depth' or 'gt', got {label_mask!r}")
-    bank = jax.jit(make_candidate_bank, static_argnums=2)(spec, grid, size)
+    bank = jax.jit(make_candidate_bank, static_argnums=2)(spec, grid, size, params.margin)
 
     @jax.jit
     def run(bank, grid, params, depth, mask_gt):

@@ -42,7 +42,8 @@ from gymnax.environments import environment, spaces
 
 from hybgrax.grids import training_grid
 from hybgrax.grippers import GripperSpec, get_gripper
-from hybgrax.quality import QParams, compute_terms, score_candidates, weak_labels
+from hybgrax.quality import (QParams, compute_terms, score_candidates, through_hits,
+                              weak_labels)
 from hybgrax.render import pixel_grid, render_open, render_pose
 
 __all__ = ["EnvParams", "EnvState", "RefineEnv", "make_env_params", "apply_action",
@@ -136,14 +137,15 @@ def pose_frame_and_terms(mask, spec: GripperSpec, theta, width, q_params: QParam
       frame: (S, S) uint8. terms: QTerms of ().
     """
     size = mask.shape[-1]
-    open_mask, sweep = render_pose(spec, theta, width, size)
+    open_mask, sweep = render_pose(spec, theta, width, size, q_params.margin)
     m = mask.astype(jnp.float32).reshape(-1)
     x, y = pixel_grid(size)
     cols = np.stack([np.ones(size * size, np.float32), x.reshape(-1), -y.reshape(-1)], 1)
     hit = sweep.reshape(-1).astype(jnp.float32) * m
     n_open = jnp.dot(open_mask.reshape(-1).astype(jnp.float32), m, precision=_HIGHEST)
     sums = jnp.dot(hit, cols, precision=_HIGHEST)
-    terms = compute_terms(n_open, sums[0], sums[1], sums[2], width, q_params, size)
+    ok = through_hits(m, theta, width, q_params, size)
+    terms = compute_terms(n_open, sums[0], sums[1], sums[2], width, q_params, size, ok)
     frame = mask.astype(jnp.uint8) + 2 * open_mask.astype(jnp.uint8)
     return frame, terms
 

@@ -85,6 +85,11 @@ class NumpyRefineEnv:
         self.spec_np = self.spec_dict(p.spec)
         self.q = {k: float(getattr(p.q_params, k)) for k in ("lam1", "lam2", "lam3", "lam4",
                                                               "r1")}
+        extra = {k: float(getattr(p.q_params, k)) for k in ("margin", "overlap_bonus", "through")}
+        if any(extra.values()) or float(p.q_params.centre_power) != 2.0 or \
+                float(p.q_params.min_q) != -math.inf:
+            raise ValueError(f"NumpyRefineEnv implements the paper's Q only; these QParams set "
+                             f"extra terms: {p.q_params}")
         f = lambda v: float(np.asarray(v))  # noqa: E731
         self.dtheta, self.dw = f(p.dtheta), f(p.dw)
         self.wmin, self.wmax = f(p.width_min), f(p.width_max)

@@ -26,6 +26,7 @@ from hybgrax.rl.checkpointing import save_policy
 from hybgrax.rl.driver import train_chunked
 from hybgrax.rl.env import EnvParams, make_env_params
 from hybgrax.rl.masks import MaskSet, load_mask_set, shape_bank, split_indices
+from hybgrax.quality import q_params_dict
 from hybgrax.rl.ppo import PPOConfig, PPOHParams
 from hybgrax.rl.refine import evaluate_refinement
 
@@ -124,8 +125,7 @@ def train_drlr(mask_set: MaskSet, spec: GripperSpec, workdir: str, config: PPOCo
     }
     meta = {"network": config.network, "net_kwargs": net_kwargs, "size": config.size,
             "dtheta_deg": math.degrees(float(train_p.dtheta)), "dw": float(train_p.dw),
-            "q_params": {k: float(getattr(train_p.q_params, k))
-                         for k in ("lam1", "lam2", "lam3", "lam4", "r1")},
+            "q_params": q_params_dict(train_p.q_params),
             "max_steps_in_episode": int(train_p.max_steps_in_episode),
             "gripper": spec.name, "card": card}
     save_policy(f"{workdir}/policy", params, meta)
