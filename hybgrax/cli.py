@@ -17,7 +17,7 @@ import sys
 
 __all__ = ["main", "CLIError", "build_parser", "number", "add_q_arguments", "q_from_args"]
 
-Q_PRESET_NAMES = ("paper", "authors")  # hybgrax.quality.Q_PRESETS (not imported: keeps --help fast)
+Q_PRESET_NAMES = ("labels", "paper", "authors")  # hybgrax.quality.Q_PRESETS (not imported: fast --help)
 
 
 class CLIError(Exception):
@@ -57,13 +57,14 @@ def number(lo: float | None = None, hi: float | None = None, *, integer: bool = 
     return parse
 
 
-def add_q_arguments(p: argparse.ArgumentParser) -> None:
+def add_q_arguments(p: argparse.ArgumentParser, default: str = "labels") -> None:
     """``--q PRESET`` and ``--margin PX``: the heuristic Q a command scores with."""
-    p.add_argument("--q", choices=Q_PRESET_NAMES, default="paper",
-                   help="Q's weights and terms: paper (our default) or authors (the authors' "
-                        "public labeller; see hybgrax.quality)")
+    p.add_argument("--q", choices=Q_PRESET_NAMES, default=default,
+                   help=f"Q's weights and terms (default {default}): labels (the paper's Q "
+                        f"with a 2 px collision margin, chosen in physics), paper (no margin) "
+                        f"or authors (the authors' public labeller); see hybgrax.quality")
     p.add_argument("--margin", type=number(0, 8), default=None,
-                   help="collision clearance in patch px (default: the preset's, 0)")
+                   help="collision clearance in patch px (default: the preset's)")
 
 
 def q_from_args(args: argparse.Namespace):

@@ -35,8 +35,33 @@ Beyond the paper (all off by default, so ``QParams()`` is the Q above):
   object; ± t by the outcome, and with t > 0 a candidate that fails it is not feasible.
 * ``min_q``: a candidate is feasible only if also Q ≥ min_q.
 
-``Q_PRESETS`` holds ``"paper"`` (= ``QParams()``) and ``"authors"``: the rules of the authors'
-public labeller (GitHub NamJunHee/Robot_Grasping, ``gripper_labeling/auto_labeling_revised.py``,
+**The labels' Q** (``LABEL_Q`` = ``Q_PRESETS["labels"]``: ``QParams(margin=2.0)``, the default
+of ``hybgrax label`` and ``hybgrax score`` since 2026-12-15) was chosen on val with
+``python experiments/ablate_q.py --patches DATA/patches/val --trials 100``: 19 settings label
+the val patch set in one compiled call, then each setting's best label at the target's
+centroid is executed in pybullet on 100 random-val scenes per gripper. SR (%) of the best
+label, 2f / 3f-v1 / 3f-v2 / 4f-v1 / 4f-v2:
+
+==================================  =============================
+margin 0 (the paper's rule)         12 / 17 / 15 / 27 / 14
+margin 1                            77 / 82 / 74 / 84 / 85
+margin 2 (chosen)                   88 / 93 / 93 / 93 / 96
+margin 3                            88 / 93 / 94 / 94 / 97
+margin 4                            87 / 92 / 94 / 95 / 97 (4f-v2: 1 % of patches unlabelled)
+margin 2, through check at ±6 px    88 / 91 / 91 / 93 / 96 (2 % of patches unlabelled)
+margin 2, λ2 = 0.01                 84 / 91 / 92 / 93 / 95
+the authors' Q, margin 0 / 2        24 / 24 / 10 / 43 / 22  ·  80 / 90 / 92 / 93 / 96
+==================================  =============================
+
+At margin 0 the best label grazes the object (83 of 88 2f failures are collisions). SR
+plateaus from 2 px on (2–4 px are within the trials' noise, ±3 points); 2 px is the smallest
+margin on the plateau, which keeps the most candidates feasible for wide objects. The through
+check at the authors' ±2.9 px never changes a label at a centroid (identical SR), and at
+±6 px it only removes labels; λ2 = 0.01 is no better. ``QParams()`` itself stays the paper's
+Q (margin 0), which the shipped DRLR policies were trained with and the pipeline scores with.
+
+``Q_PRESETS`` holds ``"labels"``, ``"paper"`` (= ``QParams()``) and ``"authors"``: the rules of
+the authors' public labeller (GitHub NamJunHee/Robot_Grasping, ``gripper_labeling/auto_labeling_revised.py``,
 run on 224 px crops), restated on our 64 px patch (lengths ÷ 3.5, pixel counts ÷ 12.25):
 
 =================  ==================================  =====================================
@@ -97,6 +122,7 @@ __all__ = [
     "weak_labels",
     "N_LABELS",
     "Q_PRESETS",
+    "LABEL_Q",
     "q_preset",
     "stack_q_params",
     "q_params_dict",
@@ -177,6 +203,7 @@ def q_params_dict(params: QParams) -> dict:
 
 
 Q_PRESETS = {
+    "labels": QParams(margin=2.0),
     "paper": QParams(),
     "authors": QParams(lam1=1.0, lam2=0.01 * 3.5 ** 2, lam3=0.5 * 3.5, lam4=0.75, r1=30.0,
                        centre_power=1.0, overlap_bonus=10.0, through=10.0,
@@ -192,6 +219,9 @@ def stack_q_params(settings) -> QParams:
     if not settings:
         raise ValueError("stack_q_params needs at least one QParams")
     return jax.tree.map(lambda *v: jnp.asarray(np.asarray(v, np.float32)), *settings)
+
+
+LABEL_Q = Q_PRESETS["labels"]
 
 
 def q_preset(name: str) -> QParams:

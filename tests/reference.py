@@ -125,15 +125,16 @@ def q_full_np(mask, spec_np, theta, width, prm):
     return q, (not collide) and n > 0 and through and q >= prm["min_q"]
 
 
-def score_grid_np(mask, spec, thetas, widths, lam=(1.0, 0.002, 0.02, 0.1), r1=50.0):
-    """The per-candidate loop. Returns q (A, W) float64 and feasible (A, W) bool."""
+def score_grid_np(mask, spec, thetas, widths, lam=(1.0, 0.002, 0.02, 0.1), r1=50.0, margin=0.0):
+    """The per-candidate loop (``margin``: the collision clearance, px). Returns q (A, W)
+    float64 and feasible (A, W) bool."""
     fingers, palm, close = spec_to_np(spec)
     mask = np.asarray(mask, bool)
     q = np.zeros((len(thetas), len(widths)))
     feas = np.zeros((len(thetas), len(widths)), bool)
     for i, th in enumerate(np.asarray(thetas, np.float64)):
         for j, w in enumerate(np.asarray(widths, np.float64)):
-            o, s = render_pose_np(fingers, palm, close, th, w, mask.shape[0])
+            o, s = render_pose_np(fingers, palm, close, th, w, mask.shape[0], margin)
             q[i, j], feas[i, j], *_ = q_np(mask, o, s, w, lam, r1)
     return q, feas
 

@@ -11,6 +11,7 @@ from hybgrax.data.patches import (ImageRecord, ScaleRule, crop_patches, extract_
                                   grasp_centres, make_labeller, patch_scales)
 from hybgrax.grids import coarse_grid
 from hybgrax.grippers import get_gripper
+from hybgrax.quality import LABEL_Q
 from reference import score_grid_np
 
 
@@ -87,7 +88,8 @@ def test_labels_match_numpy_reference():
         out = make_labeller(spec, grid, label_mask=label_mask)(p["depth"], p["mask_gt"])
         for k in range(len(p["depth"])):
             m = p["mask_gt"][k] if label_mask == "gt" else out["mask"][k]
-            q, feas = score_grid_np(m, spec, grid.thetas, grid.widths)
+            q, feas = score_grid_np(m, spec, grid.thetas, grid.widths,
+                                    margin=float(LABEL_Q.margin))  # the labels' default Q
             np.testing.assert_array_equal(out["feasible"][k], feas)
             best = np.sort(np.where(feas, q, -np.inf).ravel())[::-1][:10]
             valid = out["label_valid"][k]

@@ -13,6 +13,7 @@ from hybgrax.grippers import get_gripper
 from hybgrax.images import read_image, read_mask, sample_scene_paths
 from hybgrax.models.grconvnet import postprocess
 from hybgrax.pipeline import VARIANTS, HybGrasp, crop_patch_jax
+from hybgrax.points import centroid_point, object_points
 
 
 @pytest.fixture(scope="module")
@@ -287,7 +288,8 @@ def test_object_points_are_object_pixels_on_the_grid_best_quality_first(hybgrasp
     obj[10:16, 20:31] = True
     obj[35:40, 43:48] = True  # at the border: its grid point (37, 45) is excluded
     q[35:40, 43:48] = 2.0  # though its quality is the best
-    p = jax.tree.map(np.asarray, m.object_points(maps, obj))
+    p = jax.tree.map(np.asarray, object_points(maps, obj, m.extra_points, m.extra_stride,
+                                               m.min_distance))
     b = m.min_distance
     cand = [(q[y, x], x, y) for y in range(b, 40 - b, 4) for x in range(b, 48 - b, 4)
             if obj[y, x]]
@@ -295,7 +297,8 @@ def test_object_points_are_object_pixels_on_the_grid_best_quality_first(hybgrasp
     assert len(want) == 3 and p.valid.tolist() == [True] * 3 + [False] * 3
     assert [(x, y) for _, x, y in want] == list(zip(p.x[:3].astype(int), p.y[:3].astype(int)))
     np.testing.assert_allclose(p.width[:3], 15.0, rtol=1e-6)  # 0.1 × WIDTH_SCALE
-    none = jax.tree.map(np.asarray, m.object_points(maps, np.zeros_like(obj)))
+    none = jax.tree.map(np.asarray, object_points(maps, np.zeros_like(obj), 6, 4,
+                                                  m.min_distance))
     assert not none.valid.any()
 
 
@@ -323,10 +326,9 @@ def test_centroid_point_is_the_middle_of_the_object_under_the_first_peak(hybgras
                                                            [0.0, 0.0], [30.0, 30.0],
                                                            [15.0, 15.0], [0.9, 0.5])),
                        valid=np.array([True, True]))
-    p = jax.tree.map(np.asarray, hybgrasp.configured(centre_window=40).centroid_point(
-        maps, obj, peaks))
+    p = jax.tree.map(np.asarray, centroid_point(maps, obj, peaks, window=40))
     assert (p.x[0], p.y[0]) == (25.0, 25.0) and bool(p.valid[0])  # the far object is outside
     assert p.quality[0] == np.float32(0.9) and p.width[0] == pytest.approx(30.0)
     assert p.theta[0] == pytest.approx(np.pi / 4)  # 0.5 · atan2(sin 2θ = 1, cos 2θ = 0)
-    empty = hybgrasp.centroid_point(maps, np.zeros_like(obj), peaks)
+    empty = centroid_point(maps, np.zeros_like(obj), peaks, hybgrasp.centre_window)
     assert not bool(np.asarray(empty.valid)[0])

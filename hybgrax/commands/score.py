@@ -20,14 +20,15 @@ def closed_reach(spec) -> float:
 def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None) -> list[dict]:
     """Best feasible candidates of a mask, best first: [{"theta_deg", "width_px", "q"}, ...].
 
-    The mask is at the gripper's pixel scale (the patch is 64 px). It must hold the closed
+    Scored with ``params`` (default ``LABEL_Q``, the labels' Q). The mask is at the gripper's pixel
+    scale (the patch is 64 px). It must hold the closed
     gripper (a smaller one observes nothing around the fingers, which would then land on
     unseen pixels and count as free) and be at most ``MAX_MASK_PX`` on a side; ValueError
     otherwise."""
     import numpy as np
 
     from hybgrax.grids import named_grid
-    from hybgrax.quality import QParams, make_candidate_bank, score_bank, weak_labels
+    from hybgrax.quality import LABEL_Q, make_candidate_bank, score_bank, weak_labels
 
     side, need = mask.shape[0], 2 * math.ceil(closed_reach(spec)) + 1
     if side < need:
@@ -38,7 +39,7 @@ def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None)
                          f"gripper's scale (the patch is 64 px): crop it around the grasp point")
 
     grid = named_grid(grid_name, spec)
-    params = params or QParams()
+    params = params or LABEL_Q
     bank = make_candidate_bank(spec, grid, mask.shape[0], params.margin)
     terms = score_bank(mask, bank, params)
     a, w = grid.shape

@@ -31,7 +31,7 @@ from hybgrax.data.shards import (config_hash, read_shard_info, shard_damage, wri
                                   write_shard)
 from hybgrax.grids import named_grid
 from hybgrax.grippers import GripperSpec, gripper_to_dict
-from hybgrax.quality import N_LABELS, QParams, q_params_dict
+from hybgrax.quality import LABEL_Q, N_LABELS, QParams, q_params_dict
 
 __all__ = ["LabelConfig", "find_images", "label_dataset", "resolve_scale"]
 
@@ -45,7 +45,7 @@ class LabelConfig:
     gripper: GripperSpec
     fmt: str = "jacquard"
     grid: str = "train"
-    params: QParams = QParams()
+    params: QParams = LABEL_Q
     size: int = 64
     n_labels: int = N_LABELS
     depth: str = "perfect"

@@ -40,7 +40,8 @@ from hybgrax.data.jacquard import Intrinsics, Grasps
 from hybgrax.depth import object_mask_from_depth
 from hybgrax.grids import CandidateGrid
 from hybgrax.grippers import GripperSpec
-from hybgrax.quality import N_LABELS, QParams, make_candidate_bank, score_bank, weak_labels
+from hybgrax.quality import (LABEL_Q, N_LABELS, QParams, make_candidate_bank, score_bank,
+                             weak_labels)
 
 __all__ = ["ImageRecord", "ScaleRule", "box_indices", "default_span", "grasp_centres",
            "patch_scales", "crop_patches", "make_labeller", "extract_patches"]
@@ -179,7 +180,7 @@ def crop_patches(record: ImageRecord, centres: np.ndarray, scales: np.ndarray,
     return out
 
 
-def make_labeller(spec: GripperSpec, grid: CandidateGrid, params: QParams = QParams(), *,
+def make_labeller(spec: GripperSpec, grid: CandidateGrid, params: QParams = LABEL_Q, *,
                   size: int = 64, n_labels: int = N_LABELS, label_mask: str = "depth",
                   min_height: float = 0.01):
     """A jitted ``label(depth, mask_gt) -> dict`` for batches of patches.

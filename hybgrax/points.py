@@ -1,0 +1,130 @@
+"""Where to grasp: the pipeline's points, from GR-ConvNet's maps and the image's object mask.
+
+Pure functions on one prepared image at GR-ConvNet's training scale (pixels of its maps);
+``hybgrax.pipeline.HybGrasp.localize`` calls ``grasp_points`` with its fields. In the order the
+cascade tries them:
+
+1. **The centroid point** (``centroid_first``; not for PM, which is GR-ConvNet's own grasp):
+   the centroid of the object pixels around GR-ConvNet's first peak (``centroid_point``).
+   GR-ConvNet's peaks sit 1–2 cm off the middle of small objects, where a two-finger grasp
+   lifts with a torque and slips off wedge-like sides (on random-val with 2f, even the
+   exhaustive rule at the pipeline's points slipped 11 times in 59); measured on the dev
+   objects (``--set cf:centroid_first=true`` before it was the default): random-val 91.9 →
+   92.9 % (2f 88.1 → 93.2 %), household-dev 83.0 → 86.3 %.
+2. **GR-ConvNet's peaks** (``postprocess``): the ``k`` best local maxima at least
+   ``min_distance`` apart, none within ``min_distance`` of the border (the original's
+   ``peak_local_max`` excludes them too; on real Jacquard images border peaks are off the
+   object), those within ``centre_tolerance`` px of the middle of their object first
+   (``point_order="centre"``, ``centre_distance``), then by quality.
+3. **Fallback points** (``extra_points``, 16): object pixels on an ``extra_stride`` (6 px)
+   grid, best GR-ConvNet quality first (``object_points``), tried only when no peak gives a
+   feasible pose (a bowl wider than the opening, a cup whose floor the fingers would hit: the
+   graspable rim is not where GR-ConvNet's peaks are).
+
+A point is valid only if its patch holds object pixels (``patch_has_object``): GR-ConvNet also
+fires on an empty table. Valid points come first.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from hybgrax.models.grconvnet import WIDTH_SCALE, GraspPeaks, postprocess
+
+__all__ = ["grasp_points", "map_grasps", "patch_has_object", "object_points",
+           "object_centroids", "centre_distance", "centroid_point"]
+
+
+def map_grasps(maps, flat, quality, valid) -> GraspPeaks:
+    """GR-ConvNet's own grasps at the flat pixel indices ``flat`` (n,) of its (H, W) maps, as
+    ``postprocess`` reads them at its peaks (raw maps, not smoothed), with the given quality
+    (n,) and validity (n,)."""
+    w = maps["quality"].shape[1]
+    pick = lambda m: m.reshape(-1)[flat]  # noqa: E731
+    width = pick(maps["width"]) * WIDTH_SCALE
+    return GraspPeaks(x=(flat % w).astype(jnp.float32), y=(flat // w).astype(jnp.float32),
+                      theta=0.5 * jnp.arctan2(pick(maps["sin"]), pick(maps["cos"])),
+                      width=width, height=width / 2, quality=quality, valid=valid)
+
+
+def patch_has_object(obj, points: GraspPeaks, half: float):
+    """(n,) bool: whether the square of half-side ``half`` px around each point holds object
+    pixels of ``obj`` ((H, W) bool, the whole image's object mask)."""
+    rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
+    return jax.vmap(lambda x, y: jnp.any(obj & (jnp.abs(cols - x) < half)
+                                         & (jnp.abs(rows - y) < half)))(points.x, points.y)
+
+
+def object_points(maps, obj, n: int, stride: int, border: int) -> GraspPeaks:
+    """``n`` fallback points: pixels of ``obj`` ((H, W) bool) on a grid of ``stride`` px, by
+    GR-ConvNet's raw quality there, best first, with its angle and width (the PM pose); pixels
+    within ``border`` of the edge excluded; slots beyond the object's grid pixels invalid."""
+    h, w = obj.shape
+    rows, cols = jnp.indices((h, w))
+    grid = ((rows - border) % stride == 0) & ((cols - border) % stride == 0)
+    grid &= (rows >= border) & (rows < h - border) & (cols >= border) & (cols < w - border)
+    q = maps["quality"]
+    score, flat = jax.lax.top_k(jnp.where(grid & obj, q, -jnp.inf).reshape(-1), n)
+    return map_grasps(maps, flat, q.reshape(-1)[flat], jnp.isfinite(score))
+
+
+def object_centroids(obj, points: GraspPeaks, window: float):
+    """(cx, cy, count), each (n,): the centroid (px) of the object pixels of ``obj`` within a
+    ``window`` px square around each point, and their number."""
+    rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
+    half = window / 2
+
+    def one(x, y):
+        near = obj & (jnp.abs(cols - x) <= half) & (jnp.abs(rows - y) <= half)
+        n = jnp.sum(near)
+        cx, cy = (jnp.sum(jnp.where(near, v, 0.0)) / jnp.maximum(n, 1) for v in (cols, rows))
+        return cx, cy, n
+
+    return jax.vmap(one)(points.x, points.y)
+
+
+def centre_distance(obj, points: GraspPeaks, window: float):
+    """(n,) distance (px) from each point to its ``object_centroids``: how far the grasp is
+    from the middle of the object it is on (∞ with none)."""
+    cx, cy, n = object_centroids(obj, points, window)
+    return jnp.where(n > 0, jnp.hypot(cx - points.x, cy - points.y), jnp.inf)
+
+
+def centroid_point(maps, obj, peaks: GraspPeaks, window: float) -> GraspPeaks:
+    """One point: the ``object_centroids`` pixel of the first peak (GR-ConvNet's angle and
+    width there, the peak's quality), valid when the peak is and object pixels are near it."""
+    cx, cy, n = object_centroids(obj, jax.tree.map(lambda v: v[:1], peaks), window)
+    h, w = obj.shape
+    x, y = jnp.clip(jnp.round(cx), 0, w - 1), jnp.clip(jnp.round(cy), 0, h - 1)
+    return map_grasps(maps, (y * w + x).astype(jnp.int32), peaks.quality[:1],
+                      peaks.valid[:1] & (n > 0))
+
+
+def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, point_order: str,
+                 centre_tolerance: float, centre_window: float, centroid_first: bool,
+                 extra_points: int, extra_stride: int, patch_half: float) -> GraspPeaks:
+    """Every point the pipeline may try (module docstring), valid ones first.
+
+    Args:
+      maps: GR-ConvNet's output maps of one image, each (H, W).
+      obj: (H, W) bool, the image's object mask.
+      patch_half: half-side (px) of the patch a point is cropped with (``patch_has_object``).
+
+    Returns:
+      GraspPeaks of (centroid_first + k + extra_points,).
+    """
+    peaks = postprocess(maps, n=k, min_distance=min_distance, threshold=threshold)
+    if point_order == "centre":
+        far = centre_distance(obj, peaks, centre_window) > centre_tolerance
+        order = jnp.argsort(2 * (~peaks.valid) + far, stable=True)  # then quality order
+        peaks = jax.tree.map(lambda v: v[order], peaks)
+    if centroid_first:
+        first = centroid_point(maps, obj, peaks, centre_window)
+        peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), first, peaks)
+    if extra_points:
+        extra = object_points(maps, obj, extra_points, extra_stride, min_distance)
+        peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), peaks, extra)
+    peaks = peaks.replace(valid=peaks.valid & patch_has_object(obj, peaks, patch_half))
+    order = jnp.argsort(~peaks.valid, stable=True)  # the cascade walks the valid prefix
+    return jax.tree.map(lambda v: v[order], peaks)
