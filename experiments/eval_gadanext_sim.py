@@ -18,6 +18,8 @@ seen in training), seed 0, each method proposing (θ, w) at the target's mask ce
 
 Each row is one ``hybgrax eval sim --objects random-test --gripper G --method M --trials N
 --seed 0`` run; this script only loops and tabulates (``--json``: one object per run).
+``--checkpoint WORKDIR`` evaluates another GAdaNext (a training workdir) in the gadanext-*
+methods.
 
     python experiments/eval_gadanext_sim.py --trials 100
 """
@@ -38,6 +40,9 @@ def main() -> None:
     ap.add_argument("--grippers", nargs="+", default=list(GRIPPERS))
     ap.add_argument("--methods", nargs="+", default=list(METHODS))
     ap.add_argument("--objects", default="random-test")
+    ap.add_argument("--checkpoint", default=None,
+                    help="a GAdaNext training workdir for the gadanext-* methods (default: shipped)")
+    ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
@@ -47,13 +52,14 @@ def main() -> None:
     from hybgrax.eval.runner import evaluate
 
     objs = object_set(args.objects)
-    methods = {name: get_method(name) for name in args.methods}  # each loads its model once
+    opts = lambda n: {"checkpoint": args.checkpoint} if n.startswith("gadanext") else {}  # noqa: E731
+    methods = {name: get_method(name, **opts(name)) for name in args.methods}  # one model each
     table = {}
     for g in args.grippers:
         for name, method in methods.items():
             t = time.perf_counter()
-            rep = evaluate(objs, get_gripper(g), method, trials=args.trials, seed=0, workers=1,
-                           progress=False)
+            rep = evaluate(objs, get_gripper(g), method, trials=args.trials, seed=0,
+                           workers=args.workers, progress=False)
             causes = {k: sum(v["causes"][k] for v in rep.by_category.values())
                       for k in ("collision", "empty", "slipped")}
             row = {"gripper": g, "method": name, "trials": rep.trials, "sr": rep.sr, **causes,

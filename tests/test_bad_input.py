@@ -176,6 +176,11 @@ ARG_CASES = [
     (["predict", "--gripper", "2f", "--k", "0"], "--k: '0' is not an integer in [1, 64]"),
     (["eval", "sim", "--objects", "named", "--gripper", "2f", "--trials", "zero"],
      "--trials: 'zero' is not an integer"),
+    (["score", "--gripper", "2f", "--margin", "-1"], "--margin: '-1' is not a finite number in"),
+    (["score", "--gripper", "2f", "--margin", "nan"], "--margin: 'nan' is not a finite number"),
+    (["score", "--gripper", "2f", "--q", "mine"], "--q: invalid choice: 'mine'"),
+    (["label", "--dataset", ".", "--gripper", "2f", "--out", "p", "--margin", "9"],
+     "--margin: '9' is not a finite number in [0, 8]"),
 ]
 
 
