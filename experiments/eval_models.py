@@ -16,6 +16,12 @@
   of a Jacquard-format test split, whole images resized to ``--size`` (224 for ours: the
   shipped model was trained on 112 px centre crops of the 224 px images, same scale).
 
+* The pipeline on real images (issue 11): ``--real ../shared/data/jacquard-samples [--depth
+  stereo] [--pipeline-gripper 2f] [--sheet sheet.png]`` runs ``HybGrasp.shipped`` (what
+  ``hybgrax predict`` runs) on every sample of a folder in Jacquard's own layout at its
+  native resolution and reports the top-1 grasp's rectangle metric, whether its centre is on
+  the object's mask, and a contact sheet of every image with the grasp drawn.
+
 ``--clearance 0 1 2 3 --widen 2 4`` on ``DATA/patches/val`` compares rules on val; ``--widen``
 scores the argmax pose opened a fixed number of px wider, the offset the clearance rule is
 compared against. (The default clearance was chosen in physics on the val objects:
@@ -94,6 +100,73 @@ def eval_grconvnet(ckpt, root, limit, size=None):
             "wall_s": round(time.perf_counter() - t, 1)}
 
 
+def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
+              strict: bool = False) -> dict:
+    """The pipeline (``hybgrax predict``'s ``HybGrasp.shipped``) on every sample of a
+    Jacquard-layout folder at its native resolution: the top-1 grasp's rectangle metric
+    (IoU > 0.25 and < 30° against any ground-truth rectangle; the prediction's jaw is half its
+    opening, GR-ConvNet's convention) and whether its centre is on the object's mask. Samples
+    that cannot be read are named in ``skipped`` (``strict``: raise). ``sheet``: a PNG with
+    every image, the grasp drawn (✓ / ✗ in the caption)."""
+    import cv2
+
+    from hybgrax.data.jacquard import DatasetFormatError, read_sample, scan
+    from hybgrax.pipeline import HybGrasp
+    from hybgrax.rectangles import rectangle_match
+    from hybgrax.viz.overlay import draw_grasp
+
+    model = HybGrasp.shipped(gripper, variant=variant)
+    part = f"{depth}_depth"
+    rows, skipped, tiles = [], {}, []
+    t0 = time.perf_counter()
+    for ref in scan(root):
+        name = f"{ref.index}_{ref.object_id}"
+        try:
+            s = read_sample(root, ref, parts=("rgb", part, "mask"))
+        except (FileNotFoundError, DatasetFormatError) as e:
+            if strict:
+                raise
+            skipped[name] = str(e)
+            continue
+        t = time.perf_counter()
+        g = model(s.rgb, getattr(s, part)).to_list()
+        ms = 1e3 * (time.perf_counter() - t)
+        row = dict(sample=name, size=list(s.rgb.shape[:2]), found=bool(g), ms=round(ms, 1))
+        if g:
+            b = g[0]
+            gts = s.grasps.as_array()
+            row.update(x=b["x"], y=b["y"], theta_deg=b["theta_deg"], width=b["width"],
+                       rect=bool(rectangle_match(
+                           (b["x"], b["y"], np.radians(b["theta_deg"]), b["width"],
+                            b["width"] / 2), gts)),
+                       on_object=bool(s.mask[int(round(min(max(b["y"], 0), s.mask.shape[0] - 1))),
+                                             int(round(min(max(b["x"], 0), s.mask.shape[1] - 1)))]))
+        rows.append(row)
+        if sheet:
+            img = (draw_grasp(s.rgb, model.spec, b["x"], b["y"], np.radians(b["theta_deg"]),
+                              b["width_px"], b["width"] / b["width_px"]) if g else
+                   cv2.cvtColor(s.rgb, cv2.COLOR_RGB2BGR))
+            img = cv2.resize(img, (256, 256), interpolation=cv2.INTER_AREA)
+            mark = ("no grasp" if not g else
+                    f"rect {'ok' if row['rect'] else 'miss'}, "
+                    f"{'on' if row['on_object'] else 'OFF'} object")
+            cv2.putText(img, f"{name[:14]} {mark}", (4, 250), cv2.FONT_HERSHEY_SIMPLEX, 0.38,
+                        (255, 255, 255), 1, cv2.LINE_AA)
+            tiles.append(img)
+    if sheet and tiles:
+        cols = min(4, len(tiles))
+        tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % cols)
+        grid = np.vstack([np.hstack(tiles[i:i + cols]) for i in range(0, len(tiles), cols)])
+        cv2.imwrite(sheet, grid)
+    n = len(rows)
+    return {"images": n, "gripper": gripper, "variant": variant, "depth": depth,
+            "rect_accuracy": sum(r.get("rect", False) for r in rows) / n if n else None,
+            "on_object": sum(r.get("on_object", False) for r in rows) / n if n else None,
+            "found": sum(r["found"] for r in rows), "skipped": skipped,
+            "median_ms": float(np.median([r["ms"] for r in rows])) if n else None,
+            "wall_s": round(time.perf_counter() - t0, 1), "samples": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--gadanext", help="GAdaNext workdir (e.g. hybgrax/checkpoints/gadanext)")
@@ -113,10 +186,17 @@ def main() -> None:
                     help="predict_pose clearance values to score (0 = the paper's argmax)")
     ap.add_argument("--widen", type=float, nargs="*", default=[],
                     help="also score the argmax pose opened this many px wider (a comparator)")
+    ap.add_argument("--real", help="a folder in Jacquard's own layout (e.g. the official "
+                                   "samples): the pipeline at native resolution, see eval_real")
+    ap.add_argument("--pipeline-gripper", default="2f")
+    ap.add_argument("--variant", default="hybgrasp")
+    ap.add_argument("--depth", choices=("perfect", "stereo"), default="perfect")
+    ap.add_argument("--sheet", help="contact sheet PNG for --real")
+    ap.add_argument("--strict", action="store_true", help="--real: fail on an unreadable sample")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    if not (args.gadanext or args.grconvnet):
-        ap.error("give --gadanext and/or --grconvnet")
+    if not (args.gadanext or args.grconvnet or args.real):
+        ap.error("give --gadanext, --grconvnet and/or --real")
     if args.gadanext:
         if not args.patches:
             ap.error("--gadanext needs --patches")
@@ -133,6 +213,21 @@ def main() -> None:
                 if isinstance(v, dict) and v["patch_success"] is not None:
                     print(f"    {k:28s} {100 * v['patch_success']:5.1f}%  "
                           f"({v['mean_width']:.1f} px)")
+    if args.real:
+        r = eval_real(args.real, args.pipeline_gripper, args.depth, args.variant, args.sheet,
+                      args.strict)
+        if args.json:
+            print(json.dumps({"model": "pipeline", **r}))
+        else:
+            for s in r["samples"]:
+                print(f"  {s['sample']:40s} " + (f"rect {'ok  ' if s['rect'] else 'miss'} "
+                      f"{'on' if s['on_object'] else 'OFF'} object" if s["found"] else
+                      "no grasp") + f"  {s['ms']:.0f} ms")
+            for name, why in r["skipped"].items():
+                print(f"  skipped {name}: {why}")
+            print(f"{r['variant']} {r['gripper']} on {r['images']} real images ({r['depth']} "
+                  f"depth): rectangle accuracy {100 * r['rect_accuracy']:.1f}%, centre on the "
+                  f"object {100 * r['on_object']:.1f}%, {r['found']} with a grasp")
     if args.grconvnet:
         if not args.jacquard:
             ap.error("--grconvnet needs --jacquard")
