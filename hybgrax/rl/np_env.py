@@ -14,59 +14,9 @@ import math
 
 import numpy as np
 
-__all__ = ["NumpyRefineEnv", "render_pose_np", "quality_np"]
+from hybgrax.numpy_ref import q_np, render_pose_np, spec_to_np
 
-_SNAP = 1024.0
-
-
-def _snap(v):
-    return np.round(v * _SNAP) / _SNAP
-
-
-def _coords(size):
-    c = (size - 1) / 2.0
-    idx = np.arange(size, dtype=np.float64) - c
-    return np.broadcast_to(idx[None, :], (size, size)), np.broadcast_to(-idx[:, None],
-                                                                        (size, size))
-
-
-def render_pose_np(spec_np: dict, theta: float, width: float, size: int = 64):
-    """(open, sweep) (S, S) bool for one pose; ``spec_np`` from ``NumpyRefineEnv.spec_dict``."""
-    x, y = _coords(size)
-    open_mask = np.zeros((size, size), bool)
-    sweep = np.zeros((size, size), bool)
-    for ang, off, length, thick in spec_np["fingers"]:
-        a = ang + theta
-        s = _snap(x * math.cos(a) + y * math.sin(a))
-        lat = _snap(y * math.cos(a) - x * math.sin(a))
-        lat = np.abs(lat - off) <= thick / 2
-        outer = width / 2 + length
-        open_mask |= lat & (s >= width / 2) & (s < outer)
-        sweep |= lat & (s >= spec_np["close_distance"]) & (s < outer)
-    if spec_np["palm"] is not None:
-        cx, cy, sx, sy = spec_np["palm"]
-        px = _snap(x * math.cos(theta) + y * math.sin(theta))
-        py = _snap(y * math.cos(theta) - x * math.sin(theta))
-        open_mask |= (np.abs(px - cx) <= sx / 2) & (np.abs(py - cy) <= sy / 2)
-    return open_mask, sweep
-
-
-def quality_np(mask, open_mask, sweep, width, q: dict):
-    """(Q, feasible) with the weights in ``q`` (lam1..lam4, r1)."""
-    size = mask.shape[0]
-    c = (size - 1) / 2.0
-    collide = np.count_nonzero(open_mask & mask) > 0
-    hit = sweep & mask
-    n = np.count_nonzero(hit)
-    if n:
-        rows, cols = np.nonzero(hit)
-        r3 = -((cols.mean() - c) ** 2 + (rows.mean() - c) ** 2)
-    else:
-        r3 = -2.0 * c * c
-    r1 = -q["r1"] if collide else q["r1"]
-    val = q["lam1"] * r1 + q["lam2"] * n + q["lam3"] * r3 - q["lam4"] * width
-    return float(val), bool(not collide and n > 0)
-
+__all__ = ["NumpyRefineEnv"]
 
 class NumpyRefineEnv:
     """One refinement environment in NumPy, built from a JAX ``EnvParams`` (converted once).
@@ -82,9 +32,9 @@ class NumpyRefineEnv:
         self.init_thetas = np.asarray(p.init_thetas, np.float64)
         self.init_widths = np.asarray(p.init_widths, np.float64)
         self.init_valid = np.asarray(p.init_valid, bool)
-        self.spec_np = self.spec_dict(p.spec)
-        self.q = {k: float(getattr(p.q_params, k)) for k in ("lam1", "lam2", "lam3", "lam4",
-                                                              "r1")}
+        self.spec_np = spec_to_np(p.spec)
+        self.lam = tuple(float(getattr(p.q_params, f"lam{i}")) for i in range(1, 5))
+        self.r1 = float(p.q_params.r1)
         extra = {k: float(getattr(p.q_params, k)) for k in ("margin", "overlap_bonus", "through")}
         if any(extra.values()) or float(p.q_params.centre_power) != 2.0 or \
                 float(p.q_params.min_q) != -math.inf:
@@ -98,21 +48,10 @@ class NumpyRefineEnv:
         self.max_steps = int(np.asarray(p.max_steps_in_episode))
         self.size = self.masks.shape[1]
 
-    @staticmethod
-    def spec_dict(spec) -> dict:
-        fingers = list(zip(*(np.asarray(v, np.float64).tolist() for v in (
-            spec.finger_angle, spec.finger_offset, spec.finger_length, spec.finger_thickness))))
-        palm = None
-        if np.all(np.asarray(spec.palm_size) > 0):
-            palm = tuple(np.asarray(spec.palm_center, np.float64)) + tuple(
-                np.asarray(spec.palm_size, np.float64))
-        return {"fingers": fingers, "palm": palm,
-                "close_distance": float(np.asarray(spec.close_distance))}
-
     def _render(self):
         mask = self.masks[self.mask_idx]
-        o, s = render_pose_np(self.spec_np, self.theta, self.width, self.size)
-        q, feas = quality_np(mask, o, s, self.width, self.q)
+        o, s = render_pose_np(*self.spec_np, self.theta, self.width, self.size)
+        q, feas, *_ = q_np(mask, o, s, self.width, self.lam, self.r1)
         frame = mask.astype(np.uint8) + 2 * o.astype(np.uint8)
         return frame, q, feas
 
