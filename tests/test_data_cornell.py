@@ -88,3 +88,31 @@ def test_missing_and_malformed(tmp_path):
     bad.write_text("1 2\n3 4\n5 6\n")
     with pytest.raises(DatasetFormatError, match="multiple of 4"):
         cornell.read_rectangles(bad)
+
+
+def test_label_format_cornell_end_to_end(tmp_path, capsys):
+    """``hybgrax label --format cornell`` on a folder in Cornell's layout: a 6 cm box on a
+    plane 1 m away (tiff depth), one rectangle across it; the patch set holds one patch at
+    the rectangle's centre, its depth-derived mask has the box there, and it has labels."""
+    import json
+
+    from hybgrax.cli import main
+    from hybgrax.data.shards import load_patch_set
+
+    h, w = 120, 160
+    depth = np.full((h, w), 1.0, np.float32)
+    depth[50:70, 70:90] = 0.94
+    rect = [(65, 57), (95, 57), (95, 63), (65, 63)]  # centre (80, 60), across the box
+    _write_image(tmp_path / "ds" / "01", 3, [rect], tiff=depth, nan_rect=False)
+    rgb = np.zeros((h, w, 3), np.uint8)  # the helper's image is H × W; match the depth
+    cv2.imwrite(str(tmp_path / "ds" / "01" / "pcd0003r.png"), rgb)
+    out = tmp_path / "patches"
+    code = main(["label", "--dataset", str(tmp_path / "ds"), "--format", "cornell",
+                 "--gripper", "2f", "--out", str(out), "--json", "--no-progress"])
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0 and summary["images_labelled"] == 1 and summary["patches"] == 1
+    ps = load_patch_set(out)
+    p = ps.get([0])
+    assert np.allclose(p["centre"][0], [80, 60], atol=0.5)
+    assert p["mask"][0][28:36, 28:36].all() and not p["mask"][0][:4, :4].any()
+    assert p["label_valid"][0].any()
