@@ -6,6 +6,8 @@ import json
 import shlex
 import sys
 
+from hybgrax.cli import add_q_arguments, q_from_args
+
 
 def register_train(sub) -> None:
     p = sub.add_parser(
@@ -37,6 +39,7 @@ def register_train(sub) -> None:
                    help="initial poses: perturbed weak labels (default) or uniform "
                         "('Only DRLR')")
     p.add_argument("--eval-starts", type=int, default=4, help="starts per held-out mask")
+    add_q_arguments(p, default="paper")  # the shipped policies' reward: their cards reproduce
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (policy, patch success, wall time) and no text")
@@ -65,6 +68,7 @@ def run(args) -> int:
                       seed=args.seed, chunk=args.chunk,
                       uniform_prob=1.0 if args.init == "uniform" else 0.0,
                       eval_starts=args.eval_starts, progress=not args.no_progress,
+                      q_params=q_from_args(args),
                       command="hybgrax " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     w, u = card["eval"]["weak_labels"], card["eval"]["uniform"]
     if args.json:

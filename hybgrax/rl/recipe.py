@@ -92,13 +92,17 @@ def evaluate_policy(params, network, test: EnvParams, key, starts: int = 4) -> d
 def train_drlr(mask_set: MaskSet, spec: GripperSpec, workdir: str, config: PPOConfig, *,
                hparams: PPOHParams | None = None, seeds: int = 1, seed: int = 0,
                chunk: int = 10, uniform_prob: float = 0.0, eval_starts: int = 4,
-               progress: bool = True, command: str = "") -> dict:
+               progress: bool = True, command: str = "", q_params=None) -> dict:
     """Train DRLR for one gripper, evaluate on held-out masks, export the best seed's policy.
+    ``q_params``: the Q of the reward (default ``QParams()``, the paper's; recorded in the
+    policy's card, and ``HybGrasp`` scores with it).
 
     Returns:
       A summary dict (also in ``<workdir>/policy/policy.json`` under ``"card"``).
     """
-    train_p, test_p = split_env_params(mask_set, spec, seed=seed, uniform_prob=uniform_prob)
+    q_kw = {} if q_params is None else {"q_params": q_params}
+    train_p, test_p = split_env_params(mask_set, spec, seed=seed, uniform_prob=uniform_prob,
+                                       **q_kw)
     t0 = time.perf_counter()
     res = train_chunked(config, train_p, workdir, seeds=seeds, seed=seed, hparams=hparams,
                         chunk=chunk, progress=progress)
