@@ -42,7 +42,7 @@ unrolled per parameter), with ``rbg`` in 3-5 s. Training-step keys stay threefry
 
 __all__ = ["INIT_PRNG_NOTE", "TrainState", "make_data_mesh", "init_distributed", "replicate", "shard_batch",
            "batch_indices", "split_groups", "Checkpointer", "MetricsLog", "run_loop",
-           "step_key"]
+           "step_key", "load_trained"]
 
 
 @struct.dataclass
@@ -213,6 +213,28 @@ class Checkpointer:
     def close(self) -> None:
         self.manager.wait_until_finished()
         self.manager.close()
+
+
+def load_trained(path, kind: str, name: str, abstract_state: Callable[[dict], Any]):
+    """(saved config, state) of the latest intact checkpoint of a training workdir (or of its
+    ``checkpoints`` folder) written for model ``kind``; ``abstract_state(saved)`` builds the
+    (abstract) TrainState to restore into. FileNotFoundError / ValueError name the folder
+    (``name``: the model, for the message). The one loader of both trainers' models."""
+    path = Path(path)
+    workdir = path.parent if path.name == "checkpoints" else path
+    if not (workdir / "checkpoints").is_dir():
+        raise FileNotFoundError(f"{name} checkpoint not found: {workdir / 'checkpoints'}")
+    ckpt = Checkpointer(workdir)
+    try:
+        if ckpt.latest_step() is None:
+            raise FileNotFoundError(f"{name} checkpoint not found in {workdir}")
+        saved = ckpt.read_config()
+        if saved.get("kind") != kind:
+            raise ValueError(f"{workdir} is a {saved.get('kind')!r} checkpoint, not {name}")
+        state, _ = ckpt.restore(abstract_state(saved))
+    finally:
+        ckpt.close()
+    return saved, state
 
 
 class MetricsLog:

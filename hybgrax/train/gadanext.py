@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -406,25 +405,13 @@ def train_gadanext(cfg: GAdaNextTrainConfig, data: PatchData, workdir, *, mesh=N
 
 def load_gadanext(path) -> tuple[GAdaNextConfig, dict]:
     """(config, params) from a training workdir (its latest checkpoint) or its checkpoints dir."""
-    path = Path(path)
-    workdir = path.parent if path.name == "checkpoints" else path
-    if not (workdir / "checkpoints").is_dir():
-        raise FileNotFoundError(f"GAdaNext checkpoint not found: {workdir / 'checkpoints'}")
-    ckpt = common.Checkpointer(workdir)
-    try:
-        if ckpt.latest_step() is None:
-            raise FileNotFoundError(f"GAdaNext checkpoint not found in {workdir}")
-        saved = ckpt.read_config()
-        if saved.get("kind") != "gadanext":
-            raise ValueError(f"{workdir} is a {saved.get('kind')!r} checkpoint, not GAdaNext")
+    def like(saved):
         cfg = GAdaNextTrainConfig.from_dict(saved["train"])
-        tx = optax.adam(cfg.lr)
-        like = jax.eval_shape(functools.partial(init_state, GAdaNext(cfg.model), tx, 0,
-                                                size=cfg.model.size))
-        state, _ = ckpt.restore(like)
-    finally:
-        ckpt.close()
-    return cfg.model, state.params
+        return jax.eval_shape(functools.partial(init_state, GAdaNext(cfg.model),
+                                                optax.adam(cfg.lr), 0, size=cfg.model.size))
+
+    saved, state = common.load_trained(path, "gadanext", "GAdaNext", like)
+    return GAdaNextTrainConfig.from_dict(saved["train"]).model, state.params
 
 
 def evaluate_patch_set(params, config: GAdaNextConfig, data, *, limit: int = 2048,

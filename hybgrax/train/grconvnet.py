@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -285,22 +284,11 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
 
 def load_grconvnet(path) -> tuple[GRConvNetConfig, dict]:
     """(config, variables {"params", "batch_stats"}) from a training workdir's latest checkpoint."""
-    path = Path(path)
-    workdir = path.parent if path.name == "checkpoints" else path
-    if not (workdir / "checkpoints").is_dir():
-        raise FileNotFoundError(f"GR-ConvNet checkpoint not found: {workdir / 'checkpoints'}")
-    ckpt = common.Checkpointer(workdir)
-    try:
-        if ckpt.latest_step() is None:
-            raise FileNotFoundError(f"GR-ConvNet checkpoint not found in {workdir}")
-        saved = ckpt.read_config()
-        if saved.get("kind") != "grconvnet":
-            raise ValueError(f"{workdir} is a {saved.get('kind')!r} checkpoint, not GR-ConvNet")
+    def like(saved):
         cfg = GRConvNetTrainConfig.from_dict(saved["train"])
-        like = jax.eval_shape(functools.partial(init_state, GRConvNet(cfg.model),
-                                                optax.adam(cfg.lr), 0,
-                                                size=saved["image_size"]))
-        state, _ = ckpt.restore(like)
-    finally:
-        ckpt.close()
-    return cfg.model, {"params": state.params, "batch_stats": state.batch_stats}
+        return jax.eval_shape(functools.partial(init_state, GRConvNet(cfg.model),
+                                                optax.adam(cfg.lr), 0, size=saved["image_size"]))
+
+    saved, state = common.load_trained(path, "grconvnet", "GR-ConvNet", like)
+    return (GRConvNetTrainConfig.from_dict(saved["train"]).model,
+            {"params": state.params, "batch_stats": state.batch_stats})
