@@ -20,15 +20,15 @@ Patch-set schema (what a Data shard writes so that DRLR reads it without code ch
     gripper        () str             optional: the gripper the labels are for
 
 Labels are used only when every file carries them and ``gripper`` matches (when present);
-otherwise the caller computes weak labels with ``hybgrax.quality``. A Data-side loader with a
-different layout plugs in by returning a ``MaskSet`` (register it with ``register_loader``).
+otherwise the caller computes weak labels with ``hybgrax.quality``. A patch set written by
+``hybgrax label`` (a folder with ``manifest.json``) is read with ``hybgrax.data.shards``, the one
+patch-set reader; another layout plugs in by building a ``MaskSet``.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -37,8 +37,7 @@ import numpy as np
 
 from hybgrax.render import pixel_grid
 
-__all__ = ["shape_mask", "shape_bank", "MaskSet", "load_mask_set", "register_loader",
-           "split_indices", "SHAPE_KINDS"]
+__all__ = ["shape_mask", "shape_bank", "MaskSet", "load_mask_set", "split_indices", "SHAPE_KINDS"]
 
 SHAPE_KINDS = ("ellipse", "box", "L", "T")
 _MAX_PARTS = 3
@@ -138,14 +137,6 @@ class MaskSet(NamedTuple):
                          f"{self.source} (every {total / n:.2f}th: {n} of {total})")
 
 
-_LOADERS: list[tuple[Callable[[str], bool], Callable[[str], MaskSet]]] = []
-
-
-def register_loader(accepts: Callable[[str], bool], load: Callable[[str], MaskSet]) -> None:
-    """Add a loader tried before the built-in one: ``accepts(path)`` → ``load(path)``."""
-    _LOADERS.insert(0, (accepts, load))
-
-
 def _as_stack(arr, name: str) -> np.ndarray:
     arr = np.asarray(arr)
     if arr.ndim == 2:
@@ -198,9 +189,6 @@ def load_mask_set(path: str, gripper: str | None = None) -> MaskSet:
     Raises:
       FileNotFoundError: if the path does not exist. ValueError: no masks, or bad shapes.
     """
-    for accepts, load in _LOADERS:
-        if accepts(path):
-            return load(path)
     if os.path.isfile(os.path.join(path, "manifest.json")):
         return _load_patch_set(path, gripper)
     if not os.path.exists(path):
