@@ -3,8 +3,9 @@
 The sample scene is the first scene of our synthetic test split (objects never seen in
 training). Random weights fail these checks (checked by hand): a random GR-ConvNet's point
 lands 76–134 px from the object (3 seeds); a random GAdaNext scores 0.65 against the shipped
-model's 0.94 on the packaged test patches (0.61 vs 0.82 with the paper's argmax, clearance 0);
-random DRLR policies end at 0.22–0.47.
+model's 1.00 on the packaged test patches (0.61 vs 1.00 with the paper's argmax, clearance 0;
+the model trained on the paper's labels scored 0.94 / 0.82); random DRLR policies end at
+0.22–0.47.
 """
 
 import glob
@@ -51,8 +52,8 @@ def test_predict_clearance_option(capsys):
 def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
     """64 evenly spaced patches of the synthetic test split (tests/data, objects unseen in
     training): coarse-to-fine patch success (default clearance 5) of the shipped model vs the
-    same network with random weights, for every paper gripper (measured: 0.94 vs 0.65 on
-    average; the weakest gripper, 4f-v1, 0.88 vs 0.81)."""
+    same network with random weights, for every paper gripper (measured: 1.00 vs 0.65 on
+    average; 4f-v1, where random weights do best, 1.00 vs 0.81)."""
     from hybgrax.models.gadanext import random_params
     from hybgrax.models.inference import predict_pose
     from hybgrax.train.gadanext import load_gadanext, patch_success

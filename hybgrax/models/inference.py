@@ -27,6 +27,13 @@ gadanext-c8``: c = 0 / 1 / 2 / 3 / 4 / 5 / 6 / 8 → 33.6 / 60.4 / 74.4 / 78.2 /
 74.4 / 73.2 % (c = 4 is within noise of c = 5). Physics, unlike DESIGN.md's patch check, charges
 for opening too wide (success falls beyond c = 5); under the patch check a larger c always
 scores higher, so it cannot choose c.
+
+Those figures are the model trained on the paper's labels. The GAdaNext shipped since
+2026-12-15 learns from labels that carry a 2 px collision margin (``hybgrax.quality.LABEL_Q``),
+so its argmax no longer grazes the edge: on random-test (``eval_gadanext_sim.py --trials 100``)
+c = 0 / 2 / 5 give 89–99 / 89–99 / 87–100 % over the five grippers (the card has the table).
+c = 5 stays the default, within 2 points of the best everywhere; it has not been re-chosen on
+val for this model.
 """
 
 from __future__ import annotations
