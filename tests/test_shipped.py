@@ -49,6 +49,7 @@ def test_predict_clearance_option(capsys):
     assert "--clearance: '-1' is not an integer in [0, 8]" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # 43 s: the default suite must stay under 10 min on 2 cores
 def test_shipped_gadanext_beats_an_untrained_one_on_test_patches():
     """64 evenly spaced patches of the synthetic test split (tests/data, objects unseen in
     training): coarse-to-fine patch success (default clearance 5) of the shipped model vs the

@@ -105,7 +105,8 @@ def test_synth_sample_contents_and_label_end_to_end(tmp_path):
     args = argparse.Namespace(dataset=str(out), format="jacquard", gripper="3f-v1",
                               out=str(tmp_path / "patches"), workers=1, grid="train",
                               depth="perfect", label_mask="depth", scale="auto", span=None,
-                              images_per_shard=32, strict=False, json=True, no_progress=True)
+                              images_per_shard=32, strict=False, json=True, no_progress=True,
+                              q="labels", margin=None)
     assert run_label(args) == 0
     manifest = json.loads((tmp_path / "patches" / "manifest.json").read_text())
     assert manifest["counts"]["patches"] > 0

@@ -45,9 +45,9 @@ Stages, for one image (all inside one ``jax.jit``):
    infeasible on the mask, DRLR runs once more from the uniform start the ``drlr`` variant
    uses at that point (``restart=True``, ours) and its pose is taken if feasible, so HybGrasp
    is never infeasible on the mask where only DRLR is feasible; it costs a second refinement
-   (≈ 5 ms) only then. It does not close Table I's 4f-v1 gap (HybGrasp 94.3 vs only DRLR
-   97.9 %): 27 of HybGrasp's 29 failures there are poses *feasible* on the observed (dilated
-   depth) mask that fail the patch check on the true mask, and only DRLR succeeds on all 27.
+   (≈ 5 ms) only then. (Table I's 4f-v1 gap, HybGrasp 94.3 vs only DRLR 97.9 %, was poses
+   feasible on the observed mask that failed on the true one, started from GAdaNext poses at
+   the object's edge; with the GAdaNext trained on margin labels HybGrasp reaches 100 %.)
 6. **Choose.** Candidates are ranked by (a) a valid point: a GR-ConvNet peak above the
    threshold whose patch holds object pixels (``hybgrax.points.patch_has_object``, on the image's object
    mask; GR-ConvNet also fires on an empty table;
