@@ -53,7 +53,7 @@ margin 2, λ2 = 0.01                 84 / 91 / 92 / 93 / 95
 the authors' Q, margin 0 / 2        24 / 24 / 10 / 43 / 22  ·  80 / 90 / 92 / 93 / 96
 ==================================  =============================
 
-At margin 0 the best label grazes the object (83 of 88 2f failures are collisions). SR
+At margin 0 the best label grazes the object (83 of the 87 2f failures are collisions). SR
 plateaus from 2 px on (2–4 px are within the trials' noise, ±3 points); 2 px is the smallest
 margin on the plateau, which keeps the most candidates feasible for wide objects. The through
 check at the authors' ±2.9 px never changes a label at a centroid (identical SR), and at
