@@ -283,7 +283,7 @@ def compute_terms(n_open, n_sweep, sum_x, sum_y, width, params: QParams, size: i
     r4 = -jnp.asarray(width, jnp.float32)
     q = params.lam1 * r1 + params.lam2 * n_sweep + params.lam3 * r3 + params.lam4 * r4
     through_on = jnp.asarray(params.through) != 0
-    ok = jnp.asarray(through_ok, bool) | ~through_on
+    ok = jnp.broadcast_to(jnp.asarray(through_ok, bool) | ~through_on, n_open.shape)
     q = q + jnp.where(has, params.overlap_bonus, -params.overlap_bonus)
     q = q + jnp.where(through_on, jnp.where(ok, params.through, -params.through), 0.0)
     feasible = ~collision & has & ok & (q >= params.min_q)
@@ -325,8 +325,13 @@ def through_hits(mask_flat, theta, width, params: QParams, size: int):
       theta, width: (...) candidates.
 
     Returns:
-      (...) bool: on each of the three lines at least one sample point is on the object.
+      (...) bool: on each of the three lines at least one sample point is on the object; a
+      plain True (nothing gathered) when ``params.through`` is concretely 0, the default, since
+      the check is then never read (labelling and DRLR's steps skip the work).
     """
+    off = _concrete(params.through)
+    if off is not None and not off.any():
+        return True
     idx = through_points(theta, width, params, size)
     on = jnp.asarray(mask_flat).astype(bool)[jnp.maximum(idx, 0)] & (idx >= 0)
     return jnp.all(jnp.any(on, axis=-1), axis=-1)
