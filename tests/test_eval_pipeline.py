@@ -21,8 +21,11 @@ def test_household_set_is_split_and_deterministic():
     assert {o.category for o in test} == {f"household-{c}" for c in set(FAMILIES.values())}
     assert household_urdf("mug", 4) == household_urdf("mug", 4)
     assert household_urdf("mug", 4) != household_urdf("mug", 5)
+    train = household_objects("train")  # training-data instances, disjoint from both
+    assert len(train) == 12 * len(FAMILIES)
+    assert not {o.name for o in train} & {o.name for o in dev + test}
     with pytest.raises(ValueError, match="split"):
-        household_objects("train")
+        household_objects("val")
 
 
 @pytest.mark.parametrize("family", ["ball", "can", "bowl", "screwdriver"])

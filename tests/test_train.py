@@ -258,3 +258,25 @@ def test_patch_success_fails_on_a_single_pixel_of_overlap():
     ok = tg.patch_success(jnp.stack([theta, theta]), jnp.stack([width, width]),
                           jnp.asarray(np.stack([obj, touching])), spec)
     assert np.asarray(ok).tolist() == [True, False]
+
+
+def test_grconvnet_init_starts_from_another_workdirs_weights(tmp_path):
+    """``--init``: a fresh run starts from the given weights (lr 0 keeps them exactly); a model
+    of another width is refused by name."""
+    data = synthetic_grasp_images(8, size=32, seed=1)
+    small = GRConvNetConfig(channels=4, res_blocks=1)
+    cfg = tr.GRConvNetTrainConfig(model=small, batch_size=4, num_steps=2, ckpt_every=2,
+                                  log_every=1, eval_every=0, val_fraction=0.0, lr=3e-3)
+    tr.train_grconvnet(cfg, data, tmp_path / "a", progress=False)
+    _, base = tr.load_grconvnet(tmp_path / "a")
+    tuned = tr.train_grconvnet(dataclasses.replace(cfg, lr=0.0, seed=5), data, tmp_path / "b",
+                               progress=False, init=tmp_path / "a")
+    for x, y in zip(jax.tree.leaves(base["params"]), jax.tree.leaves(tuned["state"].params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    fresh = tr.train_grconvnet(dataclasses.replace(cfg, lr=0.0, seed=5), data, tmp_path / "c",
+                               progress=False)
+    assert not all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(
+        jax.tree.leaves(base["params"]), jax.tree.leaves(fresh["state"].params)))
+    wide = dataclasses.replace(cfg, model=GRConvNetConfig(channels=8, res_blocks=1))
+    with pytest.raises(ValueError, match="--channels"):
+        tr.train_grconvnet(wide, data, tmp_path / "d", progress=False, init=tmp_path / "a")

@@ -19,7 +19,7 @@ def _synth(args) -> int:
     from hybgrax.data.synth import SynthConfig, synthesize
 
     cfg = SynthConfig(split=args.split, seed=args.seed, image_size=args.size,
-                      named=not args.no_named, candidates=args.candidates)
+                      named=not args.no_named, candidates=args.candidates, look=args.look)
     s = synthesize(args.out, args.scenes, cfg, workers=args.workers, shard=_shard(args.shard),
                    progress=not (args.no_progress or args.json))
     if args.json:
@@ -52,6 +52,11 @@ def register(sub) -> None:
     p.add_argument("--candidates", type=number(1, 4096, integer=True), default=48,
                    help="antipodal candidates verified per scene")
     p.add_argument("--no-named", action="store_true", help="random_urdfs objects only")
+    p.add_argument("--look", choices=("plain", "jacquard"), default="plain",
+                   help="plain: half-scale objects on the simulator's checkerboard; jacquard: "
+                        "full-size objects (household set included) with randomized floor, "
+                        "colours, light and shadow, stereo invalid pixels as -1 "
+                        "(hybgrax.data.looks)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_synth)

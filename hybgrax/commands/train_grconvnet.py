@@ -25,6 +25,9 @@ def register_train(sub) -> None:
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--channels", type=int, default=8, help="channel width C (original: 32)")
+    p.add_argument("--init", metavar="CKPT", default=None,
+                   help="start from this GR-ConvNet workdir's weights (fine-tune; e.g. "
+                        "hybgrax/checkpoints/grconvnet); --channels must match")
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--val-fraction", type=float, default=0.1)
     p.add_argument("--seed", type=int, default=0)
@@ -60,7 +63,11 @@ def _run(args) -> int:
         num_steps=args.steps, augment=not args.no_augment, val_fraction=args.val_fraction,
         seed=args.seed, ckpt_every=args.ckpt_every, log_every=args.log_every,
         eval_every=args.eval_every)
-    out = tr.train_grconvnet(cfg, data, args.workdir, progress=not args.no_progress)
+    try:
+        out = tr.train_grconvnet(cfg, data, args.workdir, progress=not args.no_progress,
+                                 init=args.init)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
     last = [r for r in out["log"].read() if r["split"] == "val"][-1:]
     print(json.dumps({"workdir": args.workdir, "steps": cfg.num_steps,
                       "val": last[0] if last else None}))

@@ -31,6 +31,15 @@ spatially correlated (white noise blurred 3×3 and rescaled to σ), quantised to
 measurement (NaN) at 50 % of the pixels on depth edges (|Δz| > 1 cm to a 4-neighbour: occlusion
 shadows) and at 0.2 % of the others (speckle). All seeded.
 
+Looks (``SynthConfig.look``): ``"plain"`` is all of the above (random_urdfs at half scale, the
+simulator's checkerboard, the objects' own colours). ``"jacquard"`` makes data that looks like
+Jacquard: full-size objects (every random_urdf scaled so that its longest side is 6–20 cm, drawn
+per scene; the household families' ``train`` instances at their real size ×0.9–1.1 — ``dev``
+for val, ``test`` for test; the named objects ×0.9–1.1), rendered with the randomized floor,
+colours, light, shadow and sensor of ``hybgrax.data.looks`` (its docstring says what each is
+and why), and stereo depth that marks invalid pixels −1, as Jacquard's does. Geometry, labels
+and their physics verification are the same for both.
+
 Deterministic for a seed (whatever the worker count), resumable (a scene whose ``grasps.txt``
 exists is skipped), atomic writes (``hybgrax.data.jacquard.write_sample``), ``shard=(I, N)`` runs
 the scenes with ``i % N == I``.
@@ -52,7 +61,7 @@ from hybgrax.data.jacquard import Grasps, JacquardSample, sample_complete, write
     write_sample
 from hybgrax.grippers import GripperSpec, make_gripper
 
-__all__ = ["SynthConfig", "split_objects", "jaw_gripper", "antipodal_candidates",
+__all__ = ["SynthConfig", "split_objects", "full_size", "jaw_gripper", "antipodal_candidates",
            "stereo_depth", "make_scene_sample", "synthesize", "ANTIPODAL_DEG"]
 
 ANTIPODAL_DEG = 30.0
@@ -71,10 +80,21 @@ class SynthConfig:
     jaws: tuple = (0.01, 0.02, 0.03)
     opening_margin: float = 0.02
     max_opening: float = 0.12
+    look: str = "plain"
+
+    def __post_init__(self):
+        from hybgrax.data.looks import LOOKS
+        if self.look not in LOOKS:
+            raise ValueError(f"look must be one of {', '.join(LOOKS)}, got {self.look!r}")
 
 
-def split_objects(split: str, named: bool = True):
-    """Objects of one split: random_urdfs by ``split_of(id)``, named ones with ids 1000 + k."""
+HOUSEHOLD_SPLIT = {"train": "train", "val": "dev", "test": "test"}
+FULL_SIZE_M = (0.06, 0.20)  # longest side of a random_urdf in the "jacquard" look
+
+
+def split_objects(split: str, named: bool = True, look: str = "plain"):
+    """Objects of one split: random_urdfs by ``split_of(id)``, named ones with ids 1000 + k;
+    with ``look="jacquard"`` also the household set's instances of ``HOUSEHOLD_SPLIT[split]``."""
     from hybgrax.sim.objects import named_objects, random_objects, split_of
 
     if split not in ("train", "val", "test"):
@@ -82,7 +102,23 @@ def split_objects(split: str, named: bool = True):
     objs = random_objects(split)
     if named:
         objs += [o for k, o in enumerate(named_objects()) if split_of(1000 + k) == split]
+    if look == "jacquard":
+        from hybgrax.sim.household import household_objects
+        objs += household_objects(HOUSEHOLD_SPLIT[split])
     return objs
+
+
+def full_size(obj, rng: np.random.Generator):
+    """``obj`` at the "jacquard" look's size (module docstring): a random_urdf scaled so that
+    its mesh's longest side is ``FULL_SIZE_M`` (uniform), any other object ×0.9–1.1."""
+    from hybgrax.sim.objects import _obj_vertices, _urdf_mesh
+
+    if obj.kind == "hull":
+        mesh, scale, _, _ = _urdf_mesh(obj.path)
+        ext = float(np.ptp(_obj_vertices(mesh) * np.asarray(scale), axis=0).max())
+        if ext > 0:
+            return obj._replace(scale=float(rng.uniform(*FULL_SIZE_M)) / ext)
+    return obj._replace(scale=obj.scale * float(rng.uniform(0.9, 1.1)))
 
 
 def jaw_gripper(jaw: float, px_per_m: float = 500.0) -> GripperSpec:
@@ -180,9 +216,20 @@ def make_scene_sample(scene, obj, index: int, object_id: str, seed: int,
     cam = scene.params.camera
     jaws = [jaw_gripper(j, cam.px_per_m) for j in cfg.jaws]
     t0 = time.perf_counter()
+    look = None
+    if cfg.look == "jacquard":
+        from hybgrax.data.looks import sample_look
+        look_rng = np.random.default_rng([seed, 11])
+        obj = full_size(obj, look_rng)
+        look = sample_look(look_rng)
     obs = scene.setup([obj], seed, grippers=jaws)
     rng = np.random.default_rng([seed, 7])
     mask = obs.frame.seg == obs.target
+    rgb = obs.frame.rgb
+    if look is not None:
+        from hybgrax.data.looks import render_look
+        rgb = render_look(look, cam, scene.client, scene.plane, scene.objects, obs.frame.seg,
+                          obs.frame.height)
     cands = antipodal_candidates(mask, cfg.candidates, rng,
                                  max_chord_px=(cfg.max_opening - cfg.opening_margin)
                                  * cam.px_per_m)
@@ -203,15 +250,18 @@ def make_scene_sample(scene, obj, index: int, object_id: str, seed: int,
                 break
     grasps = Grasps.from_array(np.asarray(rows, np.float64).reshape(-1, 5))
     depth = obs.frame.depth.astype(np.float32)
-    sample = JacquardSample(object_id=object_id, index=index, rgb=obs.frame.rgb,
-                            perfect_depth=depth, stereo_depth=stereo_depth(depth, rng),
+    stereo = stereo_depth(depth, rng)
+    if look is not None:
+        stereo[np.isnan(stereo)] = -1.0  # Jacquard's mark of an invalid stereo pixel
+    sample = JacquardSample(object_id=object_id, index=index, rgb=rgb,
+                            perfect_depth=depth, stereo_depth=stereo,
                             mask=mask, grasps=grasps)
     n_grasps = len({(r[0], r[1], r[2]) for r in rows})
     return sample, dict(candidates=len(cands), trials=n_trials, grasps=n_grasps,
                         lines=len(rows), seconds=time.perf_counter() - t0)
 
 
-def jacquard_camera(size: int) -> Intrinsics:
+def jacquard_camera(size: int, look: str = "plain") -> Intrinsics:
     """The intrinsics written beside the data."""
     cam = _camera(size)
     u, v = cam.principal_point
@@ -219,7 +269,8 @@ def jacquard_camera(size: int) -> Intrinsics:
                    extra=dict(height_m=cam.height, px_per_m_table=cam.px_per_m,
                               generator="hybgrax.data.synth",
                               stereo_noise="sigma = 1.5 mm * z^2, 3x3-correlated, 1 mm steps; "
-                                           "NaN: 50% of depth-edge pixels, 0.2% elsewhere"))
+                                           "invalid (NaN, or -1 in the jacquard look): 50% of "
+                                           "depth-edge pixels, 0.2% elsewhere", look=look))
 
 
 _W: dict = {}
@@ -259,6 +310,7 @@ def _check_settings(out: Path, cfg: SynthConfig) -> None:
     import json
 
     now = json.loads(json.dumps(dataclasses.asdict(cfg)))  # tuples as lists, as stored
+    default = json.loads(json.dumps(dataclasses.asdict(SynthConfig())))
     path = out / SETTINGS
     if path.is_file():
         try:
@@ -266,7 +318,9 @@ def _check_settings(out: Path, cfg: SynthConfig) -> None:
         except (OSError, ValueError):
             raise ValueError(f"{path}: unreadable settings of an earlier run; remove it only if "
                              f"the folder's scenes were made with the current ones") from None
-        diff = {k: (old.get(k), v) for k, v in now.items() if old.get(k) != v}
+        # a field added after the folder was made reads as its default (the old behaviour)
+        diff = {k: (old.get(k, default[k]), v) for k, v in now.items()
+                if old.get(k, default[k]) != v}
         if diff:
             said = ", ".join(f"{k} {a!r} (now {b!r})" for k, (a, b) in sorted(diff.items()))
             raise ValueError(f"{out} holds scenes made with other settings: {said}; use "
@@ -290,11 +344,11 @@ def synthesize(out, n_scenes: int, cfg: SynthConfig = SynthConfig(), *, workers:
         raise ValueError(f"shard must be I/N with 0 ≤ I < N, got {i_shard}/{n_shard}")
     if n_scenes < 1 or workers < 1:
         raise ValueError(f"scenes and workers must be ≥ 1, got {n_scenes}, {workers}")
-    objs = split_objects(cfg.split, cfg.named)
+    objs = split_objects(cfg.split, cfg.named, cfg.look)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _check_settings(out, cfg)
-    write_camera(out, jacquard_camera(cfg.image_size))
+    write_camera(out, jacquard_camera(cfg.image_size, cfg.look))
     jobs, skipped = [], 0
     for i in range(i_shard, n_scenes, n_shard):
         obj = objs[i % len(objs)]

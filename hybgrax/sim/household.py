@@ -8,7 +8,8 @@ Sizes are those of real objects; the paper grippers open 9.8 cm at most.
 
 Families (each a category of Table III, ``household-<category>``), six instances each with
 their dimensions drawn from a seeded range; instances 0–2 are the **dev** split, 3–5 the
-**test** split (tune on dev only):
+**test** split (tune on dev only); instances 6–17 are a **train** split, for training data
+(``hybgrax synth --look jacquard``), never evaluated on:
 
 =============  ===========  ================================================================
 family         category     shape
@@ -51,7 +52,7 @@ from hybgrax.sim.objects import ObjectSpec
 
 __all__ = ["FAMILIES", "household_objects", "household_urdf", "ROLLING"]
 
-INSTANCES, DEV = 6, 3
+INSTANCES, DEV, TRAIN = 6, 3, 12
 ROLLING = 0.002  # rolling friction of the round family (a rubber ball on wood: 1e-3..1e-2)
 FAMILIES = {"mug": "concave", "cup": "concave", "bowl": "concave", "pitcher": "tall",
             "bottle": "tall", "hammer": "tool", "screwdriver": "tool", "spatula": "tool",
@@ -188,19 +189,21 @@ def _cache_dir() -> str:
 
 
 def household_objects(split: str | None = None, families=None) -> list[ObjectSpec]:
-    """The household set's ``dev`` or ``test`` split (or all, None), URDFs written on first use.
+    """The household set's ``dev``, ``test`` or ``train`` split (or dev + test, None), URDFs
+    written on first use.
 
     Args:
-      split: "dev" (instances 0–2), "test" (3–5) or None.
+      split: "dev" (instances 0–2), "test" (3–5), "train" (6–17) or None (0–5).
       families: restrict to these family names (default: all, in ``FAMILIES`` order).
     """
-    if split not in (None, "dev", "test"):
-        raise ValueError(f"household split must be dev or test, got {split!r}")
+    if split not in (None, "dev", "test", "train"):
+        raise ValueError(f"household split must be dev, test or train, got {split!r}")
     fams = list(FAMILIES) if families is None else list(families)
     for f in fams:
         if f not in FAMILIES:
             raise ValueError(f"unknown household family {f!r}; known: {', '.join(FAMILIES)}")
-    inst = {"dev": range(DEV), "test": range(DEV, INSTANCES), None: range(INSTANCES)}[split]
+    inst = {"dev": range(DEV), "test": range(DEV, INSTANCES), None: range(INSTANCES),
+            "train": range(INSTANCES, INSTANCES + TRAIN)}[split]
     folder = _cache_dir()
     os.makedirs(folder, exist_ok=True)
     out = []

@@ -251,8 +251,15 @@ def evaluate_grasp_data(variables, data: GraspData) -> dict:
 
 
 def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh=None,
-                    progress: bool = True, on_step=None, resume: bool = True) -> dict:
-    """Train (or resume) GR-ConvNet; checkpoints and ``metrics.jsonl`` go to ``workdir``."""
+                    progress: bool = True, on_step=None, resume: bool = True,
+                    init=None) -> dict:
+    """Train (or resume) GR-ConvNet; checkpoints and ``metrics.jsonl`` go to ``workdir``.
+
+    ``init``: a GR-ConvNet training workdir (a shipped checkpoint, say) whose weights and
+    BatchNorm statistics start a fresh run (fine-tuning; Adam starts afresh). Its model config
+    must equal ``cfg.model``. A workdir that already holds a checkpoint resumes from it
+    instead, whatever ``init`` says.
+    """
     mesh = mesh or common.make_data_mesh()
     if cfg.batch_size % mesh.devices.size:
         raise ValueError(f"batch size {cfg.batch_size} must be a multiple of the "
@@ -262,7 +269,14 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
     tx = optax.adam(cfg.lr)
     train_idx, val_idx = common.split_groups(np.arange(len(data)), cfg.val_fraction, cfg.seed)
     val_idx = val_idx[:cfg.val_max]
-    state = common.replicate(mesh, init_state(model, tx, cfg.seed, size))
+    state = init_state(model, tx, cfg.seed, size)
+    if init is not None:
+        init_cfg, init_vars = load_grconvnet(init)
+        if init_cfg != cfg.model:
+            raise ValueError(f"{init}: its model {init_cfg.to_dict()} differs from the one to "
+                             f"train {cfg.model.to_dict()} (match --channels)")
+        state = state.replace(params=init_vars["params"], batch_stats=init_vars["batch_stats"])
+    state = common.replicate(mesh, state)
     step = make_train_step(model, tx, mesh, augment=cfg.augment)
     rows = cfg.batch_size // jax.process_count()
     lo = jax.process_index() * rows
@@ -272,7 +286,7 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
         return common.shard_batch(mesh, data.take(idx[lo:lo + rows]))
 
     config = {"kind": "grconvnet", "model": cfg.model.to_dict(), "train": cfg.to_dict(),
-              "image_size": int(size)}
+              "image_size": int(size), "init": None if init is None else str(init)}
     state, log = common.run_loop(
         workdir=workdir, state=state, config=config, num_steps=cfg.num_steps, train_step=step,
         get_batch=get_batch, seed=cfg.seed, ckpt_every=cfg.ckpt_every,
