@@ -20,7 +20,8 @@
   stereo] [--pipeline-gripper 2f] [--sheet sheet.png]`` runs ``HybGrasp.shipped`` (what
   ``hybgrax predict`` runs) on every sample of a folder in Jacquard's own layout at its
   native resolution and reports the top-1 grasp's rectangle metric, whether its centre is on
-  the object's mask, and a contact sheet of every image with the grasp drawn.
+  the object's mask, and a contact sheet of every image with the grasp drawn. With
+  ``--grconvnet DIR`` it runs that GR-ConvNet in the pipeline instead of the shipped one.
 
 ``--clearance 0 1 2 3 --widen 2 4`` on ``DATA/patches/val`` compares rules on val; ``--widen``
 scores the argmax pose opened a fixed number of px wider, the offset the clearance rule is
@@ -101,13 +102,14 @@ def eval_grconvnet(ckpt, root, limit, size=None):
 
 
 def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
-              strict: bool = False) -> dict:
+              strict: bool = False, grconvnet: str | None = None) -> dict:
     """The pipeline (``hybgrax predict``'s ``HybGrasp.shipped``) on every sample of a
     Jacquard-layout folder at its native resolution: the top-1 grasp's rectangle metric
     (IoU > 0.25 and < 30° against any ground-truth rectangle; the prediction's jaw is half its
     opening, GR-ConvNet's convention) and whether its centre is on the object's mask. Samples
     that cannot be read are named in ``skipped`` (``strict``: raise). ``sheet``: a PNG with
-    every image, the grasp drawn (✓ / ✗ in the caption)."""
+    every image, the grasp drawn (✓ / ✗ in the caption). ``grconvnet``: a GR-ConvNet workdir
+    to use instead of the shipped one (the other stages stay the shipped ones)."""
     import cv2
 
     from hybgrax.data.jacquard import DatasetFormatError, read_sample, scan
@@ -116,6 +118,12 @@ def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
     from hybgrax.viz.overlay import draw_grasp
 
     model = HybGrasp.shipped(gripper, variant=variant)
+    if grconvnet is not None:
+        from importlib import resources
+        root_ck = resources.files("hybgrax") / "checkpoints"
+        model = HybGrasp.load(model.spec, grconvnet=grconvnet,
+                              gadanext=str(root_ck / "gadanext"),
+                              drlr=str(root_ck / "drlr" / model.spec.name), variant=variant)
     part = f"{depth}_depth"
     rows, skipped, tiles = [], {}, []
     t0 = time.perf_counter()
@@ -197,6 +205,8 @@ def main() -> None:
     args = ap.parse_args()
     if not (args.gadanext or args.grconvnet or args.real):
         ap.error("give --gadanext, --grconvnet and/or --real")
+    if args.grconvnet and not (args.jacquard or args.real):
+        ap.error("--grconvnet needs --jacquard (its own accuracy) or --real (in the pipeline)")
     if args.gadanext:
         if not args.patches:
             ap.error("--gadanext needs --patches")
@@ -215,7 +225,7 @@ def main() -> None:
                           f"({v['mean_width']:.1f} px)")
     if args.real:
         r = eval_real(args.real, args.pipeline_gripper, args.depth, args.variant, args.sheet,
-                      args.strict)
+                      args.strict, args.grconvnet)
         if args.json:
             print(json.dumps({"model": "pipeline", **r}))
         else:
@@ -228,9 +238,7 @@ def main() -> None:
             print(f"{r['variant']} {r['gripper']} on {r['images']} real images ({r['depth']} "
                   f"depth): rectangle accuracy {100 * r['rect_accuracy']:.1f}%, centre on the "
                   f"object {100 * r['on_object']:.1f}%, {r['found']} with a grasp")
-    if args.grconvnet:
-        if not args.jacquard:
-            ap.error("--grconvnet needs --jacquard")
+    if args.grconvnet and args.jacquard:
         r = eval_grconvnet(args.grconvnet, args.jacquard, args.limit, args.size)
         if args.json:
             print(json.dumps({"model": "grconvnet", **r}))

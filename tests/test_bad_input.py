@@ -40,7 +40,7 @@ def test_flat_and_tiny_meshes_are_refused_before_vhacd(tmp_path, monkeypatch):
 
     import pytest
 
-    from hybgrax.sim import objects
+    from hybgrax.sim import meshes as objects  # the mesh half of the loader
 
     monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
     tri = tmp_path / "tri.obj"

@@ -9,8 +9,8 @@ import pytest
 from hybgrax.data.jacquard import read_camera, read_sample, scan
 from hybgrax.data.looks import BACKGROUNDS, background, render_look, sample_look
 from hybgrax.data.synth import FULL_SIZE_M, SynthConfig, full_size, split_objects, synthesize
-from hybgrax.sim.objects import ObjectSpec, _obj_vertices, _urdf_mesh, random_objects, \
-    write_box_urdf
+from hybgrax.sim.meshes import obj_vertices, urdf_mesh
+from hybgrax.sim.objects import ObjectSpec, random_objects, write_box_urdf
 
 TINY = dict(candidates=8, image_size=160, named=False)
 
@@ -33,8 +33,8 @@ def test_full_size_scales_random_urdfs_to_the_stated_range():
     rng = np.random.default_rng(0)
     for obj in random_objects("val")[:5]:
         big = full_size(obj, rng)
-        mesh, scale, _, _ = _urdf_mesh(obj.path)
-        ext = np.ptp(_obj_vertices(mesh) * np.asarray(scale), axis=0).max() * big.scale
+        mesh, scale, _, _ = urdf_mesh(obj.path)  # the extent from the files, by hand
+        ext = np.ptp(obj_vertices(mesh) * np.asarray(scale), axis=0).max() * big.scale
         assert FULL_SIZE_M[0] - 1e-9 <= ext <= FULL_SIZE_M[1] + 1e-9
     other = ObjectSpec(name="x", path="x.urdf", scale=2.0)
     assert 1.8 <= full_size(other, rng).scale <= 2.2

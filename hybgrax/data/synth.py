@@ -111,11 +111,10 @@ def split_objects(split: str, named: bool = True, look: str = "plain"):
 def full_size(obj, rng: np.random.Generator):
     """``obj`` at the "jacquard" look's size (module docstring): a random_urdf scaled so that
     its mesh's longest side is ``FULL_SIZE_M`` (uniform), any other object ×0.9–1.1."""
-    from hybgrax.sim.objects import _obj_vertices, _urdf_mesh
+    from hybgrax.sim.objects import mesh_extent
 
     if obj.kind == "hull":
-        mesh, scale, _, _ = _urdf_mesh(obj.path)
-        ext = float(np.ptp(_obj_vertices(mesh) * np.asarray(scale), axis=0).max())
+        ext = mesh_extent(obj)
         if ext > 0:
             return obj._replace(scale=float(rng.uniform(*FULL_SIZE_M)) / ext)
     return obj._replace(scale=obj.scale * float(rng.uniform(0.9, 1.1)))

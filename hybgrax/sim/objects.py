@@ -33,27 +33,23 @@ raise ``ObjectLoadError``; the trial runner reports them by name and counts them
 from __future__ import annotations
 
 import glob
-import hashlib
-import os
 import re
-import struct as _struct
-import subprocess
-import sys
+import os
 import warnings
 from typing import NamedTuple
 
 import numpy as np
 from hybgrax.sim.bullet import p, pybullet_data, quiet
+from hybgrax.sim.meshes import (COLLISION_MARGIN, ObjectLoadError, convex_decomposition,
+                                hull_body, obj_vertices, stl_to_obj, urdf_mesh)
 
 __all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects",
            "named_objects",
            "folder_objects", "object_set", "load_object", "size_category", "NAMED_OBJECTS",
-           "OBJECT_SETS", "stl_to_obj", "write_box_urdf"]
+           "OBJECT_SETS", "stl_to_obj", "write_box_urdf", "mesh_extent"]
 
 DATA = pybullet_data.getDataPath()
 MIN_EXTENT, MAX_EXTENT = 0.003, 0.40  # m
-COLLISION_MARGIN = 0.001  # m
-VHACD_TIMEOUT = 120  # s; past it the mesh's convex hull is used (with a warning)
 RANDOM_SCALE = 0.5  # random_urdfs are 6–18 cm at their own scale; halved: 3–9 cm
 
 # name -> (path relative to pybullet_data, scale)
@@ -70,13 +66,6 @@ NAMED_OBJECTS = {
 }
 OBJECT_SETS = ("random-train", "random-val", "random-test", "random", "named", "household-dev",
                "household-test", "household")
-
-
-class ObjectLoadError(ValueError):
-    """An object file that cannot be used; the message names the file. ``object_name`` is set
-    by ``Scene.setup`` to the ObjectSpec's name."""
-
-    object_name: str | None = None
 
 
 class SettleError(ObjectLoadError):
@@ -184,160 +173,6 @@ def size_category(extent_xy: float) -> str:
 
 # ----------------------------------------------------------------------------- meshes
 
-def stl_to_obj(stl_path: str, obj_path: str) -> None:
-    """Convert a binary or ASCII STL to a (vertex-duplicating) OBJ. Raises ObjectLoadError."""
-    with open(stl_path, "rb") as fh:
-        data = fh.read()
-    tris = None
-    if len(data) >= 84:
-        n = _struct.unpack("<I", data[80:84])[0]
-        if 84 + 50 * n == len(data) and n > 0:
-            rec = np.frombuffer(data[84:], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)),
-                                                           ("a", "<u2")]), count=n)
-            tris = rec["v"].astype(np.float64)
-    if tris is None:
-        text = data.decode("ascii", errors="replace")
-        verts = [line.split()[1:4] for line in text.splitlines()
-                 if line.strip().startswith("vertex")]
-        try:
-            v = np.asarray(verts, np.float64)
-        except ValueError:
-            v = np.zeros((0, 3))
-        if v.ndim != 2 or v.shape[0] < 3 or v.shape[0] % 3:
-            raise ObjectLoadError(f"{stl_path}: not a readable STL file")
-        tris = v.reshape(-1, 3, 3)
-    if not np.all(np.isfinite(tris)):
-        raise ObjectLoadError(f"{stl_path}: STL has non-finite vertices")
-    lines = [f"v {x:.7g} {y:.7g} {z:.7g}" for x, y, z in tris.reshape(-1, 3)]
-    lines += [f"f {3 * i + 1} {3 * i + 2} {3 * i + 3}" for i in range(tris.shape[0])]
-    tmp = obj_path + ".tmp"
-    with open(tmp, "w") as fh:
-        fh.write("\n".join(lines) + "\n")
-    os.replace(tmp, obj_path)
-
-
-def _cache_dir() -> str:
-    d = os.environ.get("HYBGRAX_CACHE") or os.path.join(os.path.expanduser("~"), ".cache",
-                                                        "hybgrax")
-    d = os.path.join(d, "vhacd")
-    os.makedirs(d, exist_ok=True)
-    return d
-
-
-def _obj_has_faces(path: str) -> bool:
-    try:
-        with open(path, "rb") as fh:
-            return any(line.startswith(b"f ") for line in fh)
-    except OSError:
-        return False
-
-
-def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
-    """(visual OBJ, convex-decomposed collision OBJ), cached by file content."""
-    with open(mesh_path, "rb") as fh:
-        digest = hashlib.sha1(fh.read()).hexdigest()[:16]
-    d = _cache_dir()
-    visual = mesh_path
-    if mesh_path.lower().endswith(".stl"):
-        visual = os.path.join(d, f"{digest}_mesh.obj")
-        if not os.path.exists(visual):
-            stl_to_obj(mesh_path, visual)
-    if not _obj_has_faces(visual):
-        raise ObjectLoadError(f"{mesh_path}: mesh has no faces")
-    _check_solid(mesh_path, _obj_vertices(visual))  # before V-HACD, which can take minutes
-    out = os.path.join(d, f"{digest}_vhacd.obj")
-    failed = out + ".failed"
-    if os.path.exists(failed):
-        return visual, None
-    if not os.path.exists(out):
-        tmp = os.path.join(d, f"{digest}_{os.getpid()}_tmp.obj")
-        log = os.path.join(d, f"{digest}_{os.getpid()}.log")
-        code = ("import sys, pybullet as p; p.connect(p.DIRECT); "
-                "p.vhacd(sys.argv[1], sys.argv[2], sys.argv[3], resolution=100000)")
-        try:
-            subprocess.run([sys.executable, "-c", code, visual, tmp, log], timeout=VHACD_TIMEOUT,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        except subprocess.TimeoutExpired:
-            warnings.warn(f"{mesh_path}: V-HACD took over {VHACD_TIMEOUT} s", stacklevel=2)
-        for f in (log,):
-            if os.path.exists(f):
-                os.unlink(f)
-        if not _obj_has_faces(tmp):
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            open(failed, "w").close()
-            return visual, None
-        os.replace(tmp, out)
-    return visual, out
-
-
-def _obj_vertices(path: str) -> np.ndarray:
-    """(V, 3) float64 vertices of an OBJ file."""
-    verts = []
-    with open(path, "rb") as fh:
-        for line in fh:
-            if line.startswith(b"v "):
-                verts.append(line.split()[1:4])
-    try:
-        return np.asarray(verts, np.float64).reshape(-1, 3)
-    except ValueError:
-        raise ObjectLoadError(f"{path}: unreadable vertices") from None
-
-
-def _check_solid(path: str, v: np.ndarray) -> None:
-    """Raise ObjectLoadError unless the vertices ``v`` (V, 3) span a volume: at least 4 finite
-    vertices, not all on a plane or a line (the smallest principal extent at least 1e-4 of the
-    largest)."""
-    v = v[np.all(np.isfinite(v), axis=1)]
-    if v.shape[0] < 4:
-        raise ObjectLoadError(f"{path}: mesh has fewer than 4 usable vertices")
-    sv = np.linalg.svd(v - v.mean(0), compute_uv=False)
-    if not sv[0] > 0 or sv[-1] < 1e-4 * sv[0]:
-        raise ObjectLoadError(f"{path}: degenerate (flat) mesh: its vertices span no volume")
-
-
-def _hull_body(mesh_path: str, scale, mass: float, rgba, client: int, position,
-               orientation) -> int:
-    """A body whose collision and visual shapes are both the convex hull of a mesh."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    v = _obj_vertices(mesh_path) * np.asarray(scale, np.float64)
-    if v.shape[0] < 4 or not np.all(np.isfinite(v)):
-        raise ObjectLoadError(f"{mesh_path}: mesh has fewer than 4 usable vertices")
-    try:
-        hull = ConvexHull(v)
-    except QhullError:
-        raise ObjectLoadError(f"{mesh_path}: degenerate (flat) mesh") from None
-    hv = v[hull.vertices]
-    remap = {int(k): i for i, k in enumerate(hull.vertices)}
-    faces = []
-    centre = hv.mean(0)
-    for tri, eq in zip(hull.simplices, hull.equations):  # orient outwards
-        a, b, c = (remap[int(k)] for k in tri)
-        n = np.cross(hv[b] - hv[a], hv[c] - hv[a])
-        faces += [a, b, c] if np.dot(n, eq[:3]) > 0 else [a, c, b]
-    com = centre
-    cs = p.createCollisionShape(p.GEOM_MESH, vertices=(hv - com).tolist(),
-                                physicsClientId=client)
-    vs = p.createVisualShape(p.GEOM_MESH, vertices=(hv - com).tolist(), indices=faces,
-                             rgbaColor=list(rgba), physicsClientId=client)
-    return p.createMultiBody(mass, cs, vs, position, orientation, physicsClientId=client)
-
-
-def _urdf_mesh(path: str):
-    """(mesh path, scale (3,), mass, rgba) of a single-mesh URDF such as random_urdfs/NNN."""
-    text = open(path).read()
-    m = re.search(r'<collision>.*?<mesh\s+filename="([^"]+)"(?:\s+scale="([^"]+)")?', text, re.S)
-    if m is None:
-        raise ObjectLoadError(f"{path}: no collision mesh in the URDF")
-    mesh = os.path.join(os.path.dirname(path), m.group(1))
-    scale = [float(v) for v in m.group(2).split()] if m.group(2) else [1.0] * 3
-    mm = re.search(r'<mass\s+value="([^"]+)"', text)
-    cc = re.search(r'<color\s+rgba="([^"]+)"', text)
-    rgba = [float(v) for v in cc.group(1).split()] if cc else [0.6, 0.6, 0.6, 1]
-    return mesh, scale, float(mm.group(1)) if mm else 0.1, rgba
-
-
 def load_object(obj: ObjectSpec, client: int, position=(0, 0, 0.1), orientation=(0, 0, 0, 1)
                 ) -> int:
     """Load ``obj`` into ``client``; return its body id. Raises ObjectLoadError naming the file.
@@ -354,15 +189,15 @@ def _load_object(obj, client, position, orientation):
             body = p.loadURDF(obj.path, position, orientation, globalScaling=obj.scale,
                               physicsClientId=client)
         elif obj.kind == "hull":
-            mesh, scale, mass, rgba = _urdf_mesh(obj.path)
-            body = _hull_body(mesh, np.asarray(scale) * obj.scale, mass, rgba, client, position,
+            mesh, scale, mass, rgba = urdf_mesh(obj.path)
+            body = hull_body(mesh, np.asarray(scale) * obj.scale, mass, rgba, client, position,
                               orientation)
         else:
             visual, col = convex_decomposition(obj.path, client)
             if col is None:  # V-HACD failed: hull-consistent
                 warnings.warn(f"{obj.path}: V-HACD failed; using the mesh's convex hull",
                               stacklevel=2)
-                return _check_size(obj, client, _hull_body(
+                return _check_size(obj, client, hull_body(
                     visual, [obj.scale] * 3, obj.mass, [0.2, 0.5, 0.8, 1], client, position,
                     orientation))
             s = [obj.scale] * 3
@@ -408,3 +243,12 @@ def write_box_urdf(path: str, size, mass: float = 0.1, friction: float = 1.0) ->
     with open(path, "w") as fh:
         fh.write(text)
     return path
+
+
+def mesh_extent(obj: ObjectSpec) -> float:
+    """Longest side (m) of a ``"hull"`` object's mesh at its URDF's scale, before
+    ``obj.scale``: the size that ``obj.scale`` multiplies."""
+    if obj.kind != "hull":
+        raise ValueError(f"{obj.name}: mesh_extent needs a hull object, not kind {obj.kind!r}")
+    mesh, scale, _, _ = urdf_mesh(obj.path)
+    return float(np.ptp(obj_vertices(mesh) * np.asarray(scale), axis=0).max())
