@@ -5,7 +5,7 @@
   argmax), beside scoring the whole training grid (396 candidates) with the same network, and
   the batched throughput.
 * GR-ConvNet per 224×224 image (``hybgrax.models.inference.localize``: network + post-processing) at
-  the default width C = 8 and at the original's C = 32.
+  the default width C = 8, at C = 16 and at the original's C = 32.
 
 Weights are random: latency does not depend on them. Every figure is the median of ``--reps``
 timed calls after a warm-up call (compilation excluded). Targets (issue 5): GAdaNext ≤ 20 ms
@@ -77,7 +77,7 @@ def main():
 
     img = rng.integers(0, 255, (224, 224, 3), dtype=np.uint8)
     dimg = rng.uniform(0.5, 0.7, (224, 224)).astype(np.float32)
-    for c in (8, 32):
+    for c in (8, 16, 32):
         g = GRConvNet(GRConvNetConfig(channels=c))
         gv = jax.jit(g.init)(jax.random.key(0, impl="rbg"), jnp.zeros((1, 224, 224, 3)),
                              jnp.zeros((1, 224, 224)))
@@ -93,7 +93,8 @@ def main():
           f" ms/patch at batch {args.batch}")
     g8, g32 = res["grconvnet_c8_ms_per_image"], res["grconvnet_c32_ms_per_image"]
     print(f"GR-ConvNet 224x224: C=8 {g8:.1f} ms/image (target 50 ms: {g8 / 50:.2f}x of budget); "
-          f"C=32 {g32:.1f} ms ({g32 / g8:.2f}x C=8)")
+          f"C=16 {res['grconvnet_c16_ms_per_image']:.1f} ms; C=32 {g32:.1f} ms ({g32 / g8:.2f}x "
+          f"C=8)")
 
 
 if __name__ == "__main__":

@@ -280,3 +280,17 @@ def test_grconvnet_init_starts_from_another_workdirs_weights(tmp_path):
     wide = dataclasses.replace(cfg, model=GRConvNetConfig(channels=8, res_blocks=1))
     with pytest.raises(ValueError, match="--channels"):
         tr.train_grconvnet(wide, data, tmp_path / "d", progress=False, init=tmp_path / "a")
+
+
+def test_grasp_data_concat_repads_rectangles_and_refuses_mixed_sizes():
+    a, b = synthetic_grasp_images(3, size=32, seed=1), synthetic_grasp_images(2, size=32, seed=2)
+    b = tr.GraspData(rgb=b.rgb, depth=b.depth, rects=np.concatenate([b.rects] * 2, 1),
+                     valid=np.concatenate([b.valid, np.zeros_like(b.valid)], 1))
+    c = tr.GraspData.concat([a, b])
+    assert len(c) == 5 and c.rects.shape[1] == b.rects.shape[1]
+    np.testing.assert_array_equal(c.rects[:3, :a.rects.shape[1]], a.rects)
+    np.testing.assert_array_equal(c.valid[:3, :a.valid.shape[1]], a.valid)
+    assert not c.valid[:3, a.valid.shape[1]:].any() and not c.rects[:3, a.rects.shape[1]:].any()
+    np.testing.assert_array_equal(c.rgb[3:], b.rgb)
+    with pytest.raises(ValueError, match="sizes"):
+        tr.GraspData.concat([a, synthetic_grasp_images(1, size=48, seed=0)])

@@ -65,3 +65,20 @@ def test_centre_crop_shifts_rectangles_and_drops_outside(dataset):
         np.testing.assert_allclose(c[:, 2:], inside[:, 2:])
     with pytest.raises(ValueError, match="crop"):
         load_jacquard(root, size=96, crop=50)
+
+
+def test_min_grasps_leaves_out_images_without_enough_rectangles(tmp_path):
+    from data_fixtures import make_sample
+    from hybgrax.data.jacquard import Grasps, JacquardSample, write_sample
+
+    full = make_sample("a", 0, seed=1, size=96)
+    empty = make_sample("b", 0, seed=2, size=96)
+    write_sample(tmp_path, full)
+    write_sample(tmp_path, JacquardSample(**{**empty.__dict__,
+                                             "grasps": Grasps.from_array(np.zeros((0, 5)))}))
+    assert len(load_jacquard(tmp_path, size=96)) == 2  # the default keeps every image
+    kept = load_jacquard(tmp_path, size=96, min_grasps=1)
+    assert len(kept) == 1 and kept.valid[0].sum() == len(full.grasps.as_array())
+    np.testing.assert_array_equal(kept.rgb[0], load_jacquard(tmp_path, size=96).rgb[0])
+    with pytest.raises(ValueError, match="≥ 1000 grasps"):
+        load_jacquard(tmp_path, size=96, min_grasps=1000)

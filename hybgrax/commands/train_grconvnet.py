@@ -11,7 +11,9 @@ def register_train(sub) -> None:
         description="Train GR-ConvNet on a Jacquard-format dataset (images resized to --size). "
                     "Rerun the same command on the same --workdir to resume. Metrics (loss, "
                     "rectangle-metric accuracy on the validation split): WORKDIR/metrics.jsonl.")
-    p.add_argument("--data", help="Jacquard-format dataset folder")
+    p.add_argument("--data", action="append", default=[], metavar="DIR",
+                   help="Jacquard-format dataset folder (repeatable: several are trained on "
+                        "together, e.g. both looks of hybgrax synth)")
     p.add_argument("--synthetic", type=int, default=0, metavar="N",
                    help="instead of --data: N generated box images (smoke runs)")
     p.add_argument("--workdir", required=True)
@@ -21,6 +23,9 @@ def register_train(sub) -> None:
                         "the fully convolutional model still runs on whole images)")
     p.add_argument("--depth", choices=("perfect", "stereo"), default="perfect")
     p.add_argument("--limit", type=int, default=None, help="use the first N images only")
+    p.add_argument("--min-grasps", type=int, default=0, metavar="N",
+                   help="leave out images with fewer than N ground-truth grasps (1: the scenes "
+                        "of synth --look jacquard whose object nothing could lift)")
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -56,8 +61,9 @@ def _run(args) -> int:
         from hybgrax.train.synthetic import synthetic_grasp_images
         data = synthetic_grasp_images(args.synthetic, size=args.size, seed=args.seed)
     else:
-        data = tr.load_jacquard(args.data, size=args.size, depth=args.depth, limit=args.limit,
-                                crop=args.crop)
+        data = tr.GraspData.concat(
+            tr.load_jacquard(d, size=args.size, depth=args.depth, limit=args.limit,
+                             crop=args.crop, min_grasps=args.min_grasps) for d in args.data)
     cfg = tr.GRConvNetTrainConfig(
         model=GRConvNetConfig(channels=args.channels), lr=args.lr, batch_size=args.batch_size,
         num_steps=args.steps, augment=not args.no_augment, val_fraction=args.val_fraction,

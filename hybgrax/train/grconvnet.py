@@ -77,9 +77,28 @@ class GraspData:
         return {"rgb": self.rgb[idx], "depth": self.depth[idx], "rects": self.rects[idx],
                 "valid": self.valid[idx]}
 
+    @classmethod
+    def concat(cls, parts) -> "GraspData":
+        """One dataset of several of the same image size (rectangles re-padded to the largest
+        count), in order: e.g. both looks of ``hybgrax synth``."""
+        parts = list(parts)
+        if not parts:
+            raise ValueError("concat needs at least one GraspData")
+        shapes = {p.rgb.shape[1:] for p in parts}
+        if len(shapes) > 1:
+            raise ValueError(f"datasets of different image sizes: {sorted(shapes)}")
+        r = max(p.rects.shape[1] for p in parts)
+        pad = lambda a, v: np.pad(a, [(0, 0), (0, r - a.shape[1])] + [(0, 0)] * (a.ndim - 2),
+                                  constant_values=v)  # noqa: E731
+        return cls(rgb=np.concatenate([p.rgb for p in parts]),
+                   depth=np.concatenate([p.depth for p in parts]),
+                   rects=np.concatenate([pad(p.rects, 0) for p in parts]),
+                   valid=np.concatenate([pad(p.valid, False) for p in parts]))
+
 
 def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
-                  max_rects: int | None = None, limit: int | None = None, crop: int | None = None) -> GraspData:
+                  max_rects: int | None = None, limit: int | None = None, crop: int | None = None,
+                  min_grasps: int = 0) -> GraspData:
     """A Jacquard-format dataset resized to ``size``×``size`` (images must be square).
 
     Depth goes through the pipeline's own ``hybgrax.observe.prepare_depth`` (holes — NaN and
@@ -92,6 +111,8 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
     fully convolutional, so a model trained on crops runs on the whole image at the same
     scale; on our synthetic scenes (objects dropped within ±4 cm of the table centre, ≤ 9 cm)
     a 112 px crop of the 224 px image keeps every label and costs a quarter per step.
+    ``min_grasps``: leave out images with fewer ground-truth rectangles (e.g. 1: the scenes of
+    ``synth --look jacquard`` whose object no jaw could lift; every Jacquard image has some).
     """
     if crop is not None and not (0 < crop <= size and crop % 4 == 0):
         raise ValueError(f"crop must be a multiple of 4 in (0, {size}], got {crop}")
@@ -118,6 +139,8 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
         img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
         d = np.asarray(prep(d, (size, size)))
         g = s.grasps.as_array().astype(np.float32)
+        if len(g) < min_grasps:
+            continue
         if max_rects is not None and len(g) > max_rects:
             g = g[np.linspace(0, len(g) - 1, max_rects).astype(int)]
         # pixel centres: image px i ↦ (i + 0.5)·k − 0.5
@@ -131,6 +154,8 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
         rgbs.append(img)
         depths.append(d)
         rects.append(g)
+    if not rects:
+        raise ValueError(f"no sample under {root} has ≥ {min_grasps} grasps")
     n = max([max_rects or 0] + [len(g) for g in rects])
     n = max(n, 1)
     pad = np.zeros((len(rects), n, 5), np.float32)
