@@ -21,7 +21,7 @@ import time
 import jax
 
 from hybgrax.grippers import resolve_gripper
-from hybgrax.rl.checkpointing import load_policy
+from hybgrax.rl.io import load_policy
 from hybgrax.rl.recipe import evaluate_policy, load_masks, mask_env_params, split_env_params
 
 

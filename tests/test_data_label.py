@@ -115,7 +115,7 @@ def test_two_workers_same_hash(dataset, tmp_path, capsys):
 
 
 def test_patch_set_feeds_drlr_mask_loader(dataset, tmp_path):
-    from hybgrax.rl.masks import load_mask_set
+    from hybgrax.rl.io import load_mask_set
 
     assert _label(dataset, tmp_path / "p") == 0
     ps = load_patch_set(tmp_path / "p")
@@ -148,7 +148,7 @@ def test_gadanext_loader_shares_images_across_grippers(dataset, tmp_path):
 
 
 def test_mask_set_subsample_is_evenly_spaced(dataset, tmp_path):
-    from hybgrax.rl.masks import load_mask_set
+    from hybgrax.rl.io import load_mask_set
 
     assert _label(dataset, tmp_path / "p") == 0
     ms = load_mask_set(str(tmp_path / "p"), "2f")

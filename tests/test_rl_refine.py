@@ -8,9 +8,9 @@ import pytest
 
 from hybgrax.grippers import get_gripper
 from hybgrax.quality import QParams, score_pose
-from hybgrax.rl.checkpointing import load_policy, save_policy
+from hybgrax.rl.io import load_mask_set, load_policy, save_policy
 from hybgrax.rl.env import apply_action, pose_frame_and_terms
-from hybgrax.rl.masks import load_mask_set, shape_bank, split_indices
+from hybgrax.rl.masks import shape_bank, split_indices
 from hybgrax.rl.networks import make_network
 from hybgrax.rl.refine import refine
 

@@ -134,7 +134,7 @@ def _drlr_success(policy, spec, n=64, seed=7):
 @pytest.mark.parametrize("gripper", sorted(os.path.basename(p) for p in
                                            glob.glob(str(CKPT / "drlr" / "*"))))
 def test_shipped_drlr_policy_refines_uniform_starts(gripper):
-    from hybgrax.rl.checkpointing import load_policy
+    from hybgrax.rl.io import load_policy
 
     policy = load_policy(str(CKPT / "drlr" / gripper))
     assert policy.meta["gripper"] == gripper

@@ -19,7 +19,7 @@ from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
 from hybgrax.train import common
 from hybgrax.train import gadanext as tg
 from hybgrax.train import grconvnet as tr
-from hybgrax.train.synthetic import synthetic_grasp_images, synthetic_patches
+from hybgrax.train.toy_data import synthetic_grasp_images, synthetic_patches
 
 TINY = GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8))
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -152,7 +152,7 @@ _PARALLEL = textwrap.dedent("""
     from hybgrax.models.gadanext import GAdaNext, GAdaNextConfig
     from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig
     from hybgrax.train import common, gadanext as tg, grconvnet as tr
-    from hybgrax.train.synthetic import synthetic_grasp_images, synthetic_patches
+    from hybgrax.train.toy_data import synthetic_grasp_images, synthetic_patches
     assert len(jax.devices()) == 8, jax.devices()
     patches = synthetic_patches(8, get_gripper("3f-v1"), seed=2)
     images = synthetic_grasp_images(8, size=32, seed=2)

@@ -26,7 +26,7 @@ def test_train_resume_and_predict_via_cli(tmp_path, capsys):
              if json.loads(ln)["split"] == "train"]
     assert steps == [1, 2, 3, 4, 5, 6]
     capsys.readouterr()
-    from hybgrax.train.synthetic import synthetic_grasp_images
+    from hybgrax.train.toy_data import synthetic_grasp_images
     d = synthetic_grasp_images(1, size=80, seed=3)
     cv2.imwrite(str(tmp_path / "rgb.png"), cv2.cvtColor(d.rgb[0], cv2.COLOR_RGB2BGR))
     np.save(tmp_path / "depth.npy", d.depth[0])

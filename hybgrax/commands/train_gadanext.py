@@ -50,7 +50,7 @@ def _run(args) -> int:
     if args.distributed:
         common.init_distributed()
     if args.synthetic:
-        from hybgrax.train.synthetic import synthetic_patches
+        from hybgrax.train.toy_data import synthetic_patches
         data = synthetic_patches(args.synthetic, [resolve_gripper(g) for g in
                                                   (args.gripper or ["2f"])], seed=args.seed)
     else:

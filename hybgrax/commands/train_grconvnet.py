@@ -58,7 +58,7 @@ def _run(args) -> int:
     if args.distributed:
         common.init_distributed()
     if args.synthetic:
-        from hybgrax.train.synthetic import synthetic_grasp_images
+        from hybgrax.train.toy_data import synthetic_grasp_images
         data = synthetic_grasp_images(args.synthetic, size=args.size, seed=args.seed)
     else:
         data = tr.GraspData.concat(

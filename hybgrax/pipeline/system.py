@@ -92,7 +92,7 @@ class HybGrasp:
           variant: one of ``VARIANTS``. options: any static field (k, clearance, margin_px,
             threshold, input_px_per_m, seed, …), as ``configured`` takes them.
         """
-        from hybgrax.rl.checkpointing import load_policy
+        from hybgrax.rl.io import load_policy
         from hybgrax.train.gadanext import load_gadanext
         from hybgrax.train.grconvnet import load_grconvnet
 

@@ -1,16 +1,17 @@
 """DRLR: the refinement environment (gymnax), in-JAX PPO, greedy refinement and its driver.
 
 Pure, jittable core: ``RefineEnv`` / ``EnvParams`` (``env``), ``make_train`` / ``PPOConfig`` /
-``PPOHParams`` (``ppo``), ``refine`` (``refine``). I/O at the edges: ``train_chunked``
-(``driver``), ``save_policy`` / ``load_policy`` / orbax runner checkpoints (``checkpointing``),
-mask generation and loading (``masks``).
+``PPOHParams`` (``ppo``), ``refine`` (``refine``), mask generation (``masks``). All file I/O in
+one edge module, ``io``: runner checkpoints and the metrics log (through
+``hybgrax.train.common``'s, the one mechanism of every trainer), ``save_policy`` /
+``load_policy``, ``load_mask_set``; ``train_chunked`` (``driver``) calls it between chunks.
 """
 
-from hybgrax.rl.checkpointing import Policy, load_policy, save_policy
 from hybgrax.rl.driver import TrainResult, train_chunked
 from hybgrax.rl.env import (ACTIONS, EnvParams, EnvState, RefineEnv, apply_action,
                             compute_weak_labels, make_env_params, sample_initial_pose)
-from hybgrax.rl.masks import MaskSet, load_mask_set, shape_bank, shape_mask, split_indices
+from hybgrax.rl.io import Policy, load_mask_set, load_policy, save_policy
+from hybgrax.rl.masks import MaskSet, shape_bank, shape_mask, split_indices
 from hybgrax.rl.networks import ConvActorCritic, PatchActorCritic, make_network
 from hybgrax.rl.ppo import (PPOConfig, PPOHParams, RunnerState, compute_gae, make_train,
                             make_trainer, stack_hparams)

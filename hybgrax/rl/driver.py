@@ -3,7 +3,7 @@
 ``train_chunked`` vmaps ``make_trainer(config).run`` over seeds (and per-seed hyperparameters),
 compiles one chunk of ``chunk`` updates, and between chunks shows progress (tqdm), appends the
 chunk's metrics to ``<workdir>/metrics.jsonl`` and writes an orbax checkpoint of the whole runner
-state to ``<workdir>/checkpoints``. Started again on the same workdir, it restores the newest
+state to ``<workdir>/checkpoints`` (both through ``hybgrax.rl.io``). Started again on the same workdir, it restores the newest
 checkpoint and continues; because a chunk is the same scanned update as the uninterrupted
 ``train`` and the PRNG key lives in the runner state, the result equals an uninterrupted run
 with the same key (tested).
@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import collections
 import functools
-import json
 import os
 import time
 from typing import NamedTuple
@@ -22,14 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybgrax.rl.checkpointing import restore_intact, save_runner
+from hybgrax.rl import io
 from hybgrax.rl.env import EnvParams
 from hybgrax.rl.ppo import PPOConfig, PPOHParams, RunnerState, make_trainer
 
 __all__ = ["TrainResult", "train_chunked", "seed_keys", "broadcast_hparams", "read_metrics"]
 
-METRICS_FILE = "metrics.jsonl"
-CKPT_DIR = "checkpoints"
 
 
 class TrainResult(NamedTuple):
@@ -58,21 +55,7 @@ def broadcast_hparams(hparams: PPOHParams | None, seeds: int) -> PPOHParams:
 
 def read_metrics(workdir: str, upto: int | None = None) -> list[dict]:
     """Metric records (one per update) from ``metrics.jsonl``, those with update ≤ upto."""
-    path = os.path.join(workdir, METRICS_FILE)
-    if not os.path.exists(path):
-        return []
-    with open(path) as f:
-        rows = [json.loads(line) for line in f if line.strip()]
-    return [r for r in rows if upto is None or r["update"] <= upto]
-
-
-def _write_metrics(workdir: str, rows: list[dict]) -> None:
-    path = os.path.join(workdir, METRICS_FILE)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        for r in rows:
-            f.write(json.dumps(r) + "\n")
-    os.replace(tmp, path)
+    return [r for r in io.metrics_log(workdir).read() if upto is None or r["update"] <= upto]
 
 
 @functools.lru_cache(maxsize=8)
@@ -121,13 +104,27 @@ def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, see
         else broadcast_hparams(hparams, seeds)
     t_start = time.perf_counter()
     runner = init(seed_keys(seed, seeds), hp, env_params)
-    ckpt_dir = os.path.join(workdir, CKPT_DIR)
-    got = restore_intact(ckpt_dir, runner) if resume else None  # skips a damaged newest one
+    ckpt = io.checkpointer(workdir)
+    try:
+        return _train(ckpt, config, env_params, workdir, runner, hp, run_k, seeds=seeds,
+                      seed=seed, chunk=chunk, progress=progress, resume=resume,
+                      max_chunks=max_chunks, checkpoint=checkpoint, t_start=t_start)
+    finally:
+        ckpt.close()
+
+
+def _train(ckpt, config, env_params, workdir, runner, hp, run_k, *, seeds, seed, chunk,
+           progress, resume, max_chunks, checkpoint, t_start) -> TrainResult:
     resumed = None
-    if got is not None:
-        runner, resumed = got
-    rows = read_metrics(workdir, upto=resumed - 1 if resumed is not None else -1)
+    if resume and ckpt.latest_step() is not None:  # skips a damaged newest checkpoint
+        runner, _ = ckpt.restore(runner)
+        resumed = int(np.asarray(runner.update)[0])
+    log = io.metrics_log(workdir)
+    log.truncate_after(resumed - 1 if resumed is not None else -1)
+    rows = log.read()
     done = int(np.asarray(runner.update)[0])
+    run_config = {"kind": "drlr", "seeds": seeds, "seed": seed, "chunk": chunk,
+                  "num_updates": int(config.num_updates)}
 
     compile_s = 0.0
 
@@ -153,11 +150,12 @@ def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, see
         for i in range(k):
             rows.append({"update": done + i,
                          **{m: np.asarray(v)[:, i].tolist() for m, v in metrics.items()}})
+            log.write(rows[-1])
         done += k
         n_chunks += 1
-        _write_metrics(workdir, rows)
         if checkpoint:
-            save_runner(ckpt_dir, done, runner)
+            ckpt.save(runner, run_config, step=done)
+            ckpt.wait()
         if bar is not None:
             last = rows[-1]
             bar.set_postfix(feasible=f"{np.mean(last['feasible']):.3f}",

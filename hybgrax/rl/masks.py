@@ -1,34 +1,16 @@
-"""Object masks for DRLR: a deterministic shape generator and a loader for mask files.
+"""Object masks for DRLR: a deterministic shape generator and the ``MaskSet`` container.
 
 Generated shapes (development data until the Data issue's labelled patch sets exist): every mask
 is the union of 1–3 primitives — ellipse, box, L or T — each rotated and placed near the patch
 centre (σ = S/10), with half-extents in [S/20, S/4]. ``shape_mask(key)`` is a pure function of
 its key, so a bank drawn from a seed is the same on every machine.
 
-Mask files (``load_mask_set``): a directory of ``.npy`` / ``.npz`` files, or one such file.
-
-* ``.npy``: a (S, S) or (N, S, S) array, bool or 0/1.
-* ``.npz``: the *patch-set schema* below; a file with no ``masks`` key contributes every
-  array of shape (S, S) or (N, S, S) it holds.
-
-Patch-set schema (what a Data shard writes so that DRLR reads it without code changes)::
-
-    masks          (N, S, S) bool     object masks (ground truth or depth-derived)
-    label_thetas   (N, K) float32     optional: weak labels / GAdaNext outputs, radians
-    label_widths   (N, K) float32     optional: px
-    label_valid    (N, K) bool        optional: which of the K slots hold a label
-    gripper        () str             optional: the gripper the labels are for
-
-Labels are used only when every file carries them and ``gripper`` matches (when present);
-otherwise the caller computes weak labels with ``hybgrax.quality``. A patch set written by
-``hybgrax label`` (a folder with ``manifest.json``) is read with ``hybgrax.data.shards``, the one
-patch-set reader; another layout plugs in by building a ``MaskSet``.
+Mask files are read by ``hybgrax.rl.io.load_mask_set`` (its docstring gives the schema).
 """
 
 from __future__ import annotations
 
 import math
-import os
 from typing import NamedTuple
 
 import jax
@@ -37,7 +19,7 @@ import numpy as np
 
 from hybgrax.render import pixel_grid
 
-__all__ = ["shape_mask", "shape_bank", "MaskSet", "load_mask_set", "split_indices", "SHAPE_KINDS"]
+__all__ = ["shape_mask", "shape_bank", "MaskSet", "split_indices", "SHAPE_KINDS"]
 
 SHAPE_KINDS = ("ellipse", "box", "L", "T")
 _MAX_PARTS = 3
@@ -135,86 +117,6 @@ class MaskSet(NamedTuple):
             raise ValueError(f"need at least 2 masks, got max {n}")
         return self.take(evenly_spaced(total, n),
                          f"{self.source} (every {total / n:.2f}th: {n} of {total})")
-
-
-def _as_stack(arr, name: str) -> np.ndarray:
-    arr = np.asarray(arr)
-    if arr.ndim == 2:
-        arr = arr[None]
-    if arr.ndim != 3 or arr.shape[1] != arr.shape[2]:
-        raise ValueError(f"{name}: masks must be (S, S) or (N, S, S), got {arr.shape}")
-    if arr.dtype != bool and not np.isin(np.unique(arr), (0, 1)).all():
-        raise ValueError(f"{name}: masks must be bool or 0/1, got values of dtype {arr.dtype}")
-    return arr.astype(bool)
-
-
-def _load_file(path: str):
-    name = os.path.basename(path)
-    if path.endswith(".npy"):
-        return _as_stack(np.load(path), name), None
-    with np.load(path, allow_pickle=False) as z:
-        if "masks" in z.files:
-            masks = _as_stack(z["masks"], name)
-            labels = None
-            if all(k in z.files for k in ("label_thetas", "label_widths", "label_valid")):
-                labels = tuple(np.asarray(z[k]) for k in ("label_thetas", "label_widths",
-                                                          "label_valid"))
-                labels += (str(z["gripper"]) if "gripper" in z.files else None,)
-            return masks, labels
-        stacks = [_as_stack(z[k], f"{name}:{k}") for k in z.files if np.ndim(z[k]) in (2, 3)]
-        if not stacks:
-            raise ValueError(f"{name}: no (S, S) or (N, S, S) arrays in it")
-        return np.concatenate(stacks), None
-
-
-def _load_patch_set(path: str, gripper: str | None) -> MaskSet:
-    """A labelled patch set written by ``hybgrax label`` (``hybgrax.data.shards``): the
-    depth-derived object masks, and its weak labels when they are for ``gripper``."""
-    from hybgrax.data.shards import load_patch_set
-
-    ps = load_patch_set(path)
-    d = ps.get(np.arange(len(ps)), ["mask", "label_theta", "label_width", "label_valid"])
-    if gripper is not None and ps.manifest["config"]["gripper"]["name"] != gripper:
-        return MaskSet(d["mask"], source=f"{path} (labels for another gripper dropped)")
-    return MaskSet(d["mask"], d["label_theta"], d["label_width"], d["label_valid"], source=path)
-
-
-def load_mask_set(path: str, gripper: str | None = None) -> MaskSet:
-    """Load masks (and labels, when present) from a directory or a file. See the module doc.
-
-    Args:
-      path: a directory of ``.npy``/``.npz`` files (read in sorted order) or one file.
-      gripper: the gripper name the labels must be for; labels for another are dropped.
-
-    Raises:
-      FileNotFoundError: if the path does not exist. ValueError: no masks, or bad shapes.
-    """
-    if os.path.isfile(os.path.join(path, "manifest.json")):
-        return _load_patch_set(path, gripper)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"no such mask file or directory: {path}")
-    if os.path.isdir(path):
-        files = sorted(os.path.join(path, f) for f in os.listdir(path)
-                       if f.endswith((".npy", ".npz")))
-        if not files:
-            raise ValueError(f"{path}: no .npy or .npz files in this directory")
-    else:
-        files = [path]
-    masks, labels = zip(*(_load_file(f) for f in files))
-    sizes = {m.shape[1] for m in masks}
-    if len(sizes) != 1:
-        raise ValueError(f"{path}: masks of different sizes {sorted(sizes)}")
-    out = MaskSet(masks=np.concatenate(masks), source=os.path.abspath(path))
-    usable = all(lb is not None and (gripper is None or lb[3] in (None, gripper))
-                 for lb in labels)
-    if usable:
-        k = {lb[0].shape[1] for lb in labels}
-        if len(k) == 1:
-            th, wd, va = (np.concatenate([lb[i] for lb in labels]) for i in range(3))
-            out = out._replace(label_thetas=th.astype(np.float32),
-                               label_widths=wd.astype(np.float32),
-                               label_valid=va.astype(bool))
-    return out
 
 
 def split_indices(n: int, test_fraction: float = 0.1, seed: int = 0):

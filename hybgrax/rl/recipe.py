@@ -22,10 +22,10 @@ import jax
 import numpy as np
 
 from hybgrax.grippers import GripperSpec
-from hybgrax.rl.checkpointing import save_policy
+from hybgrax.rl.io import load_mask_set, save_policy
 from hybgrax.rl.driver import train_chunked
 from hybgrax.rl.env import EnvParams, make_env_params
-from hybgrax.rl.masks import MaskSet, load_mask_set, shape_bank, split_indices
+from hybgrax.rl.masks import MaskSet, shape_bank, split_indices
 from hybgrax.quality import q_params_dict
 from hybgrax.rl.ppo import PPOConfig, PPOHParams
 from hybgrax.rl.refine import evaluate_refinement

@@ -172,8 +172,9 @@ class Checkpointer:
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
 
-    def save(self, state: TrainState, config: dict) -> None:
-        step = int(jax.device_get(state.step))
+    def save(self, state, config: dict, step: int | None = None) -> None:
+        """Save ``state`` (a TrainState, or any pytree with ``step`` given) and ``config``."""
+        step = int(jax.device_get(state.step)) if step is None else int(step)
         self.manager.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
                                                         config=ocp.args.JsonSave(config)))
 
@@ -238,18 +239,20 @@ def load_trained(path, kind: str, name: str, abstract_state: Callable[[dict], An
 
 
 class MetricsLog:
-    """Append-only JSONL metrics file (written by process 0 only)."""
+    """Append-only JSONL metrics file (written by process 0 only); ``key``: the record field
+    that counts progress ("step" for the supervised trainers, "update" for DRLR)."""
 
-    def __init__(self, path):
+    def __init__(self, path, key: str = "step"):
         self.path = Path(path)
+        self.key = key
         self.enabled = jax.process_index() == 0
 
     def truncate_after(self, step: int) -> None:
-        """Drop records with ``step`` > step (atomically), e.g. after resuming from ``step``."""
+        """Drop records whose ``key`` is > step (atomically), e.g. after resuming from ``step``."""
         if not (self.enabled and self.path.is_file()):
             return
         keep = [ln for ln in self.path.read_text().splitlines()
-                if ln.strip() and json.loads(ln).get("step", 0) <= step]
+                if ln.strip() and json.loads(ln).get(self.key, 0) <= step]
         tmp = self.path.with_suffix(".jsonl.tmp")
         tmp.write_text("".join(ln + "\n" for ln in keep))
         os.replace(tmp, self.path)

@@ -1,4 +1,5 @@
-"""Small synthetic training sets for tests, smoke runs and benchmarks (not for real training).
+"""Toy training sets for tests, smoke runs and benchmarks (not for real training; the real
+synthetic data, pybullet scenes in Jacquard's layout, is ``hybgrax.data.synth``).
 
 * ``synthetic_patches``: 64×64 RGB-D patches of one random object (ellipse or box) on a table,
   labelled by the real weak labeller (Q on the ground-truth mask, top-10 feasible).
@@ -132,9 +133,3 @@ def synthetic_grasp_images(n: int, *, size: int = 64, max_objects: int = 3,
     return GraspData(rgb=np.stack(rgbs), depth=np.stack(depths), rects=np.stack(rects),
                      valid=np.stack(valid))
 
-
-def __getattr__(name):  # GraspData lives with its trainer; re-exported lazily (no import cycle)
-    if name == "GraspData":
-        from hybgrax.train.grconvnet import GraspData
-        return GraspData
-    raise AttributeError(name)
