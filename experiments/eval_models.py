@@ -85,9 +85,19 @@ def eval_gadanext(ckpt, patches_root, grippers, limit, untrained=False, clearanc
     return rows
 
 
-def eval_grconvnet(ckpt, root, limit, size=None):
+def eval_grconvnet(ckpt, root, limit, size=None, *, tilt: float = 0.0, level: bool = False,
+                   min_grasps: int = 0):
+    """GR-ConvNet's top-1 rectangle accuracy on a Jacquard-format split. ``tilt`` (m): add a
+    table that recedes by that much from the bottom row to the top one, as Jacquard's tilted
+    camera sees it (14.2 cm on the shared samples); ``level``: level the table's plane out
+    first, as ``HybGrasp.localize`` does (``level_depth``); ``min_grasps``: leave out images
+    with fewer ground-truth grasps."""
+    import jax
+
+    from hybgrax.depth import table_plane
     from hybgrax.train import common
-    from hybgrax.train.grconvnet import evaluate_grasp_data, load_grconvnet, load_jacquard
+    from hybgrax.train.grconvnet import GraspData, evaluate_grasp_data, load_grconvnet, \
+        load_jacquard
 
     _, variables = load_grconvnet(ckpt)
     if size is None:  # the training input side (a crop's side when trained with --crop)
@@ -95,9 +105,18 @@ def eval_grconvnet(ckpt, root, limit, size=None):
         size = saved.read_config()["image_size"]
         saved.close()
     t = time.perf_counter()
-    data = load_jacquard(root, size=size, limit=limit)
+    data = load_jacquard(root, size=size, limit=limit, min_grasps=min_grasps)
+    depth = data.depth
+    if tilt:
+        depth = depth + np.float32(tilt) * (0.5 - np.arange(size, dtype=np.float32)
+                                            / (size - 1))[None, :, None]
+    if level:
+        plane = np.asarray(jax.jit(jax.vmap(table_plane))(depth))
+        depth = depth - plane + plane.mean(axis=(1, 2), keepdims=True)
+    data = GraspData(rgb=data.rgb, depth=depth.astype(np.float32), rects=data.rects,
+                     valid=data.valid)
     res = evaluate_grasp_data(variables, data)
-    return {"images": len(data), "size": size, **res,
+    return {"images": len(data), "size": size, "tilt_m": tilt, "level": level, **res,
             "wall_s": round(time.perf_counter() - t, 1)}
 
 
@@ -201,6 +220,14 @@ def main() -> None:
     ap.add_argument("--depth", choices=("perfect", "stereo"), default="perfect")
     ap.add_argument("--sheet", help="contact sheet PNG for --real")
     ap.add_argument("--strict", action="store_true", help="--real: fail on an unreadable sample")
+    ap.add_argument("--tilt", type=float, default=0.0, metavar="M",
+                    help="--jacquard: add a table receding by M metres bottom to top (0.142: "
+                         "Jacquard's camera)")
+    ap.add_argument("--level", action="store_true",
+                    help="--jacquard: level the table plane out first (the pipeline's "
+                         "level_depth)")
+    ap.add_argument("--min-grasps", type=int, default=0,
+                    help="--jacquard: leave out images with fewer ground-truth grasps")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if not (args.gadanext or args.grconvnet or args.real):
@@ -239,12 +266,13 @@ def main() -> None:
                   f"depth): rectangle accuracy {100 * r['rect_accuracy']:.1f}%, centre on the "
                   f"object {100 * r['on_object']:.1f}%, {r['found']} with a grasp")
     if args.grconvnet and args.jacquard:
-        r = eval_grconvnet(args.grconvnet, args.jacquard, args.limit, args.size)
+        r = eval_grconvnet(args.grconvnet, args.jacquard, args.limit, args.size,
+                           tilt=args.tilt, level=args.level, min_grasps=args.min_grasps)
         if args.json:
             print(json.dumps({"model": "grconvnet", **r}))
         else:
-            print(f"GR-ConvNet {r['images']} images at {r['size']} px: rectangle accuracy "
-                  f"{100 * r['rect_accuracy']:.1f}%")
+            print(f"GR-ConvNet {r['images']} images at {r['size']} px (tilt {r['tilt_m']} m, "
+                  f"level {r['level']}): rectangle accuracy {100 * r['rect_accuracy']:.1f}%")
 
 
 if __name__ == "__main__":

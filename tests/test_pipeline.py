@@ -119,6 +119,27 @@ def test_an_image_at_another_resolution_is_brought_to_the_training_scale(scene, 
     assert (c["x"], c["y"], c["theta_deg"]) == (b["x"], b["y"], b["theta_deg"])
 
 
+def test_a_tilted_table_is_levelled_before_grconvnet(scene, hybgrasp):
+    """Jacquard's tilted camera (the table recedes 14.2 cm bottom to top): with
+    ``level_depth`` GR-ConvNet is given the flat table's depth up to a constant (which its
+    mean subtraction removes) and finds the same points; without it, it is given the tilt."""
+    from hybgrax.observe import prepare_image
+
+    rgb, depth, _ = scene
+    h = depth.shape[0]
+    ramp = (0.142 * (0.5 - np.arange(h) / (h - 1)))[:, None].astype(np.float32)
+    r, flat = prepare_image(rgb, depth, (224, 224))
+    _, tilted = prepare_image(rgb, depth + ramp, (224, 224))
+    a, b = hybgrasp.network_depth(flat), hybgrasp.network_depth(tilted)
+    off = np.asarray(b - a)
+    assert np.ptp(off) < 2e-3, np.ptp(off)  # a constant, to the plane fit's noise
+    pa, pb = hybgrasp.localize(r, flat), hybgrasp.localize(r, tilted)
+    np.testing.assert_allclose(np.asarray(pb.x)[:3], np.asarray(pa.x)[:3], atol=1.0)
+    np.testing.assert_allclose(np.asarray(pb.y)[:3], np.asarray(pa.y)[:3], atol=1.0)
+    raw = hybgrasp.configured(level_depth=False)
+    assert np.ptp(np.asarray(raw.network_depth(tilted) - raw.network_depth(flat))) > 0.1
+
+
 def test_depth_holes_do_not_reach_the_networks(scene, hybgrasp):
     """NaN, −1 (Jacquard's stereo holes) and zeros: a finite grasp on the object."""
     rgb, depth, mask = scene
