@@ -294,3 +294,31 @@ def test_grasp_data_concat_repads_rectangles_and_refuses_mixed_sizes():
     np.testing.assert_array_equal(c.rgb[3:], b.rgb)
     with pytest.raises(ValueError, match="sizes"):
         tr.GraspData.concat([a, synthetic_grasp_images(1, size=48, seed=0)])
+
+
+def test_maps_loss_scores_angle_and_width_on_grasp_pixels_only():
+    """masked: quality over every pixel, cos/sin/width over the target's grasp pixels (NumPy
+    by hand); a wrong angle off the grasp pixels costs nothing, on them it does; the original
+    (unmasked) loss averages every map over every pixel."""
+    rng = np.random.default_rng(0)
+    shape = (2, 6, 5)
+    target = {n: np.zeros(shape, np.float32) for n in tr.MAPS}
+    hit = rng.random(shape) < 0.2
+    target["quality"][hit] = 1.0
+    target["cos"][hit], target["sin"][hit] = 0.6, -0.8
+    target["width"][hit] = 0.3
+    pred = {n: rng.normal(0, 0.7, shape).astype(np.float32) for n in tr.MAPS}
+
+    def huber(a, b):
+        d = np.abs(a - b)
+        return np.where(d <= 1, 0.5 * d * d, d - 0.5)
+
+    want = huber(pred["quality"], target["quality"]).mean() + sum(
+        huber(pred[n], target[n])[hit].sum() / hit.sum() for n in ("cos", "sin", "width"))
+    assert float(tr.maps_loss(pred, target)) == pytest.approx(want, rel=1e-5)
+    plain = sum(huber(pred[n], target[n]).mean() for n in tr.MAPS)
+    assert float(tr.maps_loss(pred, target, masked=False)) == pytest.approx(plain, rel=1e-5)
+    off = {**pred, "cos": np.where(hit, pred["cos"], 5.0).astype(np.float32)}
+    assert float(tr.maps_loss(off, target)) == pytest.approx(want, rel=1e-5)
+    on = {**pred, "cos": np.where(hit, 5.0, pred["cos"]).astype(np.float32)}
+    assert float(tr.maps_loss(on, target)) > want + 1.0

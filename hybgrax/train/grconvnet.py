@@ -1,7 +1,14 @@
 """Train GR-ConvNet on Jacquard-format grasp datasets (or in-memory ``GraspData``).
 
-Loss: the original's — smooth-L1 on each of the four maps (quality, cos 2θ, sin 2θ, width),
-summed. Targets are built inside the jitted step from the rectangles
+Loss: smooth-L1 on each of the four maps (quality, cos 2θ, sin 2θ, width), summed — the
+original's, except that by default (``masked_loss``) the angle and width maps are scored on the
+grasp pixels only (``maps_loss``). The original averages all four over every pixel; with
+grasp pixels a few per cent of the image, the angle maps then learn to be zero: trained that
+way (the model shipped before 2026-12-15's fifth session, and its fine-tuned successor),
+|(cos 2θ, sin 2θ)| at grasp pixels was 0.07 instead of 1 and the angle there 45° off in the
+median, i.e. random (a constant −66° almost everywhere), which the rectangle metric on our
+synthetic scenes, where most objects take grasps at many angles, did not show. Only the angle
+at GR-ConvNet's peak is ever read, so nothing is lost by not asking for zeros elsewhere. Targets are built inside the jitted step from the rectangles
 (``hybgrax.models.grconvnet.grasp_targets``). Augmentation, exact on the pixel grid and applied
 to image and target maps together: quarter turns (θ → θ + 90°: cos 2θ and sin 2θ change sign)
 and a horizontal mirror (θ → −θ: sin 2θ changes sign; a parallel gripper is mirror symmetric).
@@ -39,6 +46,7 @@ class GRConvNetTrainConfig(common.NestedModelConfig):
     batch_size: int = 8
     num_steps: int = 5000
     augment: bool = True
+    masked_loss: bool = True
     val_fraction: float = 0.1
     val_max: int = 256
     seed: int = 0
@@ -189,9 +197,17 @@ def augment_maps(k, flip, rgb, depth, maps):
     return mirror(rgb), mirror(depth), maps
 
 
-def maps_loss(pred, target):
-    """Sum over the four maps of the mean smooth-L1 (Huber, δ = 1)."""
-    return sum(jnp.mean(optax.huber_loss(pred[n], target[n])) for n in MAPS)
+def maps_loss(pred, target, masked: bool = True):
+    """Smooth-L1 (Huber, δ = 1) summed over the four maps: quality averaged over every pixel;
+    cos, sin and width averaged over the grasp pixels (target quality > 0) with ``masked``,
+    over every pixel without (the original's loss; module docstring). Maps: (B, H, W)."""
+    if not masked:
+        return sum(jnp.mean(optax.huber_loss(pred[n], target[n])) for n in MAPS)
+    hit = target["quality"] > 0
+    n_hit = jnp.maximum(jnp.sum(hit), 1)
+    return jnp.mean(optax.huber_loss(pred["quality"], target["quality"])) + sum(
+        jnp.sum(jnp.where(hit, optax.huber_loss(pred[n], target[n]), 0.0)) / n_hit
+        for n in MAPS[1:])
 
 
 @functools.lru_cache(maxsize=8)
@@ -211,7 +227,7 @@ def _targets(batch, shape):
         batch["rects"], batch["valid"])
 
 
-def make_train_step(model, tx, mesh, *, augment: bool):
+def make_train_step(model, tx, mesh, *, augment: bool, masked_loss: bool = True):
     """Jitted data-parallel step ``(state, batch, key) -> (state, metrics)``.
 
     BatchNorm statistics are those of the global batch (the step is one global computation).
@@ -232,7 +248,7 @@ def make_train_step(model, tx, mesh, *, augment: bool):
         def loss_fn(params):
             out, upd = model.apply({"params": params, "batch_stats": state.batch_stats}, rgb,
                                    depth, train=True, mutable=["batch_stats"])
-            return maps_loss(out, maps), upd["batch_stats"]
+            return maps_loss(out, maps, masked_loss), upd["batch_stats"]
 
         (loss, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
@@ -302,7 +318,7 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
                              f"train {cfg.model.to_dict()} (match --channels)")
         state = state.replace(params=init_vars["params"], batch_stats=init_vars["batch_stats"])
     state = common.replicate(mesh, state)
-    step = make_train_step(model, tx, mesh, augment=cfg.augment)
+    step = make_train_step(model, tx, mesh, augment=cfg.augment, masked_loss=cfg.masked_loss)
     rows = cfg.batch_size // jax.process_count()
     lo = jax.process_index() * rows
 
