@@ -297,9 +297,9 @@ def test_grasp_data_concat_repads_rectangles_and_refuses_mixed_sizes():
 
 
 def test_maps_loss_scores_angle_and_width_on_grasp_pixels_only():
-    """masked: quality over every pixel, cos/sin/width over the target's grasp pixels (NumPy
-    by hand); a wrong angle off the grasp pixels costs nothing, on them it does; the original
-    (unmasked) loss averages every map over every pixel."""
+    """The original (default) loss averages every map over every pixel; masked: quality over
+    every pixel, cos/sin/width over the target's grasp pixels (NumPy by hand), where a wrong
+    angle off the grasp pixels costs nothing and on them it does."""
     rng = np.random.default_rng(0)
     shape = (2, 6, 5)
     target = {n: np.zeros(shape, np.float32) for n in tr.MAPS}
@@ -315,10 +315,11 @@ def test_maps_loss_scores_angle_and_width_on_grasp_pixels_only():
 
     want = huber(pred["quality"], target["quality"]).mean() + sum(
         huber(pred[n], target[n])[hit].sum() / hit.sum() for n in ("cos", "sin", "width"))
-    assert float(tr.maps_loss(pred, target)) == pytest.approx(want, rel=1e-5)
+    assert float(tr.maps_loss(pred, target, masked=True)) == pytest.approx(want, rel=1e-5)
     plain = sum(huber(pred[n], target[n]).mean() for n in tr.MAPS)
-    assert float(tr.maps_loss(pred, target, masked=False)) == pytest.approx(plain, rel=1e-5)
+    assert float(tr.maps_loss(pred, target)) == pytest.approx(plain, rel=1e-5)
     off = {**pred, "cos": np.where(hit, pred["cos"], 5.0).astype(np.float32)}
-    assert float(tr.maps_loss(off, target)) == pytest.approx(want, rel=1e-5)
+    assert float(tr.maps_loss(off, target, masked=True)) == pytest.approx(want, rel=1e-5)
+    assert float(tr.maps_loss(off, target)) > plain + 1.0
     on = {**pred, "cos": np.where(hit, 5.0, pred["cos"]).astype(np.float32)}
-    assert float(tr.maps_loss(on, target)) > want + 1.0
+    assert float(tr.maps_loss(on, target, masked=True)) > want + 1.0

@@ -34,9 +34,9 @@ def register_train(sub) -> None:
                    help="start from this GR-ConvNet workdir's weights (fine-tune; e.g. "
                         "hybgrax/checkpoints/grconvnet); --channels must match")
     p.add_argument("--no-augment", action="store_true")
-    p.add_argument("--unmasked-loss", action="store_true",
-                   help="the original's loss: angle and width maps scored on every pixel, not "
-                        "only on grasp pixels (hybgrax.train.grconvnet's docstring)")
+    p.add_argument("--masked-loss", action="store_true",
+                   help="score the angle and width maps on grasp pixels only, not on every "
+                        "pixel as the original does (hybgrax.train.grconvnet's docstring)")
     p.add_argument("--val-fraction", type=float, default=0.1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--ckpt-every", type=int, default=500)
@@ -69,7 +69,7 @@ def _run(args) -> int:
                              crop=args.crop, min_grasps=args.min_grasps) for d in args.data)
     cfg = tr.GRConvNetTrainConfig(
         model=GRConvNetConfig(channels=args.channels), lr=args.lr, batch_size=args.batch_size,
-        num_steps=args.steps, augment=not args.no_augment, masked_loss=not args.unmasked_loss,
+        num_steps=args.steps, augment=not args.no_augment, masked_loss=args.masked_loss,
         val_fraction=args.val_fraction,
         seed=args.seed, ckpt_every=args.ckpt_every, log_every=args.log_every,
         eval_every=args.eval_every)

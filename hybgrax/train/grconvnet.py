@@ -1,14 +1,19 @@
 """Train GR-ConvNet on Jacquard-format grasp datasets (or in-memory ``GraspData``).
 
-Loss: smooth-L1 on each of the four maps (quality, cos 2θ, sin 2θ, width), summed — the
-original's, except that by default (``masked_loss``) the angle and width maps are scored on the
-grasp pixels only (``maps_loss``). The original averages all four over every pixel; with
-grasp pixels a few per cent of the image, the angle maps then learn to be zero: trained that
-way (the model shipped before 2026-12-15's fifth session, and its fine-tuned successor),
-|(cos 2θ, sin 2θ)| at grasp pixels was 0.07 instead of 1 and the angle there 45° off in the
-median, i.e. random (a constant −66° almost everywhere), which the rectangle metric on our
-synthetic scenes, where most objects take grasps at many angles, did not show. Only the angle
-at GR-ConvNet's peak is ever read, so nothing is lost by not asking for zeros elsewhere. Targets are built inside the jitted step from the rectangles
+Loss: the original's — smooth-L1 on each of the four maps (quality, cos 2θ, sin 2θ, width),
+each averaged over every pixel, summed (``maps_loss``). Known weakness, measured: with grasp
+pixels a few per cent of the image and our CPU budget (the shipped model: 1500 + 2000 steps
+of batch 8), the angle maps learn to be nearly zero: |(cos 2θ, sin 2θ)| at grasp pixels 0.07
+instead of 1, the angle there 45° off in the median (random; −66° almost everywhere). The
+rectangle metric on our synthetic scenes, where most objects take grasps at many angles, does
+not show it; the pipeline does not read GR-ConvNet's angle (GAdaNext chooses θ), but the PM
+baseline and GR-ConvNet's own rectangle metric do. ``masked_loss=True`` (``--masked-loss``)
+scores the angle and width maps on the grasp pixels only: fine-tuned that way for 500 steps
+the angle maps learn (|Δθ| 20° median at grasp pixels, magnitude 0.46) but the quality map
+degrades (validation rectangle accuracy 75.4 → 19.5 %: its term is now a small share of the
+loss), so it is not the default; weighing the terms is the next thing to try.
+
+Targets are built inside the jitted step from the rectangles
 (``hybgrax.models.grconvnet.grasp_targets``). Augmentation, exact on the pixel grid and applied
 to image and target maps together: quarter turns (θ → θ + 90°: cos 2θ and sin 2θ change sign)
 and a horizontal mirror (θ → −θ: sin 2θ changes sign; a parallel gripper is mirror symmetric).
@@ -46,7 +51,7 @@ class GRConvNetTrainConfig(common.NestedModelConfig):
     batch_size: int = 8
     num_steps: int = 5000
     augment: bool = True
-    masked_loss: bool = True
+    masked_loss: bool = False
     val_fraction: float = 0.1
     val_max: int = 256
     seed: int = 0
@@ -197,10 +202,10 @@ def augment_maps(k, flip, rgb, depth, maps):
     return mirror(rgb), mirror(depth), maps
 
 
-def maps_loss(pred, target, masked: bool = True):
+def maps_loss(pred, target, masked: bool = False):
     """Smooth-L1 (Huber, δ = 1) summed over the four maps: quality averaged over every pixel;
-    cos, sin and width averaged over the grasp pixels (target quality > 0) with ``masked``,
-    over every pixel without (the original's loss; module docstring). Maps: (B, H, W)."""
+    cos, sin and width averaged over every pixel (the original's loss), or with ``masked``
+    over the grasp pixels only (target quality > 0; module docstring). Maps: (B, H, W)."""
     if not masked:
         return sum(jnp.mean(optax.huber_loss(pred[n], target[n])) for n in MAPS)
     hit = target["quality"] > 0
@@ -227,7 +232,7 @@ def _targets(batch, shape):
         batch["rects"], batch["valid"])
 
 
-def make_train_step(model, tx, mesh, *, augment: bool, masked_loss: bool = True):
+def make_train_step(model, tx, mesh, *, augment: bool, masked_loss: bool = False):
     """Jitted data-parallel step ``(state, batch, key) -> (state, metrics)``.
 
     BatchNorm statistics are those of the global batch (the step is one global computation).
