@@ -213,8 +213,8 @@ class HybGrasp:
         top (all 8 shared samples), more than most objects are tall. Measured on our held-out
         Jacquard-look test split with that tilt added (``experiments/eval_models.py
         --grconvnet … --jacquard DATA/synthj/test --min-grasps 1 --tilt 0.142 [--level]``):
-        the tilt takes GR-ConvNet's rectangle accuracy from 66.0 to 43.8 %, levelling gives
-        back 66.0 %. A top-down camera's plane is flat: levelling changes nothing there but
+        the tilt takes the shipped GR-ConvNet's rectangle accuracy from 72.2 to 25.3 %,
+        levelling gives back 72.2 %. A top-down camera's plane is flat: levelling changes nothing there but
         the fit's sub-millimetre noise."""
         if not self.level_depth:
             return depth
