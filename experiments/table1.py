@@ -4,7 +4,8 @@ GAdaNext + DRLR (HybGrasp) on our synthetic test split, five paper grippers.
 Each method is the pipeline's own stage (``hybgrax.pipeline.HybGrasp.poses``, shipped
 checkpoints) on a labelled test patch (``hybgrax label`` output, the patch at a
 physics-verified parallel label's centre): it sees the RGB-D patch and the object mask derived
-from its depth (dilated ``margin_px`` = 2, as in the pipeline); success is DESIGN.md's patch
+from its depth (dilated as in the pipeline: ``default_margin_px``, none with the shipped
+policies, whose Q carries a 2 px margin); success is DESIGN.md's patch
 check on the ground-truth mask (open footprint misses it, closing sweep touches it), the
 paper's criterion. ``drlr`` starts from a uniform random pose (seeded by the patch index).
 Latency: median ms of one patch through the jitted stage, batch 1, after a warm-up.

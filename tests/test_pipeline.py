@@ -119,6 +119,19 @@ def test_an_image_at_another_resolution_is_brought_to_the_training_scale(scene, 
     assert (c["x"], c["y"], c["theta_deg"]) == (b["x"], b["y"], b["theta_deg"])
 
 
+def test_two_pixels_of_clearance_from_q_or_from_the_mask_never_both():
+    """default_margin_px: the mask dilation tops the policy Q's own margin up to 2 px; the
+    shipped policies carry it in Q (margin 2, the labels' Q), so their pipelines dilate
+    nothing, and an explicit margin_px still wins."""
+    from hybgrax.pipeline import default_margin_px
+    from hybgrax.quality import LABEL_Q, QParams
+
+    assert [default_margin_px(QParams(margin=m)) for m in (0, 1, 2, 3)] == [2, 1, 0, 0]
+    m = HybGrasp.shipped("4f-v2")
+    assert float(m.q_params.margin) == LABEL_Q.margin == 2 and m.margin_px == 0
+    assert HybGrasp.shipped("4f-v2", margin_px=2).margin_px == 2
+
+
 def test_a_tilted_table_is_levelled_before_grconvnet(scene, hybgrasp):
     """Jacquard's tilted camera (the table recedes 14.2 cm bottom to top): with
     ``level_depth`` GR-ConvNet is given the flat table's depth up to a constant (which its

@@ -74,11 +74,14 @@ Stages, for one image (all inside one ``jax.jit``):
    the best-quality point works (``cascade=False`` evaluates all k in one batch, for a full
    ranking).
 
-**Margin** (``margin_px``, default 2): DRLR maximises Q on the observed mask, and Q prefers the
-narrowest feasible opening, so the refined fingers sit on the mask's edge and a pixel of
-depth noise collides; the physics baseline of ``hybgrax.eval.methods`` dilates its mask 2 px
-for the same reason, and a quick check of GAdaNext → DRLR at the centroid (random-test, 100
-trials) went from 70 % / 90 % SR (4f-v1 / 3f-v2) to 87 % / 96 % with a 2 px dilation.
+**Margin**: DRLR maximises Q on the observed mask, and Q prefers the narrowest feasible
+opening, so with the paper's Q the refined fingers sit on the mask's edge and a pixel of depth
+noise collides (a quick check of GAdaNext → DRLR at the centroid, random-test, 100 trials: 70 %
+/ 90 % SR for 4f-v1 / 3f-v2, 87 % / 96 % with the observed mask dilated 2 px). Every pose
+therefore gets 2 px of clearance, from the policy's Q where it carries a margin
+(``QParams.margin``: the shipped policies' since 2026-12-15, trained on the labels' Q) and else
+from dilating the observed mask by ``margin_px`` (``default_margin_px`` picks it when a model
+is loaded; the physics baseline of ``hybgrax.eval.methods`` dilates its mask 2 px too).
 
 Variants behind the same interface (paper Table I, and the PM baseline of Table III), each at
 the same GR-ConvNet points so that they differ only in (θ, w):
@@ -96,7 +99,7 @@ the same GR-ConvNet points so that they differ only in (θ, w):
 
 from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, prepare_image
 from hybgrax.pipeline.grasps import RankedGrasps
-from hybgrax.pipeline.system import VARIANTS, HybGrasp
+from hybgrax.pipeline.system import VARIANTS, HybGrasp, default_margin_px
 
 __all__ = ["HybGrasp", "RankedGrasps", "VARIANTS", "TRAIN_PX_PER_M", "TRAIN_SIDE",
-           "crop_patch_jax", "prepare_image"]
+           "crop_patch_jax", "prepare_image", "default_margin_px"]

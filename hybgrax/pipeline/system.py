@@ -26,9 +26,24 @@ from hybgrax.points import grasp_points
 from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank, score_pose
 from hybgrax.rl.refine import refine
 
-__all__ = ["HybGrasp", "VARIANTS"]
+__all__ = ["HybGrasp", "VARIANTS", "default_margin_px"]
 
 VARIANTS = ("hybgrasp", "gadanext", "drlr", "rule", "pm")
+
+
+CLEARANCE_PX = 2  # the collision clearance every pose gets, px (``default_margin_px``)
+
+
+def default_margin_px(q_params: QParams) -> int:
+    """The mask dilation that gives a policy's Q a 2 px collision clearance in all: 2 px when
+    its Q has no margin (the paper's), none when its Q carries it (``QParams.margin = 2``, the
+    labels' Q the shipped policies were trained on since 2026-12-15's fifth session). A
+    dilation on top of Q's own margin counted the margin twice; on the dev objects (``python
+    experiments/tune_pipeline_dev.py --trials 60 --set m1:margin_px=1 --set m0:margin_px=0``
+    with the margin-Q policies) household-dev mean SR was 83.7 % at 2 px, 90.0 % at 1 and
+    92.7 % at 0 (random-val 92.9 / 93.2 / 93.2 %, no collisions in any)."""
+    margin = float(np.asarray(q_params.margin))
+    return int(max(0, round(CLEARANCE_PX - margin)))
 
 
 @struct.dataclass
@@ -54,7 +69,7 @@ class HybGrasp:
     k: int = struct.field(pytree_node=False, default=5)
     clearance: int = struct.field(pytree_node=False, default=DEFAULT_CLEARANCE)
     n_centres: int = struct.field(pytree_node=False, default=2)
-    margin_px: int = struct.field(pytree_node=False, default=2)
+    margin_px: int = struct.field(pytree_node=False, default=CLEARANCE_PX)
     min_height: float = struct.field(pytree_node=False, default=0.01)
     min_distance: int = struct.field(pytree_node=False, default=5)
     threshold: float = struct.field(pytree_node=False, default=0.2)
@@ -109,6 +124,7 @@ class HybGrasp:
                     bank=None, q_params=pol.q_params, gadanext_config=ga_cfg,
                     network=pol.network, variant=variant, dtheta=pol.dtheta, dw=pol.dw,
                     steps=pol.steps)
+        options.setdefault("margin_px", default_margin_px(pol.q_params))
         return model.configured(**options)  # checks the options, builds the rule's bank
 
     @classmethod
