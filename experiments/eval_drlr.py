@@ -1,6 +1,7 @@
 """Evaluate a DRLR policy on the held-out masks of a data set (the split ``train drlr`` used).
 
-Prints patch success (DESIGN.md) before/after refinement from perturbed weak labels
+Prints patch success (DESIGN.md) before/after refinement (with the Q the policy was trained on,
+``policy.json``'s ``q_params``) from perturbed weak labels
 (σθ = 15°, σw = 6 px) and from uniform starts, with two controls: the trained policy's last pose
 (instead of the best visited by Q on the observed mask) and an untrained policy with best-by-Q
 selection (what search alone gives).
@@ -39,10 +40,11 @@ def main() -> None:
     pol = load_policy(a.policy)
     spec = resolve_gripper(a.gripper)
     masks = load_masks(a.data, spec.name, seed=a.seed).subsample(a.max_masks)
+    q = {"q_params": pol.q_params}  # the policy's own Q: its reward and its best-by-Q choice
     if a.all:
-        test = mask_env_params(masks, spec)
+        test = mask_env_params(masks, spec, **q)
     else:
-        _, test = split_env_params(masks, spec, seed=a.seed)
+        _, test = split_env_params(masks, spec, seed=a.seed, **q)
     t = time.perf_counter()
     ev = evaluate_policy(pol.params, pol.network, test, jax.random.key(a.seed + 1), a.starts)
     print(json.dumps(ev, indent=2))

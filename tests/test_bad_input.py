@@ -181,6 +181,12 @@ ARG_CASES = [
     (["score", "--gripper", "2f", "--q", "mine"], "--q: invalid choice: 'mine'"),
     (["label", "--dataset", ".", "--gripper", "2f", "--out", "p", "--margin", "9"],
      "--margin: '9' is not a finite number in [0, 8]"),
+    (["synth", "--out", "o", "--scenes", "1", "--look", "kitchen"],
+     "--look: invalid choice: 'kitchen'"),
+    (["train", "grconvnet", "--synthetic", "4", "--workdir", "w", "--min-grasps", "-1"],
+     "--min-grasps: '-1' is not an integer"),
+    (["train", "grconvnet", "--synthetic", "4", "--size", "32", "--workdir", "w", "--init",
+      "nowhere"], "GR-ConvNet checkpoint not found: nowhere/checkpoints"),
 ]
 
 

@@ -6,6 +6,8 @@ import json
 
 
 def register_train(sub) -> None:
+    from hybgrax.cli import number
+
     p = sub.add_parser(
         "grconvnet", help="train GR-ConvNet (parallel-gripper grasp maps)",
         description="Train GR-ConvNet on a Jacquard-format dataset (images resized to --size). "
@@ -23,7 +25,7 @@ def register_train(sub) -> None:
                         "the fully convolutional model still runs on whole images)")
     p.add_argument("--depth", choices=("perfect", "stereo"), default="perfect")
     p.add_argument("--limit", type=int, default=None, help="use the first N images only")
-    p.add_argument("--min-grasps", type=int, default=0, metavar="N",
+    p.add_argument("--min-grasps", type=number(0, integer=True), default=0, metavar="N",
                    help="leave out images with fewer than N ground-truth grasps (1: the scenes "
                         "of synth --look jacquard whose object nothing could lift)")
     p.add_argument("--steps", type=int, default=5000)
