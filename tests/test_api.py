@@ -14,9 +14,13 @@ def test_public_api_is_exported_documented_and_the_pipeline_is_lazy():
              "'orbax.checkpoint')")
     r = subprocess.run([sys.executable, "-c",
                         f"import sys, hybgrax; print(sum(m in sys.modules for m in {heavy})); "
-                        f"hybgrax.HybGrasp; print(sum(m in sys.modules for m in {heavy}))"],
+                        f"hybgrax.HybGrasp; print(sum(m in sys.modules for m in {heavy})); "
+                        f"'orbax.checkpoint' in sys.modules and print('orbax early'); "
+                        f"hybgrax.HybGrasp.shipped('2f'); "
+                        f"print(sum(m in sys.modules for m in {heavy}))"],
                        capture_output=True, text=True, check=True)
-    assert r.stdout.split() == ["0", "5"], r  # the pipeline and what it pulls in: on first use
+    # the pipeline and what it pulls in: on first use; orbax only when a checkpoint is read
+    assert r.stdout.split() == ["0", "4", "5"], r
     from hybgrax import pipeline
 
     assert hybgrax.HybGrasp is pipeline.HybGrasp and hybgrax.VARIANTS == pipeline.VARIANTS

@@ -275,7 +275,12 @@ def test_predict_depth_scale_reads_millimetres_as_the_same_scene(capsys, tmp_pat
         assert main(["predict", "--gripper", "2f", "--json", "--rgb", rgb,
                      "--depth", str(tmp_path / f)] + extra) == 0
         outs.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1]))
-    assert outs[0]["grasps"] == outs[1]["grasps"]
+    a, b = outs[0]["grasps"], outs[1]["grasps"]  # the same pose; scores to float rounding
+    pose = ("x", "y", "theta_deg", "width", "width_px", "feasible")
+    assert [[g[k] for k in pose] for g in a] == [[g[k] for k in pose] for g in b]
+    for g, h in zip(a, b):
+        assert g["quality"] == pytest.approx(h["quality"], rel=1e-5)
+        assert g["score"] == pytest.approx(h["score"], rel=1e-5)
     assert main(["predict", "--gripper", "2f", "--rgb", rgb, "--depth",
                  str(tmp_path / "mm.png")]) == 2
     assert "--depth-scale 0.001" in capsys.readouterr().err

@@ -117,9 +117,13 @@ def test_shipped_model_cards_match_their_checkpoints_and_sizes():
 
 
 def _drlr_success(policy, spec, n=64, seed=7):
-    """Last-pose patch success of ``policy`` from uniform starts on n generated shapes."""
+    """Last-pose patch success (under the policy's own Q) of ``policy`` from uniform starts on
+    n generated shapes, the starts' own, and that of a random-weight policy of the same
+    network (the control)."""
     import jax
+    import jax.numpy as jnp
 
+    from hybgrax.rl.io import Policy
     from hybgrax.rl.masks import shape_bank
     from hybgrax.rl.refine import refine_policy
 
@@ -128,7 +132,13 @@ def _drlr_success(policy, spec, n=64, seed=7):
     th0 = rng.uniform(0, 2 * np.pi, n).astype(np.float32)
     w0 = rng.uniform(float(spec.width_min), float(spec.width_max), n).astype(np.float32)
     r = refine_policy(policy, masks, spec, th0, w0, select="last")
-    return float(np.mean(np.asarray(r.feasible))), float(np.mean(np.asarray(r.feasible0)))
+    size = int(policy.meta.get("size", 64))
+    untrained = Policy(params=policy.network.init(
+        jax.random.key(1), jnp.zeros((1, size, size, 3), jnp.uint8)), network=policy.network,
+        meta=policy.meta)
+    c = refine_policy(untrained, masks, spec, th0, w0, select="last")
+    return (float(np.mean(np.asarray(r.feasible))), float(np.mean(np.asarray(r.feasible0))),
+            float(np.mean(np.asarray(c.feasible))))
 
 
 @pytest.mark.parametrize("gripper", sorted(os.path.basename(p) for p in
@@ -138,6 +148,9 @@ def test_shipped_drlr_policy_refines_uniform_starts(gripper):
 
     policy = load_policy(str(CKPT / "drlr" / gripper))
     assert policy.meta["gripper"] == gripper
-    after, before = _drlr_success(policy, get_gripper(gripper))
-    # random-weight policies of the same network: 0.22-0.47 (2f, 4 seeds); starts: 0.36
-    assert after >= 0.7 and after > before + 0.25, (before, after)
+    after, before, control = _drlr_success(policy, get_gripper(gripper))
+    # The shipped policies' Q carries a 2 px margin, so fewer poses on these generated shapes
+    # are feasible at all: trained 0.62-0.77, random weights 0.09-0.13, starts 0.11-0.23
+    # (measured 2026-12-15; with the paper's Q the trained ones reached 0.7-0.9)
+    assert after >= 0.6 and after > before + 0.25 and after > control + 0.4, (
+        before, after, control)
