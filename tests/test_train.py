@@ -323,3 +323,6 @@ def test_maps_loss_scores_angle_and_width_on_grasp_pixels_only():
     assert float(tr.maps_loss(off, target)) > plain + 1.0
     on = {**pred, "cos": np.where(hit, 5.0, pred["cos"]).astype(np.float32)}
     assert float(tr.maps_loss(on, target, masked=True)) > want + 1.0
+    q = huber(pred["quality"], target["quality"]).mean()
+    assert float(tr.maps_loss(pred, target, masked=True, weight=0.1)) == pytest.approx(
+        q + 0.1 * (want - q), rel=1e-5)

@@ -39,6 +39,8 @@ def register_train(sub) -> None:
     p.add_argument("--masked-loss", action="store_true",
                    help="score the angle and width maps on grasp pixels only, not on every "
                         "pixel as the original does (hybgrax.train.grconvnet's docstring)")
+    p.add_argument("--angle-weight", type=number(0, open_lo=True), default=1.0, metavar="W",
+                   help="with --masked-loss: the weight of the angle and width terms")
     p.add_argument("--val-fraction", type=float, default=0.1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--ckpt-every", type=int, default=500)
@@ -72,7 +74,7 @@ def _run(args) -> int:
     cfg = tr.GRConvNetTrainConfig(
         model=GRConvNetConfig(channels=args.channels), lr=args.lr, batch_size=args.batch_size,
         num_steps=args.steps, augment=not args.no_augment, masked_loss=args.masked_loss,
-        val_fraction=args.val_fraction,
+        angle_weight=args.angle_weight, val_fraction=args.val_fraction,
         seed=args.seed, ckpt_every=args.ckpt_every, log_every=args.log_every,
         eval_every=args.eval_every)
     try:

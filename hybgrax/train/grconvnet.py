@@ -8,10 +8,17 @@ instead of 1, the angle there 45° off in the median (random; −66° almost eve
 rectangle metric on our synthetic scenes, where most objects take grasps at many angles, does
 not show it; the pipeline does not read GR-ConvNet's angle (GAdaNext chooses θ), but the PM
 baseline and GR-ConvNet's own rectangle metric do. ``masked_loss=True`` (``--masked-loss``)
-scores the angle and width maps on the grasp pixels only: fine-tuned that way for 500 steps
-the angle maps learn (|Δθ| 20° median at grasp pixels, magnitude 0.46) but the quality map
-degrades (validation rectangle accuracy 75.4 → 19.5 %: its term is now a small share of the
-loss), so it is not the default; weighing the terms is the next thing to try.
+scores the angle and width maps on the grasp pixels only. Fine-tuned from the shipped model
+for 500 steps (lr 1e-3, 2026-12-15): with weight 1 the angle maps learn (|Δθ| 20° median at
+grasp pixels, magnitude 0.46) but the quality map degrades (validation rectangle accuracy
+75.4 → 19.5 %: its term becomes a small share of the loss); with ``angle_weight=0.1``
+(``--angle-weight 0.1``) the angles learn as well (0.56, 20.9°) and every GR-ConvNet figure
+improves: validation 82.4 %, the Jacquard-look test split 72.2 → 79.0 %, the plain-look one
+97.0 → 99.0 %, the 8 real Jacquard samples 0 → 3 of 8. But in the pipeline, in physics on the
+dev objects (``experiments/tune_pipeline_dev.py --trials 60``), its points cost household-dev
+92.7 % mean SR with no collision → 89.3 % with 10 collisions (random-val 93.2 % both), so the
+shipped model stays the one trained with the original's loss. That model is in
+``runs/grconvnet-j8w`` of the session that made it, not shipped.
 
 Targets are built inside the jitted step from the rectangles
 (``hybgrax.models.grconvnet.grasp_targets``). Augmentation, exact on the pixel grid and applied
@@ -52,6 +59,7 @@ class GRConvNetTrainConfig(common.NestedModelConfig):
     num_steps: int = 5000
     augment: bool = True
     masked_loss: bool = False
+    angle_weight: float = 1.0
     val_fraction: float = 0.1
     val_max: int = 256
     seed: int = 0
@@ -202,15 +210,16 @@ def augment_maps(k, flip, rgb, depth, maps):
     return mirror(rgb), mirror(depth), maps
 
 
-def maps_loss(pred, target, masked: bool = False):
+def maps_loss(pred, target, masked: bool = False, weight: float = 1.0):
     """Smooth-L1 (Huber, δ = 1) summed over the four maps: quality averaged over every pixel;
     cos, sin and width averaged over every pixel (the original's loss), or with ``masked``
-    over the grasp pixels only (target quality > 0; module docstring). Maps: (B, H, W)."""
+    over the grasp pixels only (target quality > 0; module docstring) and scaled by
+    ``weight``. Maps: (B, H, W)."""
     if not masked:
         return sum(jnp.mean(optax.huber_loss(pred[n], target[n])) for n in MAPS)
     hit = target["quality"] > 0
     n_hit = jnp.maximum(jnp.sum(hit), 1)
-    return jnp.mean(optax.huber_loss(pred["quality"], target["quality"])) + sum(
+    return jnp.mean(optax.huber_loss(pred["quality"], target["quality"])) + weight * sum(
         jnp.sum(jnp.where(hit, optax.huber_loss(pred[n], target[n]), 0.0)) / n_hit
         for n in MAPS[1:])
 
@@ -232,7 +241,8 @@ def _targets(batch, shape):
         batch["rects"], batch["valid"])
 
 
-def make_train_step(model, tx, mesh, *, augment: bool, masked_loss: bool = False):
+def make_train_step(model, tx, mesh, *, augment: bool, masked_loss: bool = False,
+                    angle_weight: float = 1.0):
     """Jitted data-parallel step ``(state, batch, key) -> (state, metrics)``.
 
     BatchNorm statistics are those of the global batch (the step is one global computation).
@@ -253,7 +263,7 @@ def make_train_step(model, tx, mesh, *, augment: bool, masked_loss: bool = False
         def loss_fn(params):
             out, upd = model.apply({"params": params, "batch_stats": state.batch_stats}, rgb,
                                    depth, train=True, mutable=["batch_stats"])
-            return maps_loss(out, maps, masked_loss), upd["batch_stats"]
+            return maps_loss(out, maps, masked_loss, angle_weight), upd["batch_stats"]
 
         (loss, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
@@ -323,7 +333,8 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
                              f"train {cfg.model.to_dict()} (match --channels)")
         state = state.replace(params=init_vars["params"], batch_stats=init_vars["batch_stats"])
     state = common.replicate(mesh, state)
-    step = make_train_step(model, tx, mesh, augment=cfg.augment, masked_loss=cfg.masked_loss)
+    step = make_train_step(model, tx, mesh, augment=cfg.augment, masked_loss=cfg.masked_loss,
+                           angle_weight=cfg.angle_weight)
     rows = cfg.batch_size // jax.process_count()
     lo = jax.process_index() * rows
 
