@@ -17,8 +17,7 @@ improves: validation 82.4 %, the Jacquard-look test split 72.2 → 79.0 %, the p
 97.0 → 99.0 %, the 8 real Jacquard samples 0 → 3 of 8. But in the pipeline, in physics on the
 dev objects (``experiments/tune_pipeline_dev.py --trials 60``), its points cost household-dev
 92.7 % mean SR with no collision → 89.3 % with 10 collisions (random-val 93.2 % both), so the
-shipped model stays the one trained with the original's loss. That model is in
-``runs/grconvnet-j8w`` of the session that made it, not shipped.
+shipped model stays the one trained with the original's loss.
 
 Targets are built inside the jitted step from the rectangles
 (``hybgrax.models.grconvnet.grasp_targets``). Augmentation, exact on the pixel grid and applied
