@@ -94,7 +94,7 @@ def eval_grconvnet(ckpt, root, limit, size=None, *, tilt: float = 0.0, level: bo
     with fewer ground-truth grasps."""
     import jax
 
-    from hybgrax.depth import table_plane
+    from hybgrax.depth import level_table
     from hybgrax.train import common
     from hybgrax.train.grconvnet import GraspData, evaluate_grasp_data, load_grconvnet, \
         load_jacquard
@@ -110,9 +110,8 @@ def eval_grconvnet(ckpt, root, limit, size=None, *, tilt: float = 0.0, level: bo
     if tilt:
         depth = depth + np.float32(tilt) * (0.5 - np.arange(size, dtype=np.float32)
                                             / (size - 1))[None, :, None]
-    if level:
-        plane = np.asarray(jax.jit(jax.vmap(table_plane))(depth))
-        depth = depth - plane + plane.mean(axis=(1, 2), keepdims=True)
+    if level:  # the pipeline's own levelling (HybGrasp.network_depth)
+        depth = np.asarray(jax.jit(jax.vmap(level_table))(depth))
     data = GraspData(rgb=data.rgb, depth=depth.astype(np.float32), rects=data.rects,
                      valid=data.valid)
     res = evaluate_grasp_data(variables, data)
@@ -138,11 +137,8 @@ def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
 
     model = HybGrasp.shipped(gripper, variant=variant)
     if grconvnet is not None:
-        from importlib import resources
-        root_ck = resources.files("hybgrax") / "checkpoints"
-        model = HybGrasp.load(model.spec, grconvnet=grconvnet,
-                              gadanext=str(root_ck / "gadanext"),
-                              drlr=str(root_ck / "drlr" / model.spec.name), variant=variant)
+        from hybgrax.train.grconvnet import load_grconvnet
+        model = model.configured(grconvnet=load_grconvnet(grconvnet)[1])
     part = f"{depth}_depth"
     rows, skipped, tiles = [], {}, []
     t0 = time.perf_counter()

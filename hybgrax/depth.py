@@ -25,7 +25,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-__all__ = ["object_mask_from_depth", "fill_depth_holes", "table_plane", "heights_above_table",
+__all__ = ["object_mask_from_depth", "fill_depth_holes", "table_plane", "level_table", "heights_above_table",
            "reach_mask"]
 
 
@@ -128,6 +128,15 @@ def table_plane(depth, *, min_height: float = 0.01, fill_iters: int = 8, plane_i
     """
     d, valid = fill_depth_holes(jnp.asarray(depth), fill_iters)
     return _table_plane(d, valid, min_height, plane_iters)
+
+
+def level_table(depth, plane=None, *, min_height: float = 0.01):
+    """``depth`` (H, W) with the table's plane (``plane``, or ``table_plane`` of ``depth``)
+    levelled out: ``depth − plane + mean(plane)``, a flat table at the plane's mean depth, as
+    a camera looking straight down would see it. Objects keep their heights above the table."""
+    depth = jnp.asarray(depth)
+    plane = table_plane(depth, min_height=min_height) if plane is None else plane
+    return depth - plane + jnp.mean(plane)
 
 
 def object_mask_from_depth(depth_patch, *, min_height: float = 0.01, table_depth=None,

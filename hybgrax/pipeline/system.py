@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hybgrax.depth import object_mask_from_depth, reach_mask, table_plane
+from hybgrax.depth import level_table, object_mask_from_depth, reach_mask, table_plane
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
 from hybgrax.models.gadanext import GAdaNextConfig
@@ -230,12 +230,11 @@ class HybGrasp:
         Jacquard-look test split with that tilt added (``experiments/eval_models.py
         --grconvnet … --jacquard DATA/synthj/test --min-grasps 1 --tilt 0.142 [--level]``):
         the tilt takes the shipped GR-ConvNet's rectangle accuracy from 72.2 to 25.3 %,
-        levelling gives back 72.2 %. A top-down camera's plane is flat: levelling changes nothing there but
-        the fit's sub-millimetre noise."""
+        levelling gives back 72.2 %. A top-down camera's plane is flat: levelling changes
+        nothing there but the fit's sub-millimetre noise (``hybgrax.depth.level_table``)."""
         if not self.level_depth:
             return depth
-        plane = table_plane(depth, min_height=self.min_height) if plane is None else plane
-        return depth - plane + jnp.mean(plane)
+        return level_table(depth, plane, min_height=self.min_height)
 
     def crop(self, rgb, depth, points: GraspPeaks):
         """Patches at the points: rgb (n, S, S, 3) float32, depth (n, S, S) and the table's

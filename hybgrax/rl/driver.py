@@ -3,8 +3,8 @@
 ``train_chunked`` vmaps ``make_trainer(config).run`` over seeds (and per-seed hyperparameters),
 compiles one chunk of ``chunk`` updates, and between chunks shows progress (tqdm), appends the
 chunk's metrics to ``<workdir>/metrics.jsonl`` and writes an orbax checkpoint of the whole runner
-state to ``<workdir>/checkpoints`` (both through ``hybgrax.rl.io``). Started again on the same workdir, it restores the newest
-checkpoint and continues; because a chunk is the same scanned update as the uninterrupted
+state to ``<workdir>/checkpoints`` (both through ``hybgrax.rl.io``). Started again on the same
+workdir, it restores the newest checkpoint and continues; because a chunk is the same scanned update as the uninterrupted
 ``train`` and the PRNG key lives in the runner state, the result equals an uninterrupted run
 with the same key (tested).
 """
@@ -12,6 +12,7 @@ with the same key (tested).
 from __future__ import annotations
 
 import collections
+import contextlib
 import functools
 import os
 import time
@@ -104,67 +105,56 @@ def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, see
         else broadcast_hparams(hparams, seeds)
     t_start = time.perf_counter()
     runner = init(seed_keys(seed, seeds), hp, env_params)
-    ckpt = io.checkpointer(workdir)
-    try:
-        return _train(ckpt, config, env_params, workdir, runner, hp, run_k, seeds=seeds,
-                      seed=seed, chunk=chunk, progress=progress, resume=resume,
-                      max_chunks=max_chunks, checkpoint=checkpoint, t_start=t_start)
-    finally:
-        ckpt.close()
+    with contextlib.closing(io.checkpointer(workdir)) as ckpt:
+        if resume and ckpt.latest_step() is not None:  # skips a damaged newest checkpoint
+            runner, _ = ckpt.restore(runner)
+        done = int(np.asarray(runner.update)[0])
+        resumed = done if done else None  # a checkpoint is written after ≥ 1 update
+        log = io.metrics_log(workdir)
+        log.truncate_after(done - 1)
+        rows = log.read()
+        run_config = {"kind": "drlr", "seeds": seeds, "seed": seed, "chunk": chunk,
+                      "num_updates": int(config.num_updates)}
 
+        compile_s = 0.0
 
-def _train(ckpt, config, env_params, workdir, runner, hp, run_k, *, seeds, seed, chunk,
-           progress, resume, max_chunks, checkpoint, t_start) -> TrainResult:
-    resumed = None
-    if resume and ckpt.latest_step() is not None:  # skips a damaged newest checkpoint
-        runner, _ = ckpt.restore(runner)
-        resumed = int(np.asarray(runner.update)[0])
-    log = io.metrics_log(workdir)
-    log.truncate_after(resumed - 1 if resumed is not None else -1)
-    rows = log.read()
-    done = int(np.asarray(runner.update)[0])
-    run_config = {"kind": "drlr", "seeds": seeds, "seed": seed, "chunk": chunk,
-                  "num_updates": int(config.num_updates)}
+        def chunk_fn(k: int):
+            nonlocal compile_s
+            sig = (k, _signature((runner, hp, env_params)))
+            if sig not in _COMPILED[config]:
+                t = time.perf_counter()
+                _COMPILED[config][sig] = run_k(k).lower(runner, hp, env_params).compile()
+                compile_s += time.perf_counter() - t
+            return _COMPILED[config][sig]
 
-    compile_s = 0.0
+        bar = None
+        if progress:
+            from tqdm import tqdm
 
-    def chunk_fn(k: int):
-        nonlocal compile_s
-        sig = (k, _signature((runner, hp, env_params)))
-        if sig not in _COMPILED[config]:
-            t = time.perf_counter()
-            _COMPILED[config][sig] = run_k(k).lower(runner, hp, env_params).compile()
-            compile_s += time.perf_counter() - t
-        return _COMPILED[config][sig]
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=config.num_updates, initial=done, unit="upd", desc="drlr")
-    n_chunks = 0
-    while done < config.num_updates and (max_chunks is None or n_chunks < max_chunks):
-        k = min(chunk, config.num_updates - done)
-        runner, metrics = chunk_fn(k)(runner, hp, env_params)
-        metrics = jax.device_get(metrics)  # dict of (seeds, k)
-        for i in range(k):
-            rows.append({"update": done + i,
-                         **{m: np.asarray(v)[:, i].tolist() for m, v in metrics.items()}})
-            log.write(rows[-1])
-        done += k
-        n_chunks += 1
-        if checkpoint:
-            ckpt.save(runner, run_config, step=done)
-            ckpt.wait()
+            bar = tqdm(total=config.num_updates, initial=done, unit="upd", desc="drlr")
+        n_chunks = 0
+        while done < config.num_updates and (max_chunks is None or n_chunks < max_chunks):
+            k = min(chunk, config.num_updates - done)
+            runner, metrics = chunk_fn(k)(runner, hp, env_params)
+            metrics = jax.device_get(metrics)  # dict of (seeds, k)
+            for i in range(k):
+                rows.append({"update": done + i,
+                             **{m: np.asarray(v)[:, i].tolist() for m, v in metrics.items()}})
+                log.write(rows[-1])
+            done += k
+            n_chunks += 1
+            if checkpoint:
+                ckpt.save(runner, run_config, step=done)
+                ckpt.wait()
+            if bar is not None:
+                last = rows[-1]
+                bar.set_postfix(feasible=f"{np.mean(last['feasible']):.3f}",
+                                q=f"{np.mean(last['q']):.2f}")
+                bar.update(k)
         if bar is not None:
-            last = rows[-1]
-            bar.set_postfix(feasible=f"{np.mean(last['feasible']):.3f}",
-                            q=f"{np.mean(last['q']):.2f}")
-            bar.update(k)
-    if bar is not None:
-        bar.close()
-    wall = time.perf_counter() - t_start
-    names = rows[0].keys() - {"update"} if rows else []
-    stacked = {m: np.asarray([r[m] for r in rows]) for m in names}
-    return TrainResult(runner=runner, metrics=stacked, wall_s=wall, compile_s=compile_s,
-                       resumed_from=resumed)
+            bar.close()
+        wall = time.perf_counter() - t_start
+        names = rows[0].keys() - {"update"} if rows else []
+        stacked = {m: np.asarray([r[m] for r in rows]) for m in names}
+        return TrainResult(runner=runner, metrics=stacked, wall_s=wall, compile_s=compile_s,
+                           resumed_from=resumed)
