@@ -40,6 +40,8 @@ import time
 
 import numpy as np
 
+from tablelib import parse_value
+
 
 def _rules(clearances, widen):
     """(label, predict_pose clearance, px added to the width) of each selection rule scored."""
@@ -120,14 +122,16 @@ def eval_grconvnet(ckpt, root, limit, size=None, *, tilt: float = 0.0, level: bo
 
 
 def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
-              strict: bool = False, grconvnet: str | None = None) -> dict:
+              strict: bool = False, grconvnet: str | None = None,
+              options: dict | None = None) -> dict:
     """The pipeline (``hybgrax predict``'s ``HybGrasp.shipped``) on every sample of a
     Jacquard-layout folder at its native resolution: the top-1 grasp's rectangle metric
     (IoU > 0.25 and < 30° against any ground-truth rectangle; the prediction's jaw is half its
     opening, GR-ConvNet's convention) and whether its centre is on the object's mask. Samples
     that cannot be read are named in ``skipped`` (``strict``: raise). ``sheet``: a PNG with
     every image, the grasp drawn (✓ / ✗ in the caption). ``grconvnet``: a GR-ConvNet workdir
-    to use instead of the shipped one (the other stages stay the shipped ones)."""
+    to use instead of the shipped one (the other stages stay the shipped ones). ``options``:
+    ``HybGrasp`` fields to change (``--set table=local``)."""
     import cv2
 
     from hybgrax.data.jacquard import DatasetFormatError, read_sample, scan
@@ -135,7 +139,7 @@ def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
     from hybgrax.rectangles import rectangle_match
     from hybgrax.viz.overlay import draw_grasp
 
-    model = HybGrasp.shipped(gripper, variant=variant)
+    model = HybGrasp.shipped(gripper, variant=variant, **(options or {}))
     if grconvnet is not None:
         from hybgrax.train.grconvnet import load_grconvnet
         model = model.configured(grconvnet=load_grconvnet(grconvnet)[1])
@@ -224,12 +228,20 @@ def main() -> None:
                          "level_depth)")
     ap.add_argument("--min-grasps", type=int, default=0,
                     help="--jacquard: leave out images with fewer ground-truth grasps")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                    help="--real: a HybGrasp field to change (repeatable), e.g. table=local")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if not (args.gadanext or args.grconvnet or args.real):
         ap.error("give --gadanext, --grconvnet and/or --real")
     if args.grconvnet and not (args.jacquard or args.real):
         ap.error("--grconvnet needs --jacquard (its own accuracy) or --real (in the pipeline)")
+    options = {}
+    for kv in args.sets:
+        key, eq, value = kv.partition("=")
+        if not eq:
+            ap.error(f"--set takes KEY=VALUE, got {kv!r}")
+        options[key] = parse_value(value)
     if args.gadanext:
         if not args.patches:
             ap.error("--gadanext needs --patches")
@@ -248,7 +260,7 @@ def main() -> None:
                           f"({v['mean_width']:.1f} px)")
     if args.real:
         r = eval_real(args.real, args.pipeline_gripper, args.depth, args.variant, args.sheet,
-                      args.strict, args.grconvnet)
+                      args.strict, args.grconvnet, options)
         if args.json:
             print(json.dumps({"model": "pipeline", **r}))
         else:

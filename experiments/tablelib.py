@@ -136,5 +136,15 @@ def bar_figure(name: str, groups: list[str], series: dict[str, list[float]], yla
     return path
 
 
+def parse_value(v: str):
+    """A command-line value for a ``HybGrasp`` field: int, float, true/false, else the string."""
+    for cast in (int, float):
+        try:
+            return cast(v)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(v.lower(), v)
+
+
 def pct(v) -> str:
     return "–" if v is None else f"{100 * v:.1f}"

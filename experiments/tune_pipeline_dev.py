@@ -16,18 +16,9 @@ from __future__ import annotations
 import argparse
 import collections
 
-from tablelib import physics_run
+from tablelib import parse_value, physics_run
 
 GRIPPERS = ("2f", "3f-v1", "3f-v2", "4f-v1", "4f-v2")
-
-
-def _value(v: str):
-    for cast in (int, float):
-        try:
-            return cast(v)
-        except ValueError:
-            pass
-    return {"true": True, "false": False}.get(v.lower(), v)
 
 
 def main() -> None:
@@ -43,7 +34,7 @@ def main() -> None:
     sets = {"base": {}}
     for s in args.sets:
         name, _, kv = s.partition(":")
-        sets[name] = {k: _value(v) for k, v in (p.split("=") for p in kv.split(",") if p)}
+        sets[name] = {k: parse_value(v) for k, v in (p.split("=") for p in kv.split(",") if p)}
     summary = collections.defaultdict(list)
     for name, opts in sets.items():
         for objs in args.objects:

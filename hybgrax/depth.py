@@ -26,7 +26,9 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["object_mask_from_depth", "fill_depth_holes", "table_plane", "level_table", "heights_above_table",
-           "reach_mask"]
+           "reach_mask", "table_noise", "REACH_TOLERANCE"]
+
+REACH_TOLERANCE = 0.002  # reach_mask's default: metres below the fingers' tips still clear
 
 
 def _neighbour_sum(a):
@@ -184,9 +186,23 @@ def heights_above_table(depth_patch, *, min_height: float = 0.01, table_depth=No
     return plane - d, valid
 
 
+def table_noise(heights, valid, *, min_height: float = 0.01):
+    """The table's depth noise σ (metres, a () float): 1.4826 × the median absolute height of
+    the ``valid`` pixels within ``min_height / 2`` of the table plane, 0 when there are none.
+    The median, so that a cup's floor in that band (a minority of it) does not count as noise.
+
+    Args:
+      heights: (H, W) metres above the table plane (``heights_above_table``). valid: (H, W)
+        bool.
+    """
+    table = valid & (jnp.abs(heights) <= min_height / 2)  # the labeller's table band
+    mad = jnp.nanmedian(jnp.where(table, jnp.abs(heights), jnp.nan))
+    return jnp.where(jnp.isfinite(mad), 1.4826 * mad, 0.0)
+
+
 def reach_mask(depth_patch, *, grasp_depth: float = 0.03, tip_clearance: float = 0.003,
-               tolerance: float = 0.002, min_height: float = 0.01, table_depth=None,
-               fill_iters: int = 8, plane_iters: int = 3):
+               tolerance: float = REACH_TOLERANCE, min_height: float = 0.01, table_depth=None,
+               fill_iters: int = 8, plane_iters: int = 3, noise=None):
     """What open fingers descending at the patch centre would hit: a (H, W) bool mask.
 
     A top-down grasp is executed by lowering the open fingers to ``z = max(h_c − grasp_depth,
@@ -206,7 +222,9 @@ def reach_mask(depth_patch, *, grasp_depth: float = 0.03, tip_clearance: float =
     The plain object mask (``min_height`` above the table) misses the thin floor of a cup or
     bowl (5–6 mm), which the fingers of a grasp centred over it hit at ``z = tip_clearance``,
     and counts as obstacles the low parts under a grasp high on a tall object, which the
-    fingers never reach. Unfilled holes are obstacles.
+    fingers never reach. Unfilled holes are obstacles. ``noise``: σ in metres, measured
+    elsewhere (``table_noise`` on a wider window, where the patch holds no table), instead of
+    on the patch.
     """
     # the plane refitted on a band of ± tolerance: the labeller's ± min_height / 2 takes in a
     # cup's 5 mm floor, lifting the plane and the table's apparent noise with it
@@ -219,8 +237,7 @@ def reach_mask(depth_patch, *, grasp_depth: float = 0.03, tip_clearance: float =
                                          for r in range(r0, max(n // 2 - 1, r0) + 1)
                                          for c in range(c0, max(m // 2 - 1, c0) + 1)])
     z = jnp.maximum(h_c - grasp_depth, tip_clearance)
-    table = valid & (jnp.abs(h) <= min_height / 2)  # the labeller's table band
-    mad = jnp.nanmedian(jnp.where(table, jnp.abs(h), jnp.nan))  # robust: a floor in the band
-    noise = jnp.where(jnp.isfinite(mad), 1.4826 * mad, 0.0)  # is a minority of the table band
+    if noise is None:
+        noise = table_noise(h, valid, min_height=min_height)
     floor = jnp.maximum(tolerance, 3.0 * noise)  # what the sensor tells apart from the table
     return (valid & (h > jnp.maximum(z - tolerance, floor))) | ~valid

@@ -7,6 +7,8 @@ The pipeline's (``hybgrax.pipeline``) input side, pure JAX (jit/vmap):
   resized to ``TRAIN_SIDE`` = 224 px), with its depth cleaned (holes, implausible readings,
   speckles);
 * ``crop_patch_jax``: the label cropper's patch (``hybgrax.data.patches.box_indices``);
+* ``crop_window_jax``: the same crop of a 2-D map with the outside of the image marked, not
+  repeated (the window the pipeline fits a local table plane on);
 * ``dilate``: a square dilation of a mask (the pipeline's observed-mask margin).
 """
 
@@ -22,7 +24,7 @@ from hybgrax.data.patches import box_indices
 from hybgrax.depth import fill_depth_holes, table_plane
 
 __all__ = ["TRAIN_PX_PER_M", "TRAIN_SIDE", "SPECKLE_M", "MAX_HEIGHT_M", "crop_patch_jax",
-           "prepare_depth", "prepare_image", "dilate"]
+           "crop_window_jax", "prepare_depth", "prepare_image", "dilate"]
 
 TRAIN_PX_PER_M = 500.0  # GR-ConvNet's training scale: our data, 2 mm per table pixel
 TRAIN_SIDE = 224  # the same scale for Jacquard: its 1024 px images resized to 224 px
@@ -57,6 +59,36 @@ def crop_patch_jax(image, x, y, scale: float, size: int = 64):
             else out.astype(image.dtype)
     pick = np.minimum(((np.arange(size) + 0.5) * n / size).astype(np.int64), n - 1)
     return image[rows[pick][:, None], cols[pick][None, :]]
+
+
+def crop_window_jax(image, x, y, scale: float, size: int, fill: float = float("nan")):
+    """``crop_patch_jax``'s crop of a 2-D map, with the pixels outside the image set to
+    ``fill`` (default NaN: a hole to ``hybgrax.depth``) instead of repeating the border.
+
+    A repeated border row is a ramp-free strip of constant depth, which would pull a plane
+    fitted on the window towards flat; a hole is simply left out of the fit. Pixel for pixel
+    the same sampling as ``crop_patch_jax`` (so the centre ``size/k`` of a window of side
+    ``k·size`` is that patch exactly when ``scale = 1``).
+
+    Args:
+      image: (H, W). x, y: () column / row (may be traced). scale: image pixels per window
+        pixel (static). size: window side (static).
+
+    Returns:
+      (size, size) float32.
+    """
+    h, w = image.shape
+    n = max(1, int(round(size * scale)))
+    pick = np.minimum(((np.arange(size) + 0.5) * n / size).astype(np.int64), n - 1)
+
+    def axis(v, limit):
+        start = jnp.floor(v - (n - 1) / 2 + 0.5).astype(jnp.int32)  # box_indices' rule
+        idx = (start + jnp.arange(n))[pick]
+        return jnp.clip(idx, 0, limit - 1), (idx >= 0) & (idx < limit)
+
+    (rows, rin), (cols, cin) = axis(y, h), axis(x, w)
+    vals = jnp.asarray(image, jnp.float32)[rows[:, None], cols[None, :]]
+    return jnp.where(rin[:, None] & cin[None, :], vals, fill)
 
 
 MAX_HEIGHT_M = 0.4  # nothing on a tabletop stands taller (the object loader's size limit)

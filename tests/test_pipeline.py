@@ -217,6 +217,58 @@ def test_pipeline_cropper_matches_the_label_cropper(scale):
                                           ref["rgb"][k])
 
 
+def test_window_crop_is_the_patch_crop_with_the_outside_left_out():
+    from hybgrax.observe import crop_window_jax
+
+    rng = np.random.default_rng(4)
+    depth = rng.random((50, 70)).astype(np.float32)
+    for x, y in [(10.0, 7.0), (35.5, 24.5), (68.0, 49.0)]:
+        for f in (2, 3):
+            win = np.asarray(crop_window_jax(depth, x, y, 1.0, 16 * f))
+            lo = (f - 1) * 16 // 2
+            np.testing.assert_array_equal(win[lo:lo + 16, lo:lo + 16][np.isfinite(
+                win[lo:lo + 16, lo:lo + 16])], np.asarray(crop_patch_jax(depth, x, y, 1.0, 16))[
+                np.isfinite(win[lo:lo + 16, lo:lo + 16])])
+            # a pixel is NaN exactly when its box index falls outside the image (box_indices)
+            n = 16 * f
+            r = np.floor(y - (n - 1) / 2 + 0.5) + np.arange(n)
+            c = np.floor(x - (n - 1) / 2 + 0.5) + np.arange(n)
+            inside = ((r >= 0) & (r < 50))[:, None] & ((c >= 0) & (c < 70))[None, :]
+            np.testing.assert_array_equal(np.isfinite(win), inside)
+
+
+def _bowl_scene(side=224, r_out=50.0, r_floor=35.0, floor_m=0.005, rim_m=0.06, table=0.8):
+    """A top-down depth image of a bowl (metres): a flat floor ``floor_m`` above the table
+    inside ``r_floor`` px, a wall rising linearly to ``rim_m`` at ``r_out``."""
+    yy, xx = np.mgrid[:side, :side].astype(np.float32)
+    r = np.hypot(xx - side / 2, yy - side / 2)
+    h = np.where(r <= r_floor, floor_m, 0.0)
+    wall = (r > r_floor) & (r <= r_out)
+    h = np.where(wall, floor_m + (rim_m - floor_m) * (r - r_floor) / (r_out - r_floor), h)
+    return (table - h).astype(np.float32)
+
+
+def test_local_table_keeps_a_bowl_floor_that_fills_the_patch_an_obstacle(hybgrasp):
+    """A bowl wider than the patch: the patch's own plane is fitted on the floor, 5 mm above
+    the table, and the floor reads as free (the collisions on bowls); the plane fitted on a
+    window two patches wide sees the table around the bowl, and the floor, which fingers
+    lowered to 3 mm above the table hit, stays an obstacle."""
+    depth = _bowl_scene()
+    x = y = 112.0
+    patch = np.asarray(crop_patch_jax(depth, x, y, 1.0, 64))
+    floor = np.hypot(*np.mgrid[-31.5:32.5, -31.5:32.5]) <= 30  # inside the floor's 35 px
+    own = np.asarray(hybgrasp.configured(margin_px=0).observe(patch[None]))[0]
+    assert not own[floor].any()  # the patch's plane: the floor is free
+    m = hybgrasp.configured(table="local", margin_px=0)
+    table, noise = m.local_table(depth, x, y)
+    np.testing.assert_allclose(np.asarray(table), 0.8, atol=1e-4)  # the true table under it
+    assert float(noise) < 1e-4  # rendered depth: no noise (the patch's own band says 7 mm)
+    local = np.asarray(m.observe(patch[None], (table[None], noise[None])))[0]
+    assert local[floor].all()
+    with pytest.raises(ValueError, match="table_window"):
+        hybgrasp.configured(table="local", table_window=0)
+
+
 def test_cli_predict_runs_the_pipeline(capsys, tmp_path):
     from hybgrax.cli import main
 

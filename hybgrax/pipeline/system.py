@@ -13,14 +13,16 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hybgrax.depth import level_table, object_mask_from_depth, reach_mask, table_plane
+from hybgrax.depth import (REACH_TOLERANCE, level_table, object_mask_from_depth, reach_mask,
+                           table_noise, table_plane)
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
 from hybgrax.models.gadanext import GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GraspPeaks
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.models.inference import DEFAULT_CLEARANCE, candidate_masks, coarse_to_fine
-from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, dilate, prepare_image
+from hybgrax.observe import (TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, crop_window_jax, dilate,
+                             prepare_image)
 from hybgrax.pipeline.grasps import RankedGrasps, check_images
 from hybgrax.points import grasp_points
 from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank, score_pose
@@ -81,6 +83,7 @@ class HybGrasp:
     cascade: bool = struct.field(pytree_node=False, default=True)
     point_order: str = struct.field(pytree_node=False, default="centre")
     table: str = struct.field(pytree_node=False, default="patch")
+    table_window: int = struct.field(pytree_node=False, default=2)
     centre_window: int = struct.field(pytree_node=False, default=96)
     centre_tolerance: float = struct.field(pytree_node=False, default=12.0)
     # training-scale pixels per patch pixel, TRAIN_PX_PER_M / spec.px_per_m (1 for the paper's
@@ -164,8 +167,11 @@ class HybGrasp:
             raise ValueError(f"k must be an integer in [1, 64], got {self.k!r}")
         if not (isinstance(self.clearance, (int, np.integer)) and 0 <= self.clearance <= 8):
             raise ValueError(f"clearance must be an integer in [0, 8], got {self.clearance!r}")
-        if self.table not in ("patch", "image"):
-            raise ValueError(f"table must be 'patch' or 'image', got {self.table!r}")
+        if self.table not in ("patch", "image", "local"):
+            raise ValueError(f"table must be 'patch', 'image' or 'local', got {self.table!r}")
+        if not (isinstance(self.table_window, (int, np.integer)) and 1 <= self.table_window <= 8):
+            raise ValueError(f"table_window must be an integer in [1, 8], got "
+                             f"{self.table_window!r}")
         for name, lo in (("extra_points", 0), ("extra_stride", 1)):
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and lo <= v <= 256):
@@ -257,7 +263,25 @@ class HybGrasp:
         table = None
         if self.table == "image":
             table = cut(table_plane(depth, min_height=self.min_height), points.x, points.y)
+        elif self.table == "local":
+            table = jax.vmap(self.local_table, in_axes=(None, 0, 0))(depth, points.x, points.y)
         return prgb, pdep, table
+
+    def local_table(self, depth, x, y):
+        """The table under the patch at (x, y), measured on a window ``table_window`` patch
+        sides wide around it (the image's outside left out, ``crop_window_jax``): its plane
+        (``hybgrax.depth.table_plane``) cut to the patch, (S, S) metres, and its noise σ, ()
+        (``hybgrax.depth.table_noise``). The plane is refitted on a band of ± 2 mm,
+        ``reach_mask``'s own (``min_height`` = 4 mm): the labeller's ± 5 mm takes in a bowl's
+        5 mm floor and sits 1.6 mm high on one (``tests/test_pipeline.py``)."""
+        size, f = self.gadanext_config.size, self.table_window
+        win = crop_window_jax(depth, x, y, self.patch_scale, f * size)
+        band = 2 * REACH_TOLERANCE if self.obstacles == "reach" else self.min_height
+        plane = table_plane(win, min_height=band, fill_iters=0)
+        valid = jnp.isfinite(win)
+        noise = table_noise(jnp.where(valid, plane - win, 0.0), valid, min_height=self.min_height)
+        lo = (f - 1) * size // 2
+        return plane[lo:lo + size, lo:lo + size], noise
 
     def observe(self, pdep, table=None):
         """Observed obstacle masks of depth patches: (n, S, S) metres → (n, S, S) bool, dilated
@@ -272,8 +296,14 @@ class HybGrasp:
                                      min_height=self.min_height)
         else:
             mask = functools.partial(object_mask_from_depth, min_height=self.min_height)
-        masks = (jax.vmap(mask)(pdep) if table is None else
-                 jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, table))
+        if table is None:
+            masks = jax.vmap(mask)(pdep)
+        elif isinstance(table, tuple) and self.obstacles == "reach":  # "local": plane, noise
+            masks = jax.vmap(lambda d, t, n: mask(d, table_depth=t, noise=n))(pdep, *table)
+        elif isinstance(table, tuple):
+            masks = jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, table[0])
+        else:
+            masks = jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, table)
         return jax.vmap(dilate, in_axes=(0, None))(masks, self.margin_px)
 
     def adapt(self, prgb, pdep):
@@ -364,7 +394,7 @@ class HybGrasp:
         def body(c):
             i, _, th, w, sc, feas, ev = c
             one = lambda a: jax.lax.dynamic_slice_in_dim(a, i, 1)  # noqa: E731
-            mask = self.observe(one(pdep), None if ptable is None else one(ptable))
+            mask = self.observe(one(pdep), jax.tree.map(one, ptable))
             t, ww, ss = self.poses(one(prgb), one(pdep), mask, jax.tree.map(one, points),
                                    i[None])
             f = self._feasible(mask, t, ww)[0]
