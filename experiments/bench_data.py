@@ -46,7 +46,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
 def make_dataset(root, n_images: int, size: int, centres: int, seed: int = 0) -> None:
     from data_fixtures import make_sample
-    from hybgrax.data.jacquard import Grasps, JacquardSample, write_sample
+    from hybgrax.data.jacquard import Grasps, JacquardSample
+    from hybgrax.data.jacquard_writer import write_sample
 
     rng = np.random.default_rng(seed)
     for k in range(n_images):

@@ -75,7 +75,7 @@ def make_sample(object_id: str, index: int, seed: int, size: int = 256, **kw) ->
 def write_dataset(root, n_objects: int = 2, n_images: int = 2, size: int = 256,
                   camera: bool = True):
     """Write a fixture dataset; returns the list of samples written."""
-    from hybgrax.data.jacquard import write_sample
+    from hybgrax.data.jacquard_writer import write_sample
 
     out = []
     for o in range(n_objects):

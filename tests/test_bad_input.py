@@ -313,7 +313,8 @@ def _bad_sample(root, case):
     import numpy as np
 
     from data_fixtures import make_sample
-    from hybgrax.data.jacquard import sample_path, write_sample
+    from hybgrax.data.jacquard import sample_path
+    from hybgrax.data.jacquard_writer import write_sample
 
     s = make_sample("obj", 0, seed=1, size=64)
     write_sample(root, s)

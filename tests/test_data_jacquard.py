@@ -8,6 +8,7 @@ import pytest
 
 from data_fixtures import make_sample, write_dataset
 from hybgrax.data import jacquard as jq
+from hybgrax.data import jacquard_writer as jw
 from hybgrax.rectangles import grasp_to_corners
 
 
@@ -26,7 +27,7 @@ def test_round_trip(tmp_path):
         assert r.perfect_depth.dtype == np.float32 and r.mask.dtype == bool
         np.testing.assert_allclose(r.grasps.as_array(), s.grasps.as_array(), atol=1e-4)
         assert r.camera == s.camera
-        assert jq.sample_complete(tmp_path, s.object_id, s.index)
+        assert jw.sample_complete(tmp_path, s.object_id, s.index)
 
 
 def test_read_parts_only(tmp_path):
@@ -64,7 +65,7 @@ def test_jacquard_angle_is_clockwise_in_image(tmp_path):
 
 def test_writer_writes_jacquard_degrees(tmp_path):
     g = jq.Grasps.from_array([[10.0, 20.0, math.radians(30.0), 40.0, 5.0]])
-    jq.write_grasps_file(tmp_path / "g.txt", g)
+    jw.write_grasps_file(tmp_path / "g.txt", g)
     x, y, t, o, j = (float(v) for v in (tmp_path / "g.txt").read_text().split(";"))
     assert (x, y, o, j) == (10.0, 20.0, 40.0, 5.0) and t == pytest.approx(-30.0)
 
@@ -84,7 +85,7 @@ def test_missing_files_are_reported(tmp_path):
     jq.sample_path(tmp_path, "obj000", 1, "mask.png").unlink()
     refs = jq.scan(tmp_path)
     assert [r.missing for r in refs] == [(), ("stereo_depth.tiff", "mask.png")]
-    assert not jq.sample_complete(tmp_path, "obj000", 1)
+    assert not jw.sample_complete(tmp_path, "obj000", 1)
     with pytest.raises(FileNotFoundError, match="1_obj000_stereo_depth.tiff"):
         jq.read_sample(tmp_path, refs[1])
     r = jq.read_sample(tmp_path, refs[1], parts=("rgb", "perfect_depth"))
@@ -105,9 +106,9 @@ def test_writer_validates(tmp_path):
     s = make_sample("o", 0, seed=1, size=32)
     bad = jq.JacquardSample(**{**s.__dict__, "perfect_depth": s.perfect_depth.astype(np.float64)})
     with pytest.raises(ValueError, match="perfect_depth must be"):
-        jq.write_sample(tmp_path, bad)
+        jw.write_sample(tmp_path, bad)
     with pytest.raises(ValueError, match="object id"):
-        jq.write_sample(tmp_path, jq.JacquardSample(**{**s.__dict__, "object_id": "a/b"}))
+        jw.write_sample(tmp_path, jq.JacquardSample(**{**s.__dict__, "object_id": "a/b"}))
     assert not list(tmp_path.rglob("*.png"))
 
 
@@ -115,7 +116,7 @@ def test_camera_file_fallback(tmp_path):
     write_dataset(tmp_path, 1, 1, size=32, camera=False)
     assert jq.read_camera(tmp_path, "obj000", 0) is None
     cam = jq.Intrinsics(fx=100.0, fy=100.0, cx=15.5, cy=15.5, width=32, height=32)
-    jq.write_camera(tmp_path, cam)
+    jw.write_camera(tmp_path, cam)
     assert jq.read_sample(tmp_path, ("obj000", 0)).camera == cam
     (tmp_path / "camera.json").write_text("{}")
     with pytest.raises(jq.DatasetFormatError, match="camera.json"):

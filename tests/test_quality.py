@@ -1,7 +1,6 @@
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from reference import (q_np, random_blob_masks, render_pose_np, score_grid_np, spec_to_np,

@@ -32,7 +32,8 @@ def test_every_rectangle_kept_and_stereo_holes_filled(tmp_path):
     ``max_rects`` subsamples them) and mark invalid stereo depth −1 (filled from the
     neighbours like the pipeline's depth, never fed to the network as −1 m)."""
     from data_fixtures import make_sample
-    from hybgrax.data.jacquard import JacquardSample, write_sample
+    from hybgrax.data.jacquard import JacquardSample
+    from hybgrax.data.jacquard_writer import write_sample
 
     s = make_sample("obj", 0, seed=3, size=96, jaws=tuple(np.linspace(4.0, 20.0, 60)))
     stereo = s.perfect_depth.copy()
@@ -69,7 +70,8 @@ def test_centre_crop_shifts_rectangles_and_drops_outside(dataset):
 
 def test_min_grasps_leaves_out_images_without_enough_rectangles(tmp_path):
     from data_fixtures import make_sample
-    from hybgrax.data.jacquard import Grasps, JacquardSample, write_sample
+    from hybgrax.data.jacquard import Grasps, JacquardSample
+    from hybgrax.data.jacquard_writer import write_sample
 
     full = make_sample("a", 0, seed=1, size=96)
     empty = make_sample("b", 0, seed=2, size=96)

@@ -41,7 +41,7 @@ and why), and stereo depth that marks invalid pixels −1, as Jacquard's does. G
 and their physics verification are the same for both.
 
 Deterministic for a seed (whatever the worker count), resumable (a scene whose ``grasps.txt``
-exists is skipped), atomic writes (``hybgrax.data.jacquard.write_sample``), ``shard=(I, N)`` runs
+exists is skipped), atomic writes (``hybgrax.data.jacquard_writer.write_sample``), ``shard=(I, N)`` runs
 the scenes with ``i % N == I``.
 """
 
@@ -57,8 +57,8 @@ import cv2
 import numpy as np
 
 from hybgrax.data.jacquard import Intrinsics
-from hybgrax.data.jacquard import Grasps, JacquardSample, sample_complete, write_camera, \
-    write_sample
+from hybgrax.data.jacquard import Grasps, JacquardSample
+from hybgrax.data.jacquard_writer import sample_complete, write_camera, write_sample
 from hybgrax.grippers import GripperSpec, make_gripper
 
 __all__ = ["SynthConfig", "split_objects", "full_size", "jaw_gripper", "antipodal_candidates",
