@@ -9,7 +9,9 @@ The pipeline's (``hybgrax.pipeline``) input side, pure JAX (jit/vmap):
 * ``crop_patch_jax``: the label cropper's patch (``hybgrax.data.patches.box_indices``);
 * ``crop_window_jax``: the same crop of a 2-D map with the outside of the image marked, not
   repeated (the window the pipeline fits a local table plane on);
-* ``dilate``: a square dilation of a mask (the pipeline's observed-mask margin).
+* ``window_table``: the table's plane and noise under a patch, measured on a wider window;
+* ``obstacle_masks``: what the pipeline's fingers would hit in depth patches, dilated by a
+  margin (``dilate``: a square dilation of a mask).
 """
 
 from __future__ import annotations
@@ -21,10 +23,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from hybgrax.data.patches import box_indices
-from hybgrax.depth import fill_depth_holes, table_plane
+from hybgrax.depth import (fill_depth_holes, object_mask_from_depth, reach_mask, table_noise,
+                           table_plane)
 
 __all__ = ["TRAIN_PX_PER_M", "TRAIN_SIDE", "SPECKLE_M", "MAX_HEIGHT_M", "crop_patch_jax",
-           "crop_window_jax", "prepare_depth", "prepare_image", "dilate"]
+           "crop_window_jax", "prepare_depth", "prepare_image", "dilate", "window_table",
+           "obstacle_masks"]
 
 TRAIN_PX_PER_M = 500.0  # GR-ConvNet's training scale: our data, 2 mm per table pixel
 TRAIN_SIDE = 224  # the same scale for Jacquard: its 1024 px images resized to 224 px
@@ -168,3 +172,57 @@ def dilate(mask, m: int):
     k = 2 * m + 1
     return jax.lax.reduce_window(mask.astype(jnp.float32), 0.0, jax.lax.max, (k, k), (1, 1),
                                  "SAME") > 0
+
+
+def window_table(depth, x, y, scale: float, size: int, window: int, *, band: float,
+                 min_height: float = 0.01):
+    """The table under the (size, size) patch at (x, y), measured on a window ``window``
+    patch sides wide around it (the image's outside left out, ``crop_window_jax``).
+
+    Args:
+      depth: (H, W) metres, holes filled (``prepare_depth``). x, y: () patch centre (may be
+        traced). scale: image px per patch px; size, window: static. band: the plane fit's
+        ``min_height`` (``hybgrax.depth.table_plane``; it refits on ± band / 2). min_height:
+        the table band of the noise estimate (``hybgrax.depth.table_noise``).
+
+    Returns:
+      plane (size, size) float32 metres, the window's plane cut to the patch; noise () float32,
+      the window's table noise σ.
+    """
+    win = crop_window_jax(depth, x, y, scale, window * size)
+    plane = table_plane(win, min_height=band, fill_iters=0)
+    valid = jnp.isfinite(win)
+    noise = table_noise(jnp.where(valid, plane - win, 0.0), valid, min_height=min_height)
+    lo = (window - 1) * size // 2
+    return plane[lo:lo + size, lo:lo + size], noise
+
+
+def obstacle_masks(pdep, table=None, *, obstacles: str = "reach", min_height: float = 0.01,
+                   grasp_depth: float = 0.03, tip_clearance: float = 0.003, margin_px: int = 0):
+    """Observed obstacle masks of depth patches, dilated by ``margin_px``.
+
+    Args:
+      pdep: (n, S, S) metres. table: None (each patch fits its own plane), (n, S, S) the
+        table's depth under each patch, or a pair of it and (n,) noise σ (``window_table``).
+      obstacles: ``"reach"``, ``hybgrax.depth.reach_mask`` (what the fingers hit when lowered
+        ``grasp_depth`` below the surface at the point, never below ``tip_clearance``), or
+        ``"object"``, everything ``min_height`` above the table (``object_mask_from_depth``,
+        the labeller's mask).
+
+    Returns:
+      (n, S, S) bool.
+    """
+    if obstacles == "reach":
+        mask = functools.partial(reach_mask, grasp_depth=grasp_depth,
+                                 tip_clearance=tip_clearance, min_height=min_height)
+    else:
+        mask = functools.partial(object_mask_from_depth, min_height=min_height)
+    if table is None:
+        masks = jax.vmap(mask)(pdep)
+    elif isinstance(table, tuple) and obstacles == "reach":  # a window's plane and noise
+        masks = jax.vmap(lambda d, t, n: mask(d, table_depth=t, noise=n))(pdep, *table)
+    else:
+        plane = table[0] if isinstance(table, tuple) else table
+        masks = jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, plane)
+    return jax.vmap(dilate, in_axes=(0, None))(masks, margin_px)
+

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from importlib import resources
 from typing import Any
@@ -13,16 +12,15 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hybgrax.depth import (REACH_TOLERANCE, level_table, object_mask_from_depth, reach_mask,
-                           table_noise, table_plane)
+from hybgrax.depth import (REACH_TOLERANCE, level_table, object_mask_from_depth, table_plane)
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
 from hybgrax.models.gadanext import GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GraspPeaks
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.models.inference import DEFAULT_CLEARANCE, candidate_masks, coarse_to_fine
-from hybgrax.observe import (TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, crop_window_jax, dilate,
-                             prepare_image)
+from hybgrax.observe import (TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, obstacle_masks,
+                             prepare_image, window_table)
 from hybgrax.pipeline.grasps import RankedGrasps, check_images
 from hybgrax.points import grasp_points
 from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank, score_pose
@@ -268,43 +266,18 @@ class HybGrasp:
         return prgb, pdep, table
 
     def local_table(self, depth, x, y):
-        """The table under the patch at (x, y), measured on a window ``table_window`` patch
-        sides wide around it (the image's outside left out, ``crop_window_jax``): its plane
-        (``hybgrax.depth.table_plane``) cut to the patch, (S, S) metres, and its noise σ, ()
-        (``hybgrax.depth.table_noise``). The plane is refitted on a band of ± 2 mm,
-        ``reach_mask``'s own (``min_height`` = 4 mm): the labeller's ± 5 mm takes in a bowl's
-        5 mm floor and sits 1.6 mm high on one (``tests/test_pipeline.py``)."""
-        size, f = self.gadanext_config.size, self.table_window
-        win = crop_window_jax(depth, x, y, self.patch_scale, f * size)
+        """``hybgrax.observe.window_table`` at (x, y) with this pipeline's fields: the table's
+        plane under the patch, (S, S), and its noise σ, ()."""
         band = 2 * REACH_TOLERANCE if self.obstacles == "reach" else self.min_height
-        plane = table_plane(win, min_height=band, fill_iters=0)
-        valid = jnp.isfinite(win)
-        noise = table_noise(jnp.where(valid, plane - win, 0.0), valid, min_height=self.min_height)
-        lo = (f - 1) * size // 2
-        return plane[lo:lo + size, lo:lo + size], noise
+        return window_table(depth, x, y, self.patch_scale, self.gadanext_config.size,
+                            self.table_window, band=band, min_height=self.min_height)
 
     def observe(self, pdep, table=None):
-        """Observed obstacle masks of depth patches: (n, S, S) metres → (n, S, S) bool, dilated
-        by ``margin_px``; ``table`` (n, S, S): the table's depth under each patch (fitted on the
-        whole image), else each patch fits its own. ``obstacles="reach"`` (default):
-        ``depth.reach_mask``, what the fingers hit when lowered ``grasp_depth`` below the
-        surface at the point (never below ``tip_clearance``); ``"object"``: everything
-        ``min_height`` above the table (``object_mask_from_depth``, the labeller's mask)."""
-        if self.obstacles == "reach":
-            mask = functools.partial(reach_mask, grasp_depth=self.grasp_depth,
-                                     tip_clearance=self.tip_clearance,
-                                     min_height=self.min_height)
-        else:
-            mask = functools.partial(object_mask_from_depth, min_height=self.min_height)
-        if table is None:
-            masks = jax.vmap(mask)(pdep)
-        elif isinstance(table, tuple) and self.obstacles == "reach":  # "local": plane, noise
-            masks = jax.vmap(lambda d, t, n: mask(d, table_depth=t, noise=n))(pdep, *table)
-        elif isinstance(table, tuple):
-            masks = jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, table[0])
-        else:
-            masks = jax.vmap(lambda d, t: mask(d, table_depth=t))(pdep, table)
-        return jax.vmap(dilate, in_axes=(0, None))(masks, self.margin_px)
+        """Observed obstacle masks of depth patches (``hybgrax.observe.obstacle_masks`` with
+        this pipeline's fields): (n, S, S) metres → (n, S, S) bool."""
+        return obstacle_masks(pdep, table, obstacles=self.obstacles, min_height=self.min_height,
+                              grasp_depth=self.grasp_depth, tip_clearance=self.tip_clearance,
+                              margin_px=self.margin_px)
 
     def adapt(self, prgb, pdep):
         """Stage B: GAdaNext coarse-to-fine → theta0 (k,), w0 (k,), score (k,)."""
