@@ -34,7 +34,9 @@ Stages, for one image (all inside one ``jax.jit``):
    surface at the point, never closer than ``tip_clearance`` (3 mm) to the table (the
    simulator's protocol), and everything above that height is an obstacle; dilated by
    ``margin_px`` (below). The labeller's object mask (1 cm above the table,
-   ``obstacles="object"``) misses a cup's 5 mm floor, under a grasp centred over it.
+   ``obstacles="object"``) misses a cup's 5 mm floor, under a grasp centred over it. The
+   table under a patch is measured on a window two patches wide around it (``table="local"``,
+   ``HybGrasp.crop``): a bowl that fills its patch leaves the patch's own plane on its floor.
    Measured on the dev objects (``python experiments/tune_pipeline_dev.py --trials 60 --set
    obj:obstacles=object,extra_points=0 --set noextra:extra_points=0``; five grippers, mean
    SR): household-dev 75.0 % (object mask, no extra points) → 78.7 % (reach) → 83.0 %

@@ -80,7 +80,7 @@ class HybGrasp:
     seed: int = struct.field(pytree_node=False, default=0)
     cascade: bool = struct.field(pytree_node=False, default=True)
     point_order: str = struct.field(pytree_node=False, default="centre")
-    table: str = struct.field(pytree_node=False, default="patch")
+    table: str = struct.field(pytree_node=False, default="local")
     table_window: int = struct.field(pytree_node=False, default=2)
     centre_window: int = struct.field(pytree_node=False, default=96)
     centre_tolerance: float = struct.field(pytree_node=False, default=12.0)
@@ -241,20 +241,22 @@ class HybGrasp:
         return level_table(depth, plane, min_height=self.min_height)
 
     def crop(self, rgb, depth, points: GraspPeaks):
-        """Patches at the points: rgb (n, S, S, 3) float32, depth (n, S, S) and the table's
-        depth under them, (n, S, S) with ``table="image"`` (the plane fitted on the whole
-        image) or None (``"patch"``, the default: each patch fits its own). The trade-off,
-        measured: a large object leaves a patch little table, so its own plane sits a few mm
-        high and its noise estimate takes in a bowl's floor as table noise, freeing the floor
-        for the fingers; on the dev objects (``python experiments/tune_pipeline_dev.py
-        --trials 60 --set img:table=image``) the whole-image plane took household-dev from
-        92.0 % mean SR and 5 collisions in 300 trials (all on bowls) to 93.7 % and none,
-        random-val unchanged (92.9 %). But on real Jacquard stereo depth (the 8 shared
-        development samples, 2f) it moved 2 of 8 best grasps 1–2 cm off the object, where
-        the table is not one plane to within the noise; on-object grasps on real images
-        weigh more than bowls in our simulator, so the default stays ``"patch"``. The
-        observed masks are made from them (``observe``) only at the points the cascade
-        evaluates."""
+        """Patches at the points: rgb (n, S, S, 3) float32, depth (n, S, S), and the table
+        under them: with ``table="local"`` (default) a pair, its plane (n, S, S) and noise σ
+        (n,), both measured on a window ``table_window`` (2) patch sides wide around each
+        point (``local_table``); with ``"image"`` the plane fitted on the whole image, (n, S,
+        S); with ``"patch"`` None (each patch fits its own). A large object leaves its patch
+        little table: the patch's own plane then sits on a bowl's floor, its noise estimate
+        takes the floor in, and the floor reads as free for the fingers (collisions on
+        bowls); the whole image's plane sees the table, but a real table is not one plane to
+        within the noise. Measured (``python experiments/tune_pipeline_dev.py --trials 60
+        --set local:table=local``, dev objects, 300 trials each): with the shipped
+        GR-ConvNet household-dev 88.7 % mean SR with 16 collisions (all on bowls) at
+        ``"patch"`` → 94.0 % with none at ``"local"``, random-val 93.2 % both; with the
+        GR-ConvNet shipped before it, 92.7 % both. On the 8 shared real Jacquard samples
+        (2f, stereo depth; a development check) ``"image"`` moved 2 of 8 grasps off the
+        object, ``"local"`` none. The observed masks are made from them (``observe``) only
+        at the points the cascade evaluates."""
         size, s = self.gadanext_config.size, self.patch_scale
         cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
         prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
