@@ -118,7 +118,42 @@ def eval_grconvnet(ckpt, root, limit, size=None, *, tilt: float = 0.0, level: bo
                      valid=data.valid)
     res = evaluate_grasp_data(variables, data)
     return {"images": len(data), "size": size, "tilt_m": tilt, "level": level, **res,
-            "wall_s": round(time.perf_counter() - t, 1)}
+            **angle_maps(variables, data), "wall_s": round(time.perf_counter() - t, 1)}
+
+
+def angle_maps(variables, data, chunk: int = 8) -> dict:
+    """Whether GR-ConvNet's angle maps learned: at the centre pixel of every ground-truth
+    rectangle, the median magnitude of its (cos 2θ, sin 2θ) (1 when it is sure; the original's
+    loss can leave it near 0) and the median angle error of 0.5·atan2(sin, cos) against that
+    rectangle's θ, the closest of the labels centred within 3 px of it (a pixel often takes
+    grasps at several angles; a parallel gripper's angle is mod 180°)."""
+    import jax
+
+    from hybgrax.models.grconvnet import GRConvNet, config_from_params
+    from hybgrax.rectangles import parallel_angle_diff
+
+    apply = jax.jit(lambda r, d: GRConvNet(config_from_params(variables)).apply(
+        variables, r, d, train=False))
+    mags, errs = [], []
+    for i in range(0, len(data), chunk):
+        b = data.take(np.arange(i, min(i + chunk, len(data))))
+        maps = jax.device_get(apply(b["rgb"], b["depth"]))
+        for j in range(len(b["rgb"])):
+            r = b["rects"][j][b["valid"][j]]
+            if not len(r):
+                continue
+            h, w = maps["cos"].shape[1:]
+            row = np.clip(np.round(r[:, 1]).astype(int), 0, h - 1)
+            col = np.clip(np.round(r[:, 0]).astype(int), 0, w - 1)
+            c, s = maps["cos"][j][row, col], maps["sin"][j][row, col]
+            mags.append(np.hypot(c, s))
+            near = np.hypot(*(r[:, None, :2] - r[None, :, :2]).transpose(2, 0, 1)) <= 3.0
+            diff = parallel_angle_diff(0.5 * np.arctan2(s, c)[:, None], r[None, :, 2])
+            errs.append(np.degrees(np.where(near, diff, np.inf).min(axis=1)))
+    if not mags:
+        return {}
+    return {"angle_magnitude_median": float(np.median(np.concatenate(mags))),
+            "angle_error_median_deg": float(np.median(np.concatenate(errs)))}
 
 
 def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
@@ -280,7 +315,10 @@ def main() -> None:
             print(json.dumps({"model": "grconvnet", **r}))
         else:
             print(f"GR-ConvNet {r['images']} images at {r['size']} px (tilt {r['tilt_m']} m, "
-                  f"level {r['level']}): rectangle accuracy {100 * r['rect_accuracy']:.1f}%")
+                  f"level {r['level']}): rectangle accuracy {100 * r['rect_accuracy']:.1f}%, "
+                  f"angle maps at the labels' centres: magnitude "
+                  f"{r.get('angle_magnitude_median', float('nan')):.2f}, error "
+                  f"{r.get('angle_error_median_deg', float('nan')):.1f}° (medians)")
 
 
 if __name__ == "__main__":

@@ -90,3 +90,52 @@ def test_rectangle_match():
     assert rectangle_match((52, 50, math.pi + 0.1, 30, 10), gt)  # θ mod 180°
     assert not rectangle_match((80, 80, 0.0, 30, 10), gt)  # no overlap
     assert rectangle_match((10, 10, 1.0, 30, 10), np.asarray(gt))
+
+
+def test_corners_to_grasp_of_one_quadrilateral_worked_by_hand():
+    """A single (4, 2) quadrilateral that is not a rectangle: the closing axis is the mean of
+    edges p0→p1 = (4, 0) and p3→p2 = (4, 2), i.e. (4, 1), so θ = atan2(−1, 4) (y points
+    down); opening = (4 + √20) / 2, jaw = (4 + 2) / 2, centre = the corners' mean."""
+    p = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 2.0]])
+    x, y, theta, opening, jaw = corners_to_grasp(p)
+    assert (float(x), float(y)) == (2.0, 1.5)
+    assert float(theta) == pytest.approx(math.atan2(-1.0, 4.0), abs=1e-12)
+    assert float(opening) == pytest.approx((4.0 + math.sqrt(20.0)) / 2, abs=1e-12)
+    assert float(jaw) == pytest.approx(3.0, abs=1e-12)
+    with pytest.raises(ValueError, match=r"corners must be \(\.\.\., 4, 2\), got \(3, 2\)"):
+        corners_to_grasp(p[:3])
+
+
+def test_iou_does_not_depend_on_the_corners_winding_or_the_scale():
+    """[0, 2]² and [1, 3] × [0, 2] overlap in 2 of 6 units: IoU 1/3, whichever way each
+    quadrilateral is written, and at any scale (0.25 px squares too)."""
+    a = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    b = a + [1.0, 0.0]
+    for s in (1.0, 0.25):
+        for pa in (a, a[::-1]):
+            for pb in (b, b[::-1], np.roll(b[::-1], 1, axis=0)):
+                assert rectangle_iou(s * pa, s * pb) == pytest.approx(1 / 3, abs=1e-12)
+
+
+def test_iou_of_disjoint_degenerate_and_malformed_rectangles():
+    a = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    assert rectangle_iou(a, a + [5.0, 0.0]) == 0.0  # disjoint
+    assert rectangle_iou(np.zeros((4, 2)), np.zeros((4, 2))) == 0.0  # no area: 0, not NaN
+    assert polygon_area(a[:2]) == 0.0  # fewer than 3 vertices
+    for bad in ((a[:3], a), (a, a[:3])):
+        with pytest.raises(ValueError, match=r"rectangles must be \(4, 2\) corners, got"):
+            rectangle_iou(*bad)
+
+
+def test_rectangle_metric_thresholds_are_strict():
+    """IoU must exceed 0.25 and the angle error be under 30°: a grasp at exactly IoU 0.25
+    (a 2 px square in the corner of a 4 px one) or exactly 30° off does not match."""
+    from hybgrax.rectangles import ANGLE_THRESHOLD, IOU_THRESHOLD
+
+    assert (IOU_THRESHOLD, ANGLE_THRESHOLD) == (0.25, math.radians(30.0))
+    gt = (2.0, 2.0, 0.0, 4.0, 4.0)
+    assert rectangle_iou(grasp_to_corners(1.0, 1.0, 0.0, 2.0, 2.0), grasp_to_corners(*gt)) == 0.25
+    assert not rectangle_match((1.0, 1.0, 0.0, 2.0, 2.0), [gt])
+    assert rectangle_match((1.0, 1.0, 0.0, 2.01, 2.01), [gt])
+    assert not rectangle_match((2.0, 2.0, ANGLE_THRESHOLD, 4.0, 4.0), [gt])
+    assert rectangle_match((2.0, 2.0, ANGLE_THRESHOLD - 1e-9, 4.0, 4.0), [gt])

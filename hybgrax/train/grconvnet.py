@@ -2,8 +2,8 @@
 
 Loss: the original's — smooth-L1 on each of the four maps (quality, cos 2θ, sin 2θ, width),
 each averaged over every pixel, summed (``maps_loss``). Known weakness, measured: with grasp
-pixels a few per cent of the image and our CPU budget (the shipped model: 1500 + 2000 steps
-of batch 8), the angle maps learn to be nearly zero: |(cos 2θ, sin 2θ)| at grasp pixels 0.07
+pixels a few per cent of the image and our CPU budget (the model shipped until 2026-12-15:
+1500 + 2000 steps of batch 8), the angle maps learn to be nearly zero: |(cos 2θ, sin 2θ)| at grasp pixels 0.07
 instead of 1, the angle there 45° off in the median (random; −66° almost everywhere). The
 rectangle metric on our synthetic scenes, where most objects take grasps at many angles, does
 not show it; the pipeline does not read GR-ConvNet's angle (GAdaNext chooses θ), but the PM
@@ -14,10 +14,12 @@ grasp pixels, magnitude 0.46) but the quality map degrades (validation rectangle
 75.4 → 19.5 %: its term becomes a small share of the loss); with ``angle_weight=0.1``
 (``--angle-weight 0.1``) the angles learn as well (0.56, 20.9°) and every GR-ConvNet figure
 improves: validation 82.4 %, the Jacquard-look test split 72.2 → 79.0 %, the plain-look one
-97.0 → 99.0 %, the 8 real Jacquard samples 0 → 3 of 8. But in the pipeline, in physics on the
-dev objects (``experiments/tune_pipeline_dev.py --trials 60``), its points cost household-dev
-92.7 % mean SR with no collision → 89.3 % with 10 collisions (random-val 93.2 % both), so the
-shipped model stays the one trained with the original's loss.
+97.0 → 99.0 %, the 8 real Jacquard samples 0 → 3 of 8. In the pipeline, in physics on the
+dev objects (``experiments/tune_pipeline_dev.py --trials 60``), its points first cost
+collisions on bowls (household-dev 92.7 → 88.7 % mean SR, 0 → 16 collisions), which the
+pipeline's window table plane (``HybGrasp.table = "local"``) removed (94.0 %, none); it is the
+shipped model since 2026-12-16 (a retrain of the same recipe: Jacquard-look test 81.5 %,
+plain-look 98.0 %; its card). The original's loss stays this trainer's default.
 
 Targets are built inside the jitted step from the rectangles
 (``hybgrax.models.grconvnet.grasp_targets``). Augmentation, exact on the pixel grid and applied
