@@ -4,6 +4,8 @@
   candidates, 2 × 50 fine at the default clearance 5; 2 × 25 at clearance 0, the paper's
   argmax), beside scoring the whole training grid (396 candidates) with the same network, and
   the batched throughput.
+* The paper's GAdaNext (``arch="paper"``, the whole network per candidate), coarse-to-fine,
+  beside the default.
 * GR-ConvNet per 224×224 image (``hybgrax.models.inference.localize``: network + post-processing) at
   the default width C = 8, at C = 16 and at the original's C = 32.
 
@@ -75,6 +77,17 @@ def main():
         lambda: predict_pose(params, rgb, depth, spec, config=cfg).theta,
         max(3, args.reps // 5)) / args.batch
 
+    # the paper's architecture (arch="paper": the whole network per candidate), side by side
+    pcfg = GAdaNextConfig(arch="paper")
+    pm = GAdaNext(pcfg)
+    pparams = jax.jit(pm.init)(jax.random.key(0, impl="rbg"), jnp.zeros((1, 64, 64, 3),
+                               jnp.uint8), jnp.zeros((1, 64, 64)), jnp.zeros((1, 1, 64, 64)))[
+        "params"]
+    res["gadanext_paper_params"] = count_params(pparams)
+    res["gadanext_paper_c2f_ms_per_patch"] = _median_ms(
+        lambda: predict_pose(pparams, rgb[0], depth[0], spec, config=pcfg).theta,
+        max(3, args.reps // 3))
+
     img = rng.integers(0, 255, (224, 224, 3), dtype=np.uint8)
     dimg = rng.uniform(0.5, 0.7, (224, 224)).astype(np.float32)
     for c in (8, 16, 32):
@@ -91,6 +104,9 @@ def main():
           f"budget; clearance 0: {res['gadanext_c2f_clearance0_ms_per_patch']:.1f} ms); full {res['gadanext_full_grid_candidates']}-candidate grid {fg:.1f} ms "
           f"(c2f is {fg / c2f:.2f}x faster); batched {res['gadanext_c2f_ms_per_patch_batched']:.2f}"
           f" ms/patch at batch {args.batch}")
+    pc = res["gadanext_paper_c2f_ms_per_patch"]
+    print(f"GAdaNext arch=paper (the whole network per candidate): {pc:.1f} ms/patch "
+          f"coarse-to-fine, {pc / c2f:.1f}x the default head's")
     g8, g32 = res["grconvnet_c8_ms_per_image"], res["grconvnet_c32_ms_per_image"]
     print(f"GR-ConvNet 224x224: C=8 {g8:.1f} ms/image (target 50 ms: {g8 / 50:.2f}x of budget); "
           f"C=16 {res['grconvnet_c16_ms_per_image']:.1f} ms; C=32 {g32:.1f} ms ({g32 / g8:.2f}x "

@@ -104,6 +104,48 @@ def test_candidates_scored_independently_and_trunk_runs_once():
     assert 0 < per_candidate < trunk / 2  # K candidates ≠ K trunks
 
 
+def _paper_count(c: GAdaNextConfig) -> int:
+    """Hand count of the paper architecture's parameters: one stem on RGB-D + mask (5
+    channels), the same two stages, LayerNorm and a Dense logit on the pooled 2C features."""
+    p, d = c.patch, c.dim
+    block = lambda n: c.kernel ** 2 * n + n + 2 * n + (n * c.mlp_ratio * n + c.mlp_ratio * n) \
+        + (c.mlp_ratio * n * n + n) + n
+    n = p * p * 5 * d + d + 2 * d + c.depths[0] * block(d) + 2 * d + (4 * d * 2 * d + 2 * d)
+    return n + c.depths[1] * block(2 * d) + 2 * 2 * d + 2 * d + 1
+
+
+def test_paper_architecture_runs_the_whole_network_per_candidate():
+    """arch="paper": the hand-counted parameters, its config read back from them, each
+    candidate scored on its own, and K candidates costing K networks (not one trunk)."""
+    cfg = GAdaNextConfig(dim=8, depths=(1, 1), arch="paper")
+    m, params = _init_gadanext(cfg)
+    assert count_params(params) == _paper_count(cfg)
+    assert config_from_params(params) == cfg
+    assert count_params(jax.eval_shape(m.init, jax.random.key(0), jnp.zeros(
+        (1, 64, 64, 3), jnp.uint8), jnp.zeros((1, 64, 64)), jnp.zeros((1, 1, 64, 64)))[
+        "params"]) == _paper_count(cfg)
+    assert _paper_count(GAdaNextConfig(arch="paper")) == 104225  # the model card's number
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 255, (2, 64, 64, 3), dtype=np.uint8)
+    depth = rng.uniform(0.5, 0.6, (2, 64, 64)).astype(np.float32)
+    masks = (rng.random((2, 5, 64, 64)) < 0.1).astype(np.float32)
+    v = {"params": params}
+    all_k = jax.jit(m.apply)(v, rgb, depth, masks)
+    one_k = jax.jit(jax.vmap(lambda mk: m.apply(v, rgb, depth, mk[:, None])[:, 0],
+                             in_axes=1, out_axes=1))(masks)
+    np.testing.assert_allclose(all_k, one_k, rtol=1e-5, atol=1e-5)
+    assert np.ptp(np.asarray(all_k)) > 0  # the mask changes the logit
+
+    def flops(k):
+        f = jax.jit(lambda p, mk: m.apply({"params": p}, rgb[:1], depth[:1], mk))
+        ca = f.lower(params, jnp.zeros((1, k, 64, 64))).cost_analysis()
+        return (ca[0] if isinstance(ca, list) else ca)["flops"]
+
+    assert (flops(17) - flops(1)) / 16 == pytest.approx(flops(1), rel=0.1)
+    with pytest.raises(ValueError, match="arch must be one of head, paper"):
+        GAdaNextConfig(arch="convnext")
+
+
 def test_mask_channel_encoding():
     spec = get_gripper("3f-v1")
     o, s = render_pose(spec, 0.3, 21.0)

@@ -26,6 +26,10 @@ def register_train(sub) -> None:
     p.add_argument("--lr", type=float, default=2e-4)
     p.add_argument("--n-neg", type=int, default=32, help="sampled negatives per patch")
     p.add_argument("--dim", type=int, default=32, help="GAdaNext channel width C")
+    p.add_argument("--arch", choices=("head", "paper"), default="head",
+                   help="head (default: the trunk once per patch, a small head per candidate) "
+                        "or paper (the whole ConvNeXt per candidate on RGB-D + mask, as the "
+                        "paper's Fig. 4a; K times the cost)")
     p.add_argument("--no-rotate", action="store_true", help="no quarter-turn augmentation")
     p.add_argument("--val-fraction", type=float, default=0.1)
     p.add_argument("--seed", type=int, default=0)
@@ -56,7 +60,7 @@ def _run(args) -> int:
     else:
         data = tg.load_patch_dirs(args.data)
     cfg = tg.GAdaNextTrainConfig(
-        model=GAdaNextConfig(dim=args.dim), lr=args.lr, batch_size=args.batch_size,
+        model=GAdaNextConfig(dim=args.dim, arch=args.arch), lr=args.lr, batch_size=args.batch_size,
         num_steps=args.steps, n_neg=args.n_neg, rotate=not args.no_rotate,
         val_fraction=args.val_fraction, seed=args.seed, ckpt_every=args.ckpt_every,
         log_every=args.log_every, eval_every=args.eval_every)

@@ -28,6 +28,13 @@ measures overlap, max pooling lets one colliding cell veto a candidate.
 
 Parameters with the defaults: 111 041 (``count_params``; checked in tests).
 
+``arch="paper"`` is the paper's network instead (Fig. 4a and the authors' code): the gripper
+mask is a fifth input channel beside RGB-D, and the whole ConvNeXt trunk above (one 4×4/4
+patchify stem on the 5 channels, the same two stages) runs once *per candidate*, its 8×8 stage
+mean-pooled, LayerNorm, Dense → logit. ``encode`` then only preprocesses the patch, and
+``score`` does all the work. Same interface, so training, prediction and the pipeline take
+either; it costs K full networks per patch (the measured trade-off is in the model card).
+
 Inputs are preprocessed inside the model: RGB uint8 [0, 255] (or float [0, 1]) → [-0.5, 0.5];
 depth in metres → (d - mean(d)) · 10, clipped to ±3 (a 10 cm step is 1.0), per patch.
 """
@@ -43,10 +50,11 @@ import numpy as np
 
 __all__ = ["GAdaNextConfig", "GAdaNext", "ConvNeXtBlock", "gripper_mask_channel",
            "preprocess_patch", "count_params", "config_from_params", "random_params",
-           "MASK_OPEN", "MASK_SWEEP"]
+           "MASK_OPEN", "MASK_SWEEP", "ARCHS"]
 
 MASK_OPEN = 1.0
 MASK_SWEEP = 0.5
+ARCHS = ("head", "paper")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +71,8 @@ class GAdaNextConfig:
       size: patch side S.
       layer_scale_init: initial γ (ConvNeXt uses 1e-6 for deep nets; this net is shallow and
         trained on short schedules, so γ starts at 0.1).
+      arch: ``"head"`` (ours: the trunk once per patch, a small head per candidate) or
+        ``"paper"`` (the whole trunk per candidate on RGB-D + mask; module docstring).
     """
 
     dim: int = 32
@@ -73,6 +83,12 @@ class GAdaNextConfig:
     patch: int = 4
     size: int = 64
     layer_scale_init: float = 0.1
+    arch: str = "head"
+
+    def __post_init__(self):
+        if self.arch not in ARCHS:
+            raise ValueError(f"GAdaNext arch must be one of {', '.join(ARCHS)}, got "
+                             f"{self.arch!r}")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -155,12 +171,17 @@ class GAdaNext(nn.Module):
         if len(c.depths) != 2 or not c.head_hidden:
             raise ValueError(f"need depths=(d1, d2) and a non-empty head_hidden, got {c}")
         blk = lambda d, r, n: ConvNeXtBlock(d, r, c.kernel, c.layer_scale_init, name=n)
-        self.rgb_stem = _Stem(c.dim, c.patch)
-        self.depth_stem = _Stem(c.dim, c.patch)
         self.stage1 = [blk(c.dim, c.mlp_ratio, f"stage1_{i}") for i in range(c.depths[0])]
         self.down_norm = nn.LayerNorm(epsilon=1e-6)
         self.down = nn.Conv(2 * c.dim, (2, 2), strides=(2, 2), padding="VALID")
         self.stage2 = [blk(2 * c.dim, c.mlp_ratio, f"stage2_{i}") for i in range(c.depths[1])]
+        if c.arch == "paper":
+            self.stem = _Stem(c.dim, c.patch)  # on RGB-D + the candidate's mask, 5 channels
+            self.pool_norm = nn.LayerNorm(epsilon=1e-6)
+            self.logit = nn.Dense(1)
+            return
+        self.rgb_stem = _Stem(c.dim, c.patch)
+        self.depth_stem = _Stem(c.dim, c.patch)
         self.context = nn.Dense(c.dim)
         h = c.head_hidden
         self.mask_stem = nn.Conv(h[0], (c.patch, c.patch), strides=(c.patch, c.patch),
@@ -180,25 +201,41 @@ class GAdaNext(nn.Module):
           (B, S/p, S/p, C) float32 features.
         """
         rgb, d = preprocess_patch(rgb, depth)
+        if self.config.arch == "paper":  # the trunk needs the candidate: (B, S, S, 4) inputs
+            return jnp.concatenate([rgb, d], axis=-1)
         x = self.rgb_stem(rgb) + self.depth_stem(d)
+        x, y = self._stages(x)
+        y = jnp.repeat(jnp.repeat(y, 2, axis=-3), 2, axis=-2)
+        return x + self.context(y)
+
+    def _stages(self, x):
         for b in self.stage1:
             x = b(x)
         y = self.down(self.down_norm(x))
         for b in self.stage2:
             y = b(y)
-        y = jnp.repeat(jnp.repeat(y, 2, axis=-3), 2, axis=-2)
-        return x + self.context(y)
+        return x, y
+
+    def _score_paper(self, inputs, masks):
+        b, k = masks.shape[:2]
+        x = jnp.concatenate([jnp.broadcast_to(inputs[:, None], (b, k) + inputs.shape[1:]),
+                             masks[..., None].astype(jnp.float32)], axis=-1)
+        _, y = self._stages(self.stem(x.reshape(b * k, *x.shape[2:])))
+        pooled = self.pool_norm(jnp.mean(y, axis=(1, 2)))
+        return self.logit(pooled)[:, 0].reshape(b, k)
 
     def score(self, features, masks):
         """Per-candidate head.
 
         Args:
-          features: (B, h, w, C) from ``encode``.
+          features: (B, h, w, C) from ``encode`` (``arch="paper"``: its (B, S, S, 4) inputs).
           masks: (B, K, S, S) float32 gripper-mask channels (``gripper_mask_channel``).
 
         Returns:
           (B, K) float32 logits.
         """
+        if self.config.arch == "paper":
+            return self._score_paper(features, masks)
         b, k = masks.shape[:2]
         m = self.mask_stem(masks.reshape(b * k, *masks.shape[2:], 1).astype(jnp.float32))
         m = m.reshape(b, k, *m.shape[1:])  # (B, K, h, w, H0)
@@ -230,11 +267,16 @@ def random_params(config: GAdaNextConfig, seed: int = 0):
 def config_from_params(variables) -> GAdaNextConfig:
     """The architecture a GAdaNext parameter tree was built with (``size`` assumed 64)."""
     p = variables.get("params", variables)
-    kern = p["rgb_stem"]["patchify"]["kernel"]  # (p, p, 3, C)
-    hidden = [int(p["mask_stem"]["kernel"].shape[-1])]
-    hidden += [int(p[f"head_{i}"]["kernel"].shape[-1]) for i in range(len(p)) if f"head_{i}" in p]
+    paper = "stem" in p
+    kern = p["stem" if paper else "rgb_stem"]["patchify"]["kernel"]  # (p, p, 5 or 3, C)
+    if paper:
+        hidden = list(GAdaNextConfig.head_hidden)
+    else:
+        hidden = [int(p["mask_stem"]["kernel"].shape[-1])]
+        hidden += [int(p[f"head_{i}"]["kernel"].shape[-1]) for i in range(len(p))
+                   if f"head_{i}" in p]
     blk = p["stage1_0"] if "stage1_0" in p else None
-    return GAdaNextConfig(
+    return GAdaNextConfig(arch="paper" if paper else "head",
         dim=int(kern.shape[-1]),
         depths=(sum(k.startswith("stage1_") for k in p), sum(k.startswith("stage2_") for k in p)),
         head_hidden=tuple(hidden),
