@@ -119,7 +119,8 @@ def test_iou_does_not_depend_on_the_corners_winding_or_the_scale():
 
 def test_iou_of_disjoint_degenerate_and_malformed_rectangles():
     a = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
-    assert rectangle_iou(a, a + [5.0, 0.0]) == 0.0  # disjoint
+    for shift in ([5.0, 0.0], [-5.0, 0.0], [0.0, 5.0], [0.0, -5.0]):  # disjoint: the clip
+        assert rectangle_iou(a, a + shift) == 0.0  # empties at one of the four edges
     assert rectangle_iou(np.zeros((4, 2)), np.zeros((4, 2))) == 0.0  # no area: 0, not NaN
     assert polygon_area(a[:2]) == 0.0  # fewer than 3 vertices
     for bad in ((a[:3], a), (a, a[:3])):
