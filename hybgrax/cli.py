@@ -94,10 +94,20 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as e:  # argparse: --help (0) or a usage error (2), already printed
         return int(e.code or 0) if isinstance(e.code, (int, type(None))) else 2
+    import warnings
+
+    # warnings (a damaged checkpoint skipped, V-HACD slow) as one line each, not with the
+    # line of source Python prints under them
+    warnings.formatwarning = lambda message, category, *_a, **_k: (
+        f"hybgrax {args.command}: warning: {message}\n")
     try:
         return int(args.func(args) or 0)
     except (CLIError, ValueError, FileNotFoundError) as e:
         print(f"hybgrax {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except (FileExistsError, NotADirectoryError, IsADirectoryError) as e:  # an --out clash
+        print(f"hybgrax {args.command}: error: {e.strerror}: {e.filename} (expected a folder "
+              f"that does not exist yet or an existing folder)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -33,6 +33,58 @@ def test_eval_sim_json_stays_json_when_pybullet_complains(tmp_path):
     assert "XML_ERROR" in r.stderr  # pybullet's message is moved to stderr, not swallowed
 
 
+def test_a_folder_of_only_broken_objects_is_an_error_not_sr_0(tmp_path):
+    objs = tmp_path / "objs"
+    objs.mkdir()
+    (objs / "broken.urdf").write_text('<?xml version="1.0"?><robot name="b"></robot')
+    r = _cli("eval", "sim", "--objects", str(objs), "--gripper", "2f", "--method",
+             "rule-oracle", "--trials", "2", "--no-progress", "--json")
+    assert r.returncode == 2 and r.stdout.strip() == "", (r.stdout, r.stderr[-2000:])
+    last = r.stderr.strip().splitlines()[-1]
+    assert "no trial could be graded (1 broken object(s)" in last and str(objs) in last, last
+
+
+def test_out_that_is_a_file_and_unreadable_mask_files_get_one_line(tmp_path, monkeypatch,
+                                                                   capsys):
+    """``--out`` naming an existing file (synth, label) and an empty or text ``.npy`` given
+    to ``train drlr`` end in one line naming the path (they were tracebacks)."""
+    from hybgrax.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "empty.npy").write_bytes(b"")
+    (tmp_path / "text.npy").write_text("abcd")
+    cases = [(["synth", "--out", "afile", "--scenes", "1"], "afile"),
+             (["train", "drlr", "--gripper", "2f", "--data", "empty.npy", "--workdir", "w",
+               "--updates", "1"],
+              "empty.npy: not a readable mask file"),
+             (["train", "drlr", "--gripper", "2f", "--data", "text.npy", "--workdir", "w",
+               "--updates", "1"],
+              "text.npy: not a readable mask file")]
+    for argv, needle in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1, (argv, err)
+
+
+def test_cli_warnings_are_one_line():
+    """A warning under the CLI (a damaged checkpoint skipped) is one line naming the command,
+    not Python's two lines with the warning's source line."""
+    import warnings
+
+    from hybgrax.cli import main
+
+    saved = warnings.formatwarning
+    try:
+        assert main(["gripper", "list"]) == 0
+        assert warnings.formatwarning("a/b/9: damaged checkpoint (x); trying the previous one",
+                                      UserWarning, "common.py", 206) == (
+            "hybgrax gripper: warning: a/b/9: damaged checkpoint (x); trying the previous "
+            "one\n")
+    finally:
+        warnings.formatwarning = saved
+
+
 def test_flat_and_tiny_meshes_are_refused_before_vhacd(tmp_path, monkeypatch):
     """A 3-vertex or a planar OBJ is refused at once, naming the file (V-HACD used to run on
     it for 5 minutes first); a solid one goes on to V-HACD."""
@@ -173,6 +225,12 @@ ARG_CASES = [
     (["gripper", "show", "2f", "--widths", "-5", "--out", "x.png"], "--widths: '-5'"),
     (["gripper", "show", "2f", "--widths", "nan", "--out", "x.png"], "--widths: 'nan'"),
     (["gripper", "show", "2f", "--thetas", "inf", "--out", "x.png"], "--thetas: 'inf'"),
+    (["sim", "trial", "--gripper", "2f", "--object", "random_9999", "--width", "0.05"],
+     "unknown random object 'random_9999': random objects are random_000"),
+    (["eval", "sim", "--objects", "random-dev", "--gripper", "2f"],
+     "the random sets are random, random-train, random-val and random-test"),
+    (["gripper", "show", "2f", "--widths", "20", "1000", "--out", "x.png"],
+     "--widths 1000: outside 2f's opening range 9-49 px"),
     (["predict", "--gripper", "2f", "--k", "0"], "--k: '0' is not an integer in [1, 64]"),
     (["eval", "sim", "--objects", "named", "--gripper", "2f", "--trials", "zero"],
      "--trials: 'zero' is not an integer"),

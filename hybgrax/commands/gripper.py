@@ -12,6 +12,11 @@ def _show(args) -> int:
 
     spec = resolve_gripper(args.gripper)
     widths = tuple(args.widths) if args.widths else None
+    lo, hi = float(spec.width_min), float(spec.width_max)
+    outside = [w for w in widths or () if not lo <= w <= hi]
+    if outside:
+        raise ValueError(f"--widths {' '.join(f'{w:g}' for w in outside)}: outside "
+                         f"{spec.name}'s opening range {lo:g}-{hi:g} px")
     write_image(args.out, draw_gripper_sheet(spec, thetas_deg=tuple(args.thetas), widths=widths))
     print(f"wrote {args.out}: {spec.name}, {spec.num_fingers} fingers, "
           f"width {float(spec.width_min):g}-{float(spec.width_max):g} px")

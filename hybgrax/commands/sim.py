@@ -114,6 +114,9 @@ def _eval_sim(args) -> int:
     if rep.broken or rep.unsettled:
         print(f"skipped {len(rep.broken)} broken object(s) and {len(rep.unsettled)} unsettled "
               f"scene object(s); {rep.trials} trial(s) graded", file=sys.stderr)
+    if rep.trials == 0:
+        raise ValueError(f"--objects {args.objects}: no trial could be graded ({len(rep.broken)} "
+                         f"broken object(s), {len(rep.unsettled)} unsettled; reasons above)")
     if not args.json:
         print(f"{method.name} / {spec.name} on {args.objects}: {rep.trials} trials, "
               f"SR {100 * rep.sr:.1f}%, CFR {100 * rep.cfr:.1f}% ({rep.seconds:.1f} s)")

@@ -148,8 +148,19 @@ def _as_stack(arr, name: str) -> np.ndarray:
 
 def _load_file(path: str):
     name = os.path.basename(path)
+    try:
+        return _read_file(path, name)
+    except (EOFError, OSError, ValueError) as e:  # empty, truncated, pickled, not NumPy
+        if str(e).startswith(name + ":"):
+            raise
+        raise ValueError(f"{path}: not a readable mask file (.npy of (N, S, S) masks or .npz; "
+                         f"{type(e).__name__}: {str(e).splitlines()[0][:120] if str(e) else 'empty'})"
+                         ) from None
+
+
+def _read_file(path: str, name: str):
     if path.endswith(".npy"):
-        return _as_stack(np.load(path), name), None
+        return _as_stack(np.load(path, allow_pickle=False), name), None
     with np.load(path, allow_pickle=False) as z:
         if "masks" in z.files:
             masks = _as_stack(z["masks"], name)

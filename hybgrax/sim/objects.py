@@ -145,9 +145,15 @@ def object_set(name_or_dir: str, **folder_kwargs) -> list[ObjectSpec]:
     m = re.fullmatch(r"random_(\d{3})", name_or_dir)
     if m:
         return [o for o in random_objects() if o.name == name_or_dir]
-    if name_or_dir.startswith("random"):
+    if name_or_dir == "random" or name_or_dir.startswith("random-"):
         split = {"random": None}.get(name_or_dir, name_or_dir.removeprefix("random-"))
+        if split not in (None, "train", "val", "test"):
+            raise ValueError(f"unknown object set {name_or_dir!r}: the random sets are random, "
+                             f"random-train, random-val and random-test")
         return random_objects(split)
+    if name_or_dir.startswith("random_"):
+        raise ValueError(f"unknown random object {name_or_dir!r}: random objects are "
+                         f"random_000 … random_999 (pybullet_data/random_urdfs/NNN)")
     if name_or_dir == "named":
         return named_objects()
     if name_or_dir in ("household", "household-dev", "household-test"):
