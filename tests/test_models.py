@@ -81,23 +81,31 @@ def test_grconvnet_shapes_and_param_count(channels, expected):
         m.apply(v, jnp.zeros((1, 30, 30, 3)), jnp.zeros((1, 30, 30)))
 
 
-def test_candidates_scored_independently_and_trunk_runs_once():
-    m, params = _init_gadanext(TINY)
-    rng = np.random.default_rng(0)
+def _independent_scores_and_flops(cfg, seed=0, k=6):
+    """GAdaNext(cfg) on random patches: its logits for k candidates scored together, checked
+    equal to each candidate scored alone, and a function giving XLA's flop count of scoring
+    n candidates on one patch."""
+    m, params = _init_gadanext(cfg)
+    rng = np.random.default_rng(seed)
     rgb = rng.integers(0, 255, (2, 64, 64, 3), dtype=np.uint8)
     depth = rng.uniform(0.5, 0.6, (2, 64, 64)).astype(np.float32)
-    masks = (rng.random((2, 6, 64, 64)) < 0.1).astype(np.float32)
+    masks = (rng.random((2, k, 64, 64)) < 0.1).astype(np.float32)
     v = {"params": params}
     all_k = jax.jit(m.apply)(v, rgb, depth, masks)
     one_k = jax.jit(jax.vmap(lambda mk: m.apply(v, rgb, depth, mk[:, None])[:, 0],
                              in_axes=1, out_axes=1))(masks)  # each candidate on its own
     np.testing.assert_allclose(all_k, one_k, rtol=1e-5, atol=1e-5)
 
-    def flops(k):
+    def flops(n):
         f = jax.jit(lambda p, mk: m.apply({"params": p}, rgb[:1], depth[:1], mk))
-        ca = f.lower(params, jnp.zeros((1, k, 64, 64))).cost_analysis()
-        ca = ca[0] if isinstance(ca, list) else ca
-        return ca["flops"]
+        ca = f.lower(params, jnp.zeros((1, n, 64, 64))).cost_analysis()
+        return (ca[0] if isinstance(ca, list) else ca)["flops"]
+
+    return np.asarray(all_k), params, flops
+
+
+def test_candidates_scored_independently_and_trunk_runs_once():
+    _, _, flops = _independent_scores_and_flops(TINY)
 
     per_candidate = (flops(17) - flops(1)) / 16
     trunk = flops(1) - per_candidate
@@ -118,29 +126,11 @@ def test_paper_architecture_runs_the_whole_network_per_candidate():
     """arch="paper": the hand-counted parameters, its config read back from them, each
     candidate scored on its own, and K candidates costing K networks (not one trunk)."""
     cfg = GAdaNextConfig(dim=8, depths=(1, 1), arch="paper")
-    m, params = _init_gadanext(cfg)
+    all_k, params, flops = _independent_scores_and_flops(cfg, seed=1, k=5)
     assert count_params(params) == _paper_count(cfg)
     assert config_from_params(params) == cfg
-    assert count_params(jax.eval_shape(m.init, jax.random.key(0), jnp.zeros(
-        (1, 64, 64, 3), jnp.uint8), jnp.zeros((1, 64, 64)), jnp.zeros((1, 1, 64, 64)))[
-        "params"]) == _paper_count(cfg)
     assert _paper_count(GAdaNextConfig(arch="paper")) == 104225  # the model card's number
-    rng = np.random.default_rng(1)
-    rgb = rng.integers(0, 255, (2, 64, 64, 3), dtype=np.uint8)
-    depth = rng.uniform(0.5, 0.6, (2, 64, 64)).astype(np.float32)
-    masks = (rng.random((2, 5, 64, 64)) < 0.1).astype(np.float32)
-    v = {"params": params}
-    all_k = jax.jit(m.apply)(v, rgb, depth, masks)
-    one_k = jax.jit(jax.vmap(lambda mk: m.apply(v, rgb, depth, mk[:, None])[:, 0],
-                             in_axes=1, out_axes=1))(masks)
-    np.testing.assert_allclose(all_k, one_k, rtol=1e-5, atol=1e-5)
-    assert np.ptp(np.asarray(all_k)) > 0  # the mask changes the logit
-
-    def flops(k):
-        f = jax.jit(lambda p, mk: m.apply({"params": p}, rgb[:1], depth[:1], mk))
-        ca = f.lower(params, jnp.zeros((1, k, 64, 64))).cost_analysis()
-        return (ca[0] if isinstance(ca, list) else ca)["flops"]
-
+    assert np.ptp(all_k) > 0  # the mask changes the logit
     assert (flops(17) - flops(1)) / 16 == pytest.approx(flops(1), rel=0.1)
     with pytest.raises(ValueError, match="arch must be one of head, paper"):
         GAdaNextConfig(arch="convnext")
