@@ -21,6 +21,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
 from hybgrax.data.patches import box_indices
 from hybgrax.depth import (fill_depth_holes, object_mask_from_depth, reach_mask, table_noise,
@@ -28,7 +29,7 @@ from hybgrax.depth import (fill_depth_holes, object_mask_from_depth, reach_mask,
 
 __all__ = ["TRAIN_PX_PER_M", "TRAIN_SIDE", "SPECKLE_M", "MAX_HEIGHT_M", "crop_patch_jax",
            "crop_window_jax", "prepare_depth", "prepare_image", "dilate", "window_table",
-           "obstacle_masks"]
+           "obstacle_masks", "TableWindows", "table_from_window"]
 
 TRAIN_PX_PER_M = 500.0  # GR-ConvNet's training scale: our data, 2 mm per table pixel
 TRAIN_SIDE = 224  # the same scale for Jacquard: its 1024 px images resized to 224 px
@@ -174,27 +175,41 @@ def dilate(mask, m: int):
                                  "SAME") > 0
 
 
-def window_table(depth, x, y, scale: float, size: int, window: int, *, band: float,
-                 min_height: float = 0.01):
-    """The table under the (size, size) patch at (x, y), measured on a window ``window``
-    patch sides wide around it (the image's outside left out, ``crop_window_jax``).
+@struct.dataclass
+class TableWindows:
+    """Depth windows around the patches, (n, k·S, k·S) metres with NaN outside the image
+    (``crop_window_jax``): what the table under each patch is measured on. A pytree, so the
+    pipeline's cascade slices it per point and fits only the points it evaluates."""
+
+    windows: jnp.ndarray
+
+
+def table_from_window(win, size: int, *, band: float, min_height: float = 0.01):
+    """The table under the (size, size) patch at the centre of a (k·size, k·size) window.
 
     Args:
-      depth: (H, W) metres, holes filled (``prepare_depth``). x, y: () patch centre (may be
-        traced). scale: image px per patch px; size, window: static. band: the plane fit's
-        ``min_height`` (``hybgrax.depth.table_plane``; it refits on ± band / 2). min_height:
-        the table band of the noise estimate (``hybgrax.depth.table_noise``).
+      win: the window, metres, NaN outside the image. size: the patch side (static). band:
+        the plane fit's ``min_height`` (``hybgrax.depth.table_plane``; it refits on ± band / 2).
+        min_height: the table band of the noise estimate (``hybgrax.depth.table_noise``).
 
     Returns:
       plane (size, size) float32 metres, the window's plane cut to the patch; noise () float32,
       the window's table noise σ.
     """
-    win = crop_window_jax(depth, x, y, scale, window * size)
     plane = table_plane(win, min_height=band, fill_iters=0)
     valid = jnp.isfinite(win)
     noise = table_noise(jnp.where(valid, plane - win, 0.0), valid, min_height=min_height)
-    lo = (window - 1) * size // 2
+    lo = (win.shape[0] - size) // 2
     return plane[lo:lo + size, lo:lo + size], noise
+
+
+def window_table(depth, x, y, scale: float, size: int, window: int, *, band: float,
+                 min_height: float = 0.01):
+    """``table_from_window`` of the window ``window`` patch sides wide around (x, y) in the
+    (H, W) depth image (holes filled, ``prepare_depth``; x, y may be traced; scale: image px
+    per patch px). Returns plane (size, size) and noise ()."""
+    win = crop_window_jax(depth, x, y, scale, window * size)
+    return table_from_window(win, size, band=band, min_height=min_height)
 
 
 def obstacle_masks(pdep, table=None, *, obstacles: str = "reach", min_height: float = 0.01,

@@ -19,8 +19,9 @@ from hybgrax.models.gadanext import GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GraspPeaks
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.models.inference import DEFAULT_CLEARANCE, candidate_masks, coarse_to_fine
-from hybgrax.observe import (TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, obstacle_masks,
-                             prepare_image, window_table)
+from hybgrax.observe import (TRAIN_PX_PER_M, TRAIN_SIDE, TableWindows, crop_patch_jax,
+                             crop_window_jax, obstacle_masks, prepare_image, table_from_window,
+                             window_table)
 from hybgrax.pipeline.grasps import RankedGrasps, check_images
 from hybgrax.points import grasp_points
 from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank, score_pose
@@ -242,9 +243,11 @@ class HybGrasp:
 
     def crop(self, rgb, depth, points: GraspPeaks):
         """Patches at the points: rgb (n, S, S, 3) float32, depth (n, S, S), and the table
-        under them: with ``table="local"`` (default) a pair, its plane (n, S, S) and noise σ
-        (n,), both measured on a window ``table_window`` (2) patch sides wide around each
-        point (``local_table``); with ``"image"`` the plane fitted on the whole image, (n, S,
+        under them: with ``table="local"`` (default) ``TableWindows``, the depth windows
+        ``table_window`` (2) patch sides wide around the points, on which ``observe`` measures
+        the table's plane and noise (``local_table``) only for the points the cascade
+        evaluates (fitted up front for all 22 slots they took 50 ms, ``experiments/
+        bench_pipeline.py``); with ``"image"`` the plane fitted on the whole image, (n, S,
         S); with ``"patch"`` None (each patch fits its own). A large object leaves its patch
         little table: the patch's own plane then sits on a bowl's floor, its noise estimate
         takes the floor in, and the floor reads as free for the fingers (collisions on
@@ -263,8 +266,10 @@ class HybGrasp:
         table = None
         if self.table == "image":
             table = cut(table_plane(depth, min_height=self.min_height), points.x, points.y)
-        elif self.table == "local":
-            table = jax.vmap(self.local_table, in_axes=(None, 0, 0))(depth, points.x, points.y)
+        elif self.table == "local":  # windows only: the planes are fitted in ``observe``
+            f = self.table_window * size
+            table = TableWindows(jax.vmap(lambda x, y: crop_window_jax(depth, x, y, s, f))(
+                points.x, points.y))
         return prgb, pdep, table
 
     def local_table(self, depth, x, y):
@@ -276,7 +281,12 @@ class HybGrasp:
 
     def observe(self, pdep, table=None):
         """Observed obstacle masks of depth patches (``hybgrax.observe.obstacle_masks`` with
-        this pipeline's fields): (n, S, S) metres → (n, S, S) bool."""
+        this pipeline's fields): (n, S, S) metres → (n, S, S) bool. ``table``: as ``crop``
+        returns it; ``TableWindows`` are fitted here, so only at the points evaluated."""
+        if isinstance(table, TableWindows):
+            band = 2 * REACH_TOLERANCE if self.obstacles == "reach" else self.min_height
+            table = jax.vmap(lambda w: table_from_window(
+                w, pdep.shape[-1], band=band, min_height=self.min_height))(table.windows)
         return obstacle_masks(pdep, table, obstacles=self.obstacles, min_height=self.min_height,
                               grasp_depth=self.grasp_depth, tip_clearance=self.tip_clearance,
                               margin_px=self.margin_px)
