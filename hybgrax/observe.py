@@ -87,8 +87,7 @@ def crop_window_jax(image, x, y, scale: float, size: int, fill: float = float("n
     pick = np.minimum(((np.arange(size) + 0.5) * n / size).astype(np.int64), n - 1)
 
     def axis(v, limit):
-        start = jnp.floor(v - (n - 1) / 2 + 0.5).astype(jnp.int32)  # box_indices' rule
-        idx = (start + jnp.arange(n))[pick]
+        idx = box_indices(v, n, limit, xp=jnp, clip=False)[pick]
         return jnp.clip(idx, 0, limit - 1), (idx >= 0) & (idx < limit)
 
     (rows, rin), (cols, cin) = axis(y, h), axis(x, w)

@@ -137,13 +137,15 @@ def patch_scales(record: ImageRecord, centres: np.ndarray, rule: ScaleRule,
     return out
 
 
-def box_indices(v, n: int, limit: int, xp=np):
+def box_indices(v, n: int, limit: int, xp=np, clip: bool = True):
     """(n,) int indices of the box of ``n`` pixels centred within half a pixel of ``v`` (ties
-    round up), clipped to [0, limit) so that border pixels repeat outside the image. The one
-    rule of every patch crop: the labeller's (NumPy) and the pipeline's (``xp=jax.numpy``, ``v``
-    may be traced)."""
+    round up), clipped to [0, limit) so that border pixels repeat outside the image
+    (``clip=False``: unclipped, for a caller that marks the outside itself). The one rule of
+    every patch crop: the labeller's (NumPy) and the pipeline's (``xp=jax.numpy``, ``v`` may
+    be traced)."""
     start = xp.floor(v - (n - 1) / 2 + 0.5).astype(xp.int32)  # box centre k0 + (n−1)/2 ≈ v
-    return xp.clip(start + xp.arange(n), 0, limit - 1)
+    idx = start + xp.arange(n)
+    return xp.clip(idx, 0, limit - 1) if clip else idx
 
 
 def crop_patches(record: ImageRecord, centres: np.ndarray, scales: np.ndarray,

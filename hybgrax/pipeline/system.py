@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hybgrax.depth import (REACH_TOLERANCE, level_table, object_mask_from_depth, table_plane)
+from hybgrax.depth import REACH_TOLERANCE, level_table, object_mask_from_depth, table_plane
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
 from hybgrax.models.gadanext import GAdaNextConfig
@@ -275,18 +275,25 @@ class HybGrasp:
     def local_table(self, depth, x, y):
         """``hybgrax.observe.window_table`` at (x, y) with this pipeline's fields: the table's
         plane under the patch, (S, S), and its noise σ, ()."""
-        band = 2 * REACH_TOLERANCE if self.obstacles == "reach" else self.min_height
         return window_table(depth, x, y, self.patch_scale, self.gadanext_config.size,
-                            self.table_window, band=band, min_height=self.min_height)
+                            self.table_window, band=self._plane_band,
+                            min_height=self.min_height)
+
+    @property
+    def _plane_band(self) -> float:
+        """The window plane fit's ``min_height``: ``reach_mask``'s own ± 2 mm band (4 mm) for
+        the reach mask (the labeller's ± 5 mm takes in a bowl's 5 mm floor), else the
+        labeller's ``min_height``."""
+        return 2 * REACH_TOLERANCE if self.obstacles == "reach" else self.min_height
 
     def observe(self, pdep, table=None):
         """Observed obstacle masks of depth patches (``hybgrax.observe.obstacle_masks`` with
         this pipeline's fields): (n, S, S) metres → (n, S, S) bool. ``table``: as ``crop``
         returns it; ``TableWindows`` are fitted here, so only at the points evaluated."""
         if isinstance(table, TableWindows):
-            band = 2 * REACH_TOLERANCE if self.obstacles == "reach" else self.min_height
             table = jax.vmap(lambda w: table_from_window(
-                w, pdep.shape[-1], band=band, min_height=self.min_height))(table.windows)
+                w, pdep.shape[-1], band=self._plane_band, min_height=self.min_height))(
+                table.windows)
         return obstacle_masks(pdep, table, obstacles=self.obstacles, min_height=self.min_height,
                               grasp_depth=self.grasp_depth, tip_clearance=self.tip_clearance,
                               margin_px=self.margin_px)
