@@ -3,7 +3,7 @@ household-dev; never the test objects): SR, CFR and failure causes per setting, 
 grippers, from RGB-D alone.
 
 Each ``--set`` is ``name:key=value,key=value`` of ``HybGrasp`` fields (``min_height``,
-``margin_px``, ``k``, ``threshold``, ``steps``, …); ``base`` (the defaults) is always run.
+``margin_px``, ``k``, ``threshold``, ``steps``, …); ``base`` (the defaults) is run unless ``--no-base``.
 
     python experiments/tune_pipeline_dev.py --trials 60 --set mh5:min_height=0.005
 
@@ -29,9 +29,12 @@ def main() -> None:
     ap.add_argument("--method", default="hybgrasp")
     ap.add_argument("--set", action="append", default=[], dest="sets")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-base", action="store_true",
+                    help="skip the defaults' run (when it is known, e.g. a change that leaves "
+                         "the defaults' behaviour alone: any package edit changes the cache key)")
     args = ap.parse_args()
 
-    sets = {"base": {}}
+    sets = {} if args.no_base else {"base": {}}
     for s in args.sets:
         name, _, kv = s.partition(":")
         sets[name] = {k: parse_value(v) for k, v in (p.split("=") for p in kv.split(",") if p)}

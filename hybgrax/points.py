@@ -33,7 +33,7 @@ import jax.numpy as jnp
 from hybgrax.models.grconvnet import WIDTH_SCALE, GraspPeaks, postprocess
 
 __all__ = ["grasp_points", "map_grasps", "patch_has_object", "object_points",
-           "object_centroids", "centre_distance", "centroid_point"]
+           "object_centroids", "centre_distance", "centroid_point", "snap_to_object"]
 
 
 def map_grasps(maps, flat, quality, valid) -> GraspPeaks:
@@ -101,18 +101,41 @@ def centroid_point(maps, obj, peaks: GraspPeaks, window: float) -> GraspPeaks:
                       peaks.valid[:1] & (n > 0))
 
 
+def snap_to_object(maps, obj, points: GraspPeaks) -> GraspPeaks:
+    """Each point moved to the nearest pixel of ``obj`` ((H, W) bool; Euclidean, the first in
+    row-major order on a tie), with GR-ConvNet's raw angle and width read there; a point
+    already on the object keeps its own values, and a point with no object pixel in the image
+    becomes invalid. Quality stays the point's own."""
+    rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
+
+    def nearest(x, y):
+        d2 = jnp.where(obj, jnp.square(cols - x) + jnp.square(rows - y), jnp.inf).reshape(-1)
+        flat = jnp.argmin(d2)
+        return flat, d2[flat]
+
+    flat, d2 = jax.vmap(nearest)(points.x, points.y)
+    moved = map_grasps(maps, flat, points.quality, points.valid & jnp.isfinite(d2))
+    stay = d2 == 0
+    return jax.tree.map(lambda a, b: jnp.where(stay, a, b), points.replace(
+        valid=moved.valid), moved)
+
+
 def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, point_order: str,
                  centre_tolerance: float, centre_window: float, centroid_first: bool,
-                 extra_points: int, extra_stride: int, patch_half: float) -> GraspPeaks:
+                 extra_points: int, extra_stride: int, patch_half: float,
+                 snap: bool = False) -> GraspPeaks:
     """Every point the pipeline may try (module docstring), valid ones first.
 
     Args:
       maps: GR-ConvNet's output maps of one image, each (H, W).
       obj: (H, W) bool, the image's object mask.
       patch_half: half-side (px) of the patch a point is cropped with (``patch_has_object``).
+      snap: after every other point, copies of the centroid point and the peaks moved onto
+        the object (``snap_to_object``), for those that are off it (the others' copies are
+        invalid).
 
     Returns:
-      GraspPeaks of (centroid_first + k + extra_points,).
+      GraspPeaks of ((centroid_first + k) · (1 + snap) + extra_points,).
     """
     peaks = postprocess(maps, n=k, min_distance=min_distance, threshold=threshold)
     if point_order == "centre":
@@ -122,9 +145,15 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
     if centroid_first:
         first = centroid_point(maps, obj, peaks, centre_window)
         peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), first, peaks)
+    cat = lambda *ps: jax.tree.map(lambda *v: jnp.concatenate(v), *ps)  # noqa: E731
+    moved = None
+    if snap:  # copies moved onto the object, tried last
+        moved = snap_to_object(maps, obj, peaks)
+        moved = moved.replace(valid=moved.valid & ((moved.x != peaks.x) | (moved.y != peaks.y)))
     if extra_points:
-        extra = object_points(maps, obj, extra_points, extra_stride, min_distance)
-        peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), peaks, extra)
+        peaks = cat(peaks, object_points(maps, obj, extra_points, extra_stride, min_distance))
+    if moved is not None:
+        peaks = cat(peaks, moved)
     peaks = peaks.replace(valid=peaks.valid & patch_has_object(obj, peaks, patch_half))
     order = jnp.argsort(~peaks.valid, stable=True)  # the cascade walks the valid prefix
     return jax.tree.map(lambda v: v[order], peaks)

@@ -418,3 +418,58 @@ def test_centroid_point_is_the_middle_of_the_object_under_the_first_peak(hybgras
     assert p.theta[0] == pytest.approx(np.pi / 4)  # 0.5 · atan2(sin 2θ = 1, cos 2θ = 0)
     empty = centroid_point(maps, np.zeros_like(obj), peaks, hybgrasp.centre_window)
     assert not bool(np.asarray(empty.valid)[0])
+
+
+def test_snap_moves_a_point_onto_the_nearest_object_pixel():
+    """A ladder's centroid lies in the gap between its rungs, and GR-ConvNet's peaks sit a pixel
+    beside its thin rails (the shared real samples): ``snap_to_object`` moves each point to
+    the nearest object pixel (a brute-force NumPy search here) and reads GR-ConvNet's angle
+    and width there; a point on the object keeps its own values; with no object, invalid."""
+    from hybgrax.models.grconvnet import GraspPeaks
+    from hybgrax.points import snap_to_object
+
+    rs = np.random.RandomState(3)
+    h, w = 40, 50
+    maps = dict(quality=rs.rand(h, w).astype(np.float32),
+                cos=rs.randn(h, w).astype(np.float32), sin=rs.randn(h, w).astype(np.float32),
+                width=rs.rand(h, w).astype(np.float32))
+    obj = np.zeros((h, w), bool)
+    obj[5:35, 10:12] = obj[5:35, 30:32] = True  # two rails
+    obj[12:14, 10:32] = True  # a rung
+    xs, ys = np.array([21.0, 10.0, 40.3]), np.array([25.0, 20.0, 2.6])  # gap, rail, outside
+    pts = GraspPeaks(x=xs.astype(np.float32), y=ys.astype(np.float32),
+                     theta=np.full(3, 0.3, np.float32), width=np.full(3, 17.0, np.float32),
+                     height=np.full(3, 8.5, np.float32),
+                     quality=np.array([0.9, 0.8, 0.7], np.float32), valid=np.ones(3, bool))
+    s = jax.tree.map(np.asarray, snap_to_object(maps, obj, pts))
+    oy, ox = np.nonzero(obj)
+    for i in range(3):
+        d2 = (ox - xs[i]) ** 2 + (oy - ys[i]) ** 2
+        j = np.argmin(d2)  # np.nonzero is row-major, as the tie rule
+        assert (s.x[i], s.y[i]) == (ox[j], oy[j])
+        assert s.quality[i] == pts.quality[i] and s.valid[i]
+        if d2[j] == 0:  # already on the object: unchanged
+            assert s.theta[i] == np.float32(0.3) and s.width[i] == np.float32(17.0)
+        else:
+            assert s.theta[i] == pytest.approx(0.5 * np.arctan2(maps["sin"][oy[j], ox[j]],
+                                                                maps["cos"][oy[j], ox[j]]))
+            assert s.width[i] == pytest.approx(maps["width"][oy[j], ox[j]] * 150.0, rel=1e-6)
+    assert (s.x[0], s.y[0]) == (30.0, 25.0)  # the gap's point went to the nearer rail
+    none = jax.tree.map(np.asarray, snap_to_object(maps, np.zeros_like(obj), pts))
+    assert not none.valid.any()
+
+
+def test_grasps_map_back_to_the_input_through_pixel_centres(hybgrasp):
+    """``prepare_image`` resizes with pixel centres (input u = (u' + ½) / s − ½); the answer is
+    mapped back the same way, per axis: at half scale, training pixel 10 is the centre of
+    input pixels 20 and 21, i.e. 20.5 (it was 20: 1.8 px off at Jacquard's 1024 → 224)."""
+    from hybgrax.models.grconvnet import GraspPeaks
+
+    one = lambda v, dt=np.float32: np.array([v], dt)  # noqa: E731
+    pts = GraspPeaks(x=one(10.0), y=one(7.0), theta=one(0.0), width=one(20.0),
+                     height=one(10.0), quality=one(0.5), valid=one(True, bool))
+    m = hybgrasp.configured(k=1)
+    g = m.choose(pts, one(0.25), one(12.0), one(0.5), one(True, bool), one(True, bool),
+                 (0.25, 0.5))
+    assert float(g.x[0]) == pytest.approx(20.5) and float(g.y[0]) == pytest.approx(29.5)
+    assert float(g.width[0]) == pytest.approx(12.0 * m.patch_scale / 0.5)

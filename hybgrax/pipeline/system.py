@@ -96,6 +96,7 @@ class HybGrasp:
     extra_stride: int = struct.field(pytree_node=False, default=6)
     restart: bool = struct.field(pytree_node=False, default=True)
     level_depth: bool = struct.field(pytree_node=False, default=True)
+    snap_points: bool = struct.field(pytree_node=False, default=False)
 
     # ---------------------------------------------------------------- construction
 
@@ -224,7 +225,8 @@ class HybGrasp:
             centre_window=self.centre_window,
             centroid_first=self.centroid_first and self.variant != "pm",  # PM: GR-ConvNet's own
             extra_points=self.extra_points, extra_stride=self.extra_stride,
-            patch_half=self.gadanext_config.size * self.patch_scale / 2)
+            patch_half=self.gadanext_config.size * self.patch_scale / 2,
+            snap=self.snap_points and self.variant != "pm")
 
     def network_depth(self, depth, plane=None):
         """The depth GR-ConvNet is given: with ``level_depth`` (default) the table's plane
@@ -401,13 +403,16 @@ class HybGrasp:
 
     def choose(self, points: GraspPeaks, theta, width, score, feasible, evaluated,
                scale) -> RankedGrasps:
-        """Rank the candidates (the ``hybgrax.pipeline`` docstring, step 6) and map them to input pixels."""
+        """Rank the candidates (the ``hybgrax.pipeline`` docstring, step 6) and map them to
+        input pixels; ``scale`` = (rows, columns) of the prepared image per input pixel."""
         valid = points.valid
         fits = (feasible & evaluated) if self.variant != "pm" else jnp.zeros_like(feasible)
         key = 2 * valid.astype(jnp.int32) + fits.astype(jnp.int32)
         order = jnp.argsort(-key, stable=True)  # points arrive in localize's order
-        px = width * self.patch_scale / scale
-        g = RankedGrasps(x=points.x / scale, y=points.y / scale,
+        sy, sx = scale
+        px = width * self.patch_scale / sx
+        # pixel centres, as the resize (``prepare_image``) maps them: u_in = (u + ½) / s − ½
+        g = RankedGrasps(x=(points.x + 0.5) / sx - 0.5, y=(points.y + 0.5) / sy - 0.5,
                          theta=jnp.mod(theta, 2 * jnp.pi), width=px, width_px=width,
                          quality=points.quality, score=score, feasible=feasible & evaluated,
                          valid=valid, evaluated=evaluated)
@@ -416,7 +421,7 @@ class HybGrasp:
     def run_one(self, rgb, depth) -> RankedGrasps:
         """The whole pipeline on one input image (traceable; ``__call__`` jits and vmaps it)."""
         shape = self.working_shape(rgb.shape)
-        scale = shape[1] / rgb.shape[1]
+        scale = (shape[0] / rgb.shape[0], shape[1] / rgb.shape[1])
         rgb_t, depth_t = prepare_image(rgb, depth, shape)
         points = self.localize(rgb_t, depth_t)
         prgb, pdep, ptable = self.crop(rgb_t, depth_t, points)
