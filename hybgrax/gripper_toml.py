@@ -104,7 +104,16 @@ def gripper_from_dict(d: dict, *, source: str = "gripper") -> GripperSpec:
         p = d["palm"]
         if not isinstance(p, dict) or set(p) != {"center", "size"}:
             raise ValueError(f"{source}: [palm] needs exactly 'center' and 'size', got {p!r}")
-        palm = (p["center"], p["size"])
+        pair = {}
+        for k in ("center", "size"):
+            v = p[k]
+            if not isinstance(v, list) or len(v) != 2:
+                raise ValueError(f"{source}: palm.{k} must be two numbers [x, y] (px), got {v!r}")
+            pair[k] = [_number(x, f"palm.{k}[{j}]", source, positive=k == "size")
+                       for j, x in enumerate(v)]
+        if max(max(abs(x) for x in pair["center"]), *pair["size"]) > MAX_WIDTH_PX:
+            raise ValueError(f"{source}: palm sizes must be at most {MAX_WIDTH_PX:g} px")
+        palm = (pair["center"], pair["size"])
     try:
         return make_gripper(
             rows,

@@ -88,15 +88,47 @@ def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarra
     if d.ndim != 2:
         raise ValueError(f"depth must be a single-channel (H, W) image, got shape {d.shape}: "
                          f"{path}")
-    if scale is None and not np.issubdtype(d.dtype, np.floating):
-        raise ValueError(f"depth must be float metres, got {d.dtype} (integer millimetres: "
-                         f"give a depth scale of 0.001, e.g. --depth-scale 0.001): {path}")
     if not (np.issubdtype(d.dtype, np.floating) or np.issubdtype(d.dtype, np.integer)):
         raise ValueError(f"depth must be numeric, got {d.dtype}: {path}")
+    if scale is None and not np.issubdtype(d.dtype, np.floating):
+        raise ValueError(f"depth must be float metres, got {d.dtype} "
+                         f"({integer_depth_hint(d)}): {path}")
     d = d.astype(np.float32) * np.float32(1.0 if scale is None else scale)
     if not (np.isfinite(d) & (d > 0)).any():
         raise ValueError(f"depth has no valid reading (all NaN, ±inf or ≤ 0): {path}")
     return d
+
+
+# stored units of integer depth images in use, metres per unit: what ``integer_depth_hint``
+# suggests (RealSense's default unit is 1 mm; Kinect v2 and most PNG datasets store mm too)
+DEPTH_UNITS = ((0.001, "millimetres"), (0.0001, "tenths of a millimetre"), (0.01, "centimetres"))
+
+
+def guess_depth_unit(d: np.ndarray):
+    """(metres per unit, its name, the median positive reading) for integer depth ``d``: the
+    first of ``DEPTH_UNITS`` under which that median is a tabletop camera's distance
+    (0.2–3 m), millimetres first; None if no unit gives that (or no reading is positive)."""
+    pos = d[d > 0]
+    if not pos.size:
+        return None
+    med = float(np.median(pos))
+    for unit, name in DEPTH_UNITS:
+        if 0.2 <= med * unit <= 3.0:
+            return unit, name, med
+    return None
+
+
+def integer_depth_hint(d: np.ndarray, how: str = "give --depth-scale {unit:g}") -> str:
+    """What to tell a user whose depth is integer (``guess_depth_unit``); ``how`` says what
+    to do with the unit (formatted with ``unit``, metres per stored unit)."""
+    g = guess_depth_unit(d)
+    if g is None:
+        return ("no unit among millimetres, 0.1 mm and centimetres makes its readings a "
+                "tabletop distance; " + how.format(unit=0.001).replace("0.001",
+                                                                     "METRES_PER_UNIT"))
+    unit, name, med = g
+    return f"median reading {med:g}: in {name} that is {med * unit:.3g} m; " + how.format(
+        unit=unit)
 
 
 def write_image(path: str | os.PathLike, img: np.ndarray) -> None:

@@ -121,6 +121,8 @@ def _files(tmp_path):
     np.save(tmp_path / "nan.npy", np.full((64, 64), np.nan, np.float32))
     np.save(tmp_path / "neg.npy", np.full((64, 64), -1.0, np.float32))
     np.save(tmp_path / "mm.npy", np.full((64, 64), 700, np.uint16))
+    np.save(tmp_path / "tenths.npy", np.full((64, 64), 7000, np.uint16))
+    np.save(tmp_path / "cm.npy", np.full((64, 64), 70, np.uint16))
     np.save(tmp_path / "rgbd.npy", np.full((64, 64, 3), 0.7, np.float32))
     np.save(tmp_path / "small.npy", np.full((32, 32), 0.7, np.float32))
     (tmp_path / "empty.npy").write_bytes(b"")
@@ -132,7 +134,9 @@ def _files(tmp_path):
 PREDICT_CASES = [
     ("nan.npy", [], "no valid reading"),
     ("neg.npy", [], "no valid reading"),
-    ("mm.npy", [], "float metres"),
+    ("mm.npy", [], "median reading 700: in millimetres that is 0.7 m; give --depth-scale 0.001"),
+    ("tenths.npy", [], "in tenths of a millimetre that is 0.7 m; give --depth-scale 0.0001"),
+    ("cm.npy", [], "in centimetres that is 0.7 m; give --depth-scale 0.01"),
     ("rgbd.npy", [], "single-channel"),
     ("small.npy", [], "sizes differ"),
     ("empty.npy", [], "empty file"),
@@ -185,6 +189,12 @@ TOML_CASES = [
     ("big.toml", "width_min = 9\nwidth_max = 49\n[[fingers]]\nangle_deg = 0\n"
                  "length = 5000\nthickness = 6\n", "at most 1000 px"),
     ("Upper.TOML", "width_min = 9\nwidth_max = 1e7\n" + GOOD_FINGERS, "within [1, 1000] px"),
+    ("palmword.toml", "width_min = 9\nwidth_max = 49\n" + GOOD_FINGERS
+     + "\n[palm]\ncenter = \"x\"\nsize = [4, 2]\n", "palm.center must be two numbers"),
+    ("palminf.toml", "width_min = 9\nwidth_max = 49\n" + GOOD_FINGERS
+     + "\n[palm]\ncenter = [0, 0]\nsize = [inf, 2]\n", "palm.size[0] must be finite"),
+    ("palmneg.toml", "width_min = 9\nwidth_max = 49\n" + GOOD_FINGERS
+     + "\n[palm]\ncenter = [0, 0]\nsize = [4, -2]\n", "palm.size[1] must be positive"),
 ]
 
 
@@ -232,6 +242,8 @@ ARG_CASES = [
     (["gripper", "show", "2f", "--widths", "20", "1000", "--out", "x.png"],
      "--widths 1000: outside 2f's opening range 9-49 px"),
     (["predict", "--gripper", "2f", "--k", "0"], "--k: '0' is not an integer in [1, 64]"),
+    (["sim", "trial", "--gripper", "2f", "--objects", "named", "--x", "100", "--width", "0.05"],
+     "--x: '100' is not a finite number in [-0.16, 0.16]"),
     (["eval", "sim", "--objects", "named", "--gripper", "2f", "--trials", "zero"],
      "--trials: 'zero' is not an integer"),
     (["score", "--gripper", "2f", "--margin", "-1"], "--margin: '-1' is not a finite number in"),
@@ -415,3 +427,81 @@ def test_label_names_a_sample_it_cannot_read(capsys, tmp_path):
                  "--gripper", "2f", "--strict"])
     err = capsys.readouterr().err
     assert code == 2 and "uint16" in err and "perfect_depth.tiff" in err, err
+
+
+def test_the_trial_cameras_field_is_the_x_y_range():
+    from hybgrax.commands.sim import VIEW_M
+    from hybgrax.sim.camera import Camera
+
+    assert VIEW_M == pytest.approx(Camera().size / Camera().px_per_m / 2)
+
+
+def test_predict_names_a_too_small_image(capsys, tmp_path):
+    import cv2
+    import numpy as np
+
+    from hybgrax.cli import main
+
+    cv2.imwrite(str(tmp_path / "tiny.png"), np.zeros((8, 12, 3), np.uint8))
+    np.save(tmp_path / "tiny.npy", np.full((8, 12), 0.7, np.float32))
+    code = main(["predict", "--gripper", "2f", "--rgb", str(tmp_path / "tiny.png"),
+                 "--depth", str(tmp_path / "tiny.npy")])
+    err = capsys.readouterr().err
+    assert code == 2 and "image too small" in err and "tiny.png is 12×8 px" in err, err
+
+
+def test_training_on_nothing_names_the_data(capsys, tmp_path, monkeypatch):
+    """A patch set without patches (its only image has no grasp), a file given as a dataset
+    folder, and mask stacks no DRLR environment can run on (1 px; 600 px, beyond 512 px, where
+    4000 px asked for 116 GB) end in one line naming the input, before any workdir exists."""
+    import numpy as np
+
+    from data_fixtures import make_sample
+    from hybgrax.cli import main
+    from hybgrax.data.jacquard import sample_path
+    from hybgrax.data.jacquard_writer import write_sample
+
+    monkeypatch.chdir(tmp_path)
+    write_sample("ds", make_sample("obj", 0, seed=1, size=64))
+    with open(sample_path("ds", "obj", 0, "grasps.txt"), "w"):
+        pass
+    assert main(["label", "--dataset", "ds", "--gripper", "2f", "--out", "p0",
+                 "--no-progress", "--json"]) == 0
+    assert '"patches": 0' in capsys.readouterr().out
+    (tmp_path / "afile").write_text("x")
+    np.save("one.npy", np.ones((3, 1, 1), bool))
+    np.save("big.npy", np.zeros((1, 600, 600), bool))
+    cases = [(["train", "gadanext", "--data", "p0", "--workdir", "w", "--steps", "1"],
+              "p0: the patch set holds no patches (its 1 labelled image(s) have no grasp"),
+             (["train", "grconvnet", "--data", "afile", "--workdir", "w", "--steps", "1"],
+              "dataset folder afile is a file, not a folder"),
+             (["label", "--dataset", "afile", "--gripper", "2f", "--out", "o"],
+              "dataset folder afile is a file, not a folder"),
+             (["train", "drlr", "--gripper", "2f", "--data", "one.npy", "--workdir", "w",
+               "--updates", "1"], "one.npy: masks are 1×1 px; DRLR trains on 16–512 px"),
+             (["train", "drlr", "--gripper", "2f", "--data", "big.npy", "--workdir", "w",
+               "--updates", "1"], "big.npy: masks are 600×600 px")]
+    for argv, needle in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1, (argv, err)
+        assert not (tmp_path / "w").exists() and not (tmp_path / "o").exists(), argv
+
+
+def test_label_skips_and_names_a_too_small_image(capsys, tmp_path):
+    """A 12×12 image is not labelled (its patches would be all padding): skipped, and named with
+    the reason in the summary, also under --json."""
+    import json
+
+    from data_fixtures import make_sample
+    from hybgrax.cli import main
+    from hybgrax.data.jacquard_writer import write_sample
+
+    write_sample(tmp_path / "ds", make_sample("obj", 0, seed=1, size=64))
+    write_sample(tmp_path / "ds", make_sample("dot", 0, seed=2, size=12))
+    code = main(["label", "--dataset", str(tmp_path / "ds"), "--gripper", "2f", "--out",
+                 str(tmp_path / "p"), "--no-progress", "--json"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0 and out["images_skipped"] == 1 and out["images_labelled"] == 1
+    (skip,) = out["skipped"]
+    assert "dot" in skip["image"] and skip["why"].startswith("image too small: 12×12 px"), skip

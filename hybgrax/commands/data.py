@@ -50,7 +50,9 @@ def run_label(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers must be ≥ 1, got {args.workers}")
     if not Path(args.dataset).is_dir():
-        raise FileNotFoundError(f"dataset folder {args.dataset} does not exist")
+        raise FileNotFoundError(f"dataset folder {args.dataset} "
+                                + ("is a file, not a folder" if Path(args.dataset).exists()
+                                   else "does not exist"))
     spec = resolve_gripper(args.gripper)
     scale = None
     if args.scale == "metric":
@@ -68,7 +70,8 @@ def run_label(args: argparse.Namespace) -> int:
                **c, "shards": len(m["shards"]), "new_shards": m["new_shards"],
                "new_patches": m["new_patches"],
                "wall_s": round(m["wall_s"], 3), "patches_per_s": round(rate, 1),
-               "content_hash": m["content_hash"], "scale": m["config"]["scale"]}
+               "content_hash": m["content_hash"], "scale": m["config"]["scale"],
+               "skipped": [{"image": k, "why": why} for k, why in m["problems"]]}
     if args.json:
         print(json.dumps(summary, sort_keys=True))
     else:

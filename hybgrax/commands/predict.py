@@ -91,6 +91,9 @@ def _predict(args) -> int:
     if depth.shape != rgb.shape[:2]:
         raise ValueError(f"depth {depth.shape} and rgb {rgb.shape[:2]} sizes differ: "
                          f"{args.depth}, {args.rgb}")
+    if min(rgb.shape[:2]) < 16:
+        raise CLIError(f"image too small: {args.rgb} is {rgb.shape[1]}×{rgb.shape[0]} px "
+                       f"(need ≥ 16 px a side)")
     ckpts = {k: _ckpt(k, getattr(args, f"{k}_ckpt"), spec.name)
              for k in ("grconvnet", "gadanext", "drlr")}
     clearance = DEFAULT_CLEARANCE if args.clearance is None else args.clearance

@@ -9,6 +9,10 @@ import sys
 
 from hybgrax.cli import number
 
+# half the trial camera's field on the table, metres: ``sim.camera.Camera()``'s 160 px at
+# 500 px/m (not imported here: it loads pybullet); a grasp outside it meets nothing
+VIEW_M = 0.16
+
 
 def _objects(args):
     from hybgrax.sim.objects import object_set
@@ -159,8 +163,12 @@ def register(sub) -> None:
     t.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     _object_args(t, flag="--object", help_="a named object (e.g. duck_vhacd), a random object "
                  "(random_019) or a URDF/OBJ/STL file")
-    t.add_argument("--x", type=number(), default=0.0, help="grasp centre x, metres (table centre 0)")
-    t.add_argument("--y", type=number(), default=0.0, help="grasp centre y, metres")
+    view = VIEW_M
+    t.add_argument("--x", type=number(-view, view), default=0.0,
+                   help=f"grasp centre x, metres (table centre 0; within the camera's view, "
+                        f"±{view:g})")
+    t.add_argument("--y", type=number(-view, view), default=0.0,
+                   help=f"grasp centre y, metres (±{view:g})")
     t.add_argument("--theta", type=number(), default=0.0,
                    help="closing-axis angle, degrees, counter-clockwise from +x seen from above")
     t.add_argument("--width", type=number(0, open_lo=True), required=True, help="opening width, metres")

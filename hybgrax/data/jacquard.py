@@ -35,6 +35,8 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from hybgrax.images import integer_depth_hint
+
 __all__ = [
     "Intrinsics", "Grasps", "JacquardSample", "SampleRef", "DatasetFormatError", "FILES",
     "sample_path", "read_camera", "read_grasps_file", "group_jaw_sizes",
@@ -214,7 +216,9 @@ def scan(root) -> list[SampleRef]:
     """
     root = Path(root)
     if not root.is_dir():
-        raise FileNotFoundError(f"dataset folder {root} does not exist")
+        raise FileNotFoundError(f"dataset folder {root} "
+                                + ("is a file, not a folder" if root.exists() else
+                                   "does not exist"))
     found: dict[tuple[str, int], set[str]] = {}
     for folder in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
         for f in folder.iterdir():
@@ -249,8 +253,9 @@ def read_depth(path) -> np.ndarray:
     if img.ndim != 2:
         raise DatasetFormatError(f"{path}: depth must be single-channel, got shape {img.shape}")
     if not np.issubdtype(img.dtype, np.floating):
-        raise DatasetFormatError(f"{path}: depth must be float metres, got {img.dtype} "
-                                 f"(integer millimetres? divide by 1000 and save as float TIFF)")
+        raise DatasetFormatError(f"{path}: depth must be float metres, got {img.dtype} ("
+                                 + integer_depth_hint(img, "multiply by {unit:g} and save as "
+                                                      "float TIFF") + ")")
     img = img.astype(np.float32, copy=False)
     if not (np.isfinite(img) & (img > 0)).any():
         raise DatasetFormatError(f"{path}: depth has no valid reading (all NaN, ±inf or ≤ 0)")

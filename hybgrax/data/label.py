@@ -143,9 +143,16 @@ def _batches(n: int, b: int):
     return out + [(i, small) for i in range(full, n, small)]
 
 
+MIN_IMAGE_SIDE = 16  # px; as the pipeline's (``hybgrax.pipeline.grasps.check_images``)
+
+
 def _read_patches(root, ref, cfg: LabelConfig):
     try:
-        return extract_patches(_read_record(root, ref, cfg), cfg.scale, cfg.size), None
+        rec = _read_record(root, ref, cfg)
+        h, w = rec.rgb.shape[:2]
+        if min(h, w) < MIN_IMAGE_SIDE:  # its patches would be all padding
+            return None, f"image too small: {w}×{h} px (need ≥ {MIN_IMAGE_SIDE} px a side)"
+        return extract_patches(rec, cfg.scale, cfg.size), None
     except (OSError, ValueError) as e:  # DatasetFormatError is a ValueError
         return None, str(e)
 

@@ -9,6 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from hybgrax.images import integer_depth_hint
+
 __all__ = ["RankedGrasps", "check_images"]
 
 
@@ -69,6 +71,6 @@ def check_images(rgb, depth):
     if min(rgb.shape[1:3]) < 16:
         raise ValueError(f"image too small: {rgb.shape[1]}×{rgb.shape[2]} px (need ≥ 16)")
     if not np.issubdtype(depth.dtype, np.floating):
-        raise ValueError(f"depth must be float metres, got {depth.dtype} (convert integer "
-                         f"millimetres with depth / 1000)")
+        raise ValueError(f"depth must be float metres, got {depth.dtype} ("
+                         + integer_depth_hint(depth, "multiply by {unit:g}") + ")")
     return rgb, depth.astype(np.float32), single

@@ -135,12 +135,22 @@ def load_policy(directory: str) -> Policy:
     return Policy(params=params, network=net, meta=meta)
 
 
+# mask sides a DRLR environment is trained on, px: below 16 no gripper's footprint fits; above
+# 512 one step's rendered candidates outgrow memory (4000 px masks asked for 116 GB); the
+# pipeline's patches are 64 px
+MASK_SIDES = (16, 512)
+
+
 def _as_stack(arr, name: str) -> np.ndarray:
     arr = np.asarray(arr)
     if arr.ndim == 2:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1] != arr.shape[2]:
         raise ValueError(f"{name}: masks must be (S, S) or (N, S, S), got {arr.shape}")
+    lo, hi = MASK_SIDES
+    if not lo <= arr.shape[1] <= hi:
+        raise ValueError(f"{name}: masks are {arr.shape[1]}×{arr.shape[2]} px; DRLR trains on "
+                         f"{lo}–{hi} px patches (the pipeline's are 64 px)")
     if arr.dtype != bool and not np.isin(np.unique(arr), (0, 1)).all():
         raise ValueError(f"{name}: masks must be bool or 0/1, got values of dtype {arr.dtype}")
     return arr.astype(bool)

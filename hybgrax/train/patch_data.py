@@ -99,6 +99,10 @@ def load_patch_dirs(dirs) -> PatchData:
         grid = g if grid is None else grid
         mfield = "mask_gt" if "mask_gt" in ps.fields else None
         n = len(ps)
+        if n == 0:
+            imgs = ps.manifest.get("counts", {}).get("images_labelled", "?")
+            raise ValueError(f"{d}: the patch set holds no patches (its {imgs} labelled "
+                             f"image(s) have no grasp to crop a patch at)")
         a = ps.get(np.arange(n), ["centre", "image", "label_index", "label_valid"])
         src = json.dumps(ps.manifest.get("source"), sort_keys=True)
         same = (first is not None and first[0] == src and
