@@ -211,13 +211,14 @@ class HybGrasp:
     def localize(self, rgb, depth) -> GraspPeaks:
         """Stage A on a prepared image: every point the pipeline may try, valid first, in the
         cascade's order (``hybgrax.points.grasp_points``, training-scale px). GR-ConvNet sees
-        ``network_depth``."""
-        plane = table_plane(depth, min_height=self.min_height)
+        ``network_depth``. ``prepare_image`` has filled every hole, so the plane and the mask
+        skip the hole filling (``fill_iters=0``: the same result, 3 ms less)."""
+        plane = table_plane(depth, min_height=self.min_height, fill_iters=0)
         maps = GRConvNet(grconvnet_config(self.grconvnet)).apply(
             self.grconvnet, rgb[None], self.network_depth(depth, plane)[None], train=False)
         maps = jax.tree.map(lambda v: v[0], maps)
-        obj = object_mask_from_depth(depth, min_height=self.min_height,
-                                     table_depth=plane)  # the whole-image plane
+        obj = object_mask_from_depth(depth, min_height=self.min_height, table_depth=plane,
+                                     fill_iters=0)  # the whole-image plane
         return grasp_points(
             maps, obj, k=self.k, min_distance=self.min_distance, threshold=self.threshold,
             point_order=self.point_order, centre_tolerance=self.centre_tolerance,
