@@ -473,3 +473,33 @@ def test_grasps_map_back_to_the_input_through_pixel_centres(hybgrasp):
                  (0.25, 0.5))
     assert float(g.x[0]) == pytest.approx(20.5) and float(g.y[0]) == pytest.approx(29.5)
     assert float(g.width[0]) == pytest.approx(12.0 * m.patch_scale / 0.5)
+
+
+def test_point_box_sums_equal_the_per_pixel_sums():
+    """``patch_has_object`` and ``object_centroids`` use summed-area tables; here against the
+    per-pixel definitions, on random masks, with points off the image and between pixels."""
+    from hybgrax.models.grconvnet import GraspPeaks
+    from hybgrax.points import object_centroids, patch_has_object
+
+    rs = np.random.RandomState(0)
+    for t in range(8):
+        h, w = rs.randint(20, 120, 2)
+        obj = rs.rand(h, w) < rs.rand() * 0.3
+        x = rs.randint(-40, w + 40, 12).astype(np.float32)
+        y = rs.randint(-40, h + 40, 12).astype(np.float32)
+        if t % 2:
+            x += rs.rand(12).astype(np.float32)
+            y += rs.rand(12).astype(np.float32)
+        pts = GraspPeaks(x=x, y=y, theta=x, width=x, height=x, quality=x,
+                         valid=np.ones(12, bool))
+        r, c = np.indices(obj.shape).astype(np.float32)
+        half, window = (32.0, 96.0) if t < 4 else (7.5, 21.0)
+        has = np.asarray(patch_has_object(obj, pts, half))
+        cx, cy, n = map(np.asarray, object_centroids(obj, pts, window))
+        for i in range(12):
+            assert has[i] == np.any(obj & (np.abs(c - x[i]) < half) & (np.abs(r - y[i]) < half))
+            near = obj & (np.abs(c - x[i]) <= window / 2) & (np.abs(r - y[i]) <= window / 2)
+            assert n[i] == near.sum()
+            den = np.float32(max(near.sum(), 1))
+            assert cx[i] == np.sum(np.where(near, c, 0), dtype=np.float32) / den
+            assert cy[i] == np.sum(np.where(near, r, 0), dtype=np.float32) / den
