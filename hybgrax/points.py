@@ -21,6 +21,16 @@ cascade tries them:
    feasible pose (a bowl wider than the opening, a cup whose floor the fingers would hit: the
    graspable rim is not where GR-ConvNet's peaks are).
 
+4. **Snapped copies** (``snap_points``): the centroid point and the peaks that are off the
+   object, moved to its nearest pixel (``snap_to_object``), tried last. A bowl's or a wide
+   mug's centroid is in its hollow, where a gripper that cannot span it finds nothing, and
+   no peak or grid point may sit on its rim; measured on the dev objects (``python
+   experiments/tune_pipeline_dev.py --trials 60 --no-base --set snapl:snap_points=true``,
+   against the run without): household-dev 4f-v2 75.0 → 80.0 % (bowls), mean 94.0 → 95.0 %,
+   every other gripper and random-val unchanged. Tried *instead of* the points they come
+   from, the copies cost 2f 8 points (96.7 → 88.3 %): a mug, a cup or a bowl is held best
+   around its hollow, so the centroid in the hollow stays first.
+
 A point is valid only if its patch holds object pixels (``patch_has_object``): GR-ConvNet also
 fires on an empty table. Valid points come first.
 """

@@ -96,7 +96,7 @@ class HybGrasp:
     extra_stride: int = struct.field(pytree_node=False, default=6)
     restart: bool = struct.field(pytree_node=False, default=True)
     level_depth: bool = struct.field(pytree_node=False, default=True)
-    snap_points: bool = struct.field(pytree_node=False, default=False)
+    snap_points: bool = struct.field(pytree_node=False, default=True)
 
     # ---------------------------------------------------------------- construction
 
