@@ -6,8 +6,10 @@ clearance and the scale rules. ``HybGrasp.shipped(gripper)`` builds it from the 
 checkpoints; ``model(rgb, depth)`` returns the ``k`` candidate grasps ranked best first
 (``RankedGrasps``, image pixels of the input); ``model.timed(rgb, depth)`` also returns the
 milliseconds of each stage. Layout: ``system`` (``HybGrasp`` and its stages),
-``hybgrax.points`` (where to grasp), ``grasps`` (``RankedGrasps``, input checks), ``timing``. A batch of images (``rgb (B, H, W, 3)``) runs through one
-``jax.vmap`` of the single-image function, so ``model(batch)[i] == model(batch[i])``.
+``hybgrax.points`` (where to grasp), ``cascade`` (each variant's pose at a point, the loop
+over points), ``grasps`` (``RankedGrasps``, input checks), ``checks`` (the fields' ranges),
+``timing``. A batch of images (``rgb (B, H, W, 3)``) runs through one ``jax.vmap`` of the
+single-image function, so ``model(batch)[i] == model(batch[i])``.
 
 Stages, for one image (all inside one ``jax.jit``):
 

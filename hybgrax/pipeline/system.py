@@ -22,15 +22,14 @@ from hybgrax.models.inference import DEFAULT_CLEARANCE, candidate_masks, coarse_
 from hybgrax.observe import (TRAIN_PX_PER_M, TRAIN_SIDE, TableWindows, crop_patch_jax,
                              crop_window_jax, obstacle_masks, prepare_image, table_from_window,
                              window_table)
+from hybgrax.pipeline import cascade
+from hybgrax.pipeline.checks import VARIANTS, check_fields
 from hybgrax.pipeline.grasps import RankedGrasps, check_images
 from hybgrax.points import grasp_points
-from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank, score_pose
+from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank
 from hybgrax.rl.refine import refine
 
 __all__ = ["HybGrasp", "VARIANTS", "default_margin_px"]
-
-VARIANTS = ("hybgrasp", "gadanext", "drlr", "rule", "pm")
-
 
 CLEARANCE_PX = 2  # the collision clearance every pose gets, px (``default_margin_px``)
 
@@ -160,36 +159,7 @@ class HybGrasp:
         return new
 
     def _check(self):
-        if self.variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got "
-                             f"{self.variant!r}")
-        if not (isinstance(self.k, (int, np.integer)) and 1 <= self.k <= 64):
-            raise ValueError(f"k must be an integer in [1, 64], got {self.k!r}")
-        if not (isinstance(self.clearance, (int, np.integer)) and 0 <= self.clearance <= 8):
-            raise ValueError(f"clearance must be an integer in [0, 8], got {self.clearance!r}")
-        if self.table not in ("patch", "image", "local"):
-            raise ValueError(f"table must be 'patch', 'image' or 'local', got {self.table!r}")
-        if not (isinstance(self.table_window, (int, np.integer)) and 1 <= self.table_window <= 8):
-            raise ValueError(f"table_window must be an integer in [1, 8], got "
-                             f"{self.table_window!r}")
-        for name, lo in (("extra_points", 0), ("extra_stride", 1)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, np.integer)) and lo <= v <= 256):
-                raise ValueError(f"{name} must be an integer in [{lo}, 256], got {v!r}")
-        if self.obstacles not in ("reach", "object"):
-            raise ValueError(f"obstacles must be 'reach' or 'object', got {self.obstacles!r}")
-        for name in ("grasp_depth", "tip_clearance"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 0.5):
-                raise ValueError(f"{name} must be metres in [0, 0.5], got {v!r}")
-        if self.point_order not in ("quality", "centre"):
-            raise ValueError(f"point_order must be 'quality' or 'centre', got "
-                             f"{self.point_order!r}")
-        if not 0 <= self.margin_px <= 8:
-            raise ValueError(f"margin_px must be in [0, 8], got {self.margin_px!r}")
-        if self.input_px_per_m is not None and not (math.isfinite(self.input_px_per_m)
-                                                    and self.input_px_per_m > 0):
-            raise ValueError(f"input_px_per_m must be positive, got {self.input_px_per_m!r}")
+        check_fields(self)
 
     # ---------------------------------------------------------------- scales
 
@@ -324,83 +294,13 @@ class HybGrasp:
             q, best[:, None], axis=-1)[:, 0]
 
     def poses(self, prgb, pdep, masks, points: GraspPeaks, index):
-        """(θ, w, score) of this variant at n points: (n,) each; ``index`` (n,) int32 is each
-        point's rank (it seeds ``drlr``'s uniform start, so a point's pose does not depend on
-        which other points are evaluated with it)."""
-        if self.variant == "pm":
-            return (*self._pm_pose(points), points.quality)
-        if self.variant == "rule":
-            th, w, q = self.rule(masks)
-            return th, w, jax.nn.sigmoid(q / 100.0)
-        if self.variant == "drlr":
-            th, w, q, _ = self.refine(masks, *self._uniform_start(index))
-            return th, w, jax.nn.sigmoid(q / 100.0)
-        th, w, score = self.adapt(prgb, pdep)
-        if self.variant == "hybgrasp":
-            th, w, _, feas = self.refine(masks, th, w)
-            if self.restart:  # the ``hybgrax.pipeline`` docstring, step 5
-                def again(_):
-                    th2, w2, _, f2 = self.refine(masks, *self._uniform_start(index))
-                    take = ~feas & f2
-                    return jnp.where(take, th2, th), jnp.where(take, w2, w)
-
-                th, w = jax.lax.cond(jnp.all(feas), lambda _: (th, w), again, None)
-        return th, w, score
-
-    def _uniform_start(self, index):
-        """The ``drlr`` variant's start at points of rank ``index`` (n,): θ0, w0, each (n,)."""
-        wmin, wmax = self.spec.width_min, self.spec.width_max
-
-        def start(i):
-            kt, kw = jax.random.split(jax.random.fold_in(jax.random.key(self.seed), i))
-            return (jax.random.uniform(kt, (), maxval=2 * jnp.pi),
-                    jax.random.uniform(kw, (), minval=wmin, maxval=wmax))
-
-        return jax.vmap(start)(index)
-
-    def _pm_pose(self, points: GraspPeaks):
-        """GR-ConvNet's rectangle as the gripper's pose: θ (k,) in [0, 2π), w (k,) patch px."""
-        w = jnp.clip(points.width / self.patch_scale, self.spec.width_min, self.spec.width_max)
-        return jnp.mod(points.theta, 2 * jnp.pi), w
-
-    def _feasible(self, masks, theta, width):
-        return jax.vmap(lambda m, t, w: score_pose(m, self.spec, t, w, self.q_params).feasible
-                        )(masks, theta, width)
+        """(θ, w, score) of this variant at n points (``hybgrax.pipeline.cascade.poses``)."""
+        return cascade.poses(self, prgb, pdep, masks, points, index)
 
     def evaluate_points(self, prgb, pdep, ptable, points: GraspPeaks):
-        """Poses at the k points → theta, width, score, feasible, evaluated, each (k,).
-
-        ``cascade=False``: every point, as one batch. ``cascade=True``: one point at a time in
-        ``localize``'s order (a ``lax.while_loop``), stopping at the first valid point whose pose
-        is feasible on the observed mask — the candidate the ranking puts first anyway, so
-        the best grasp is the same (up to float rounding of batched vs single network calls)
-        while the usual cost is one point's, not k. Points after it are not evaluated
-        (``evaluated`` False, pose = GR-ConvNet's rectangle, score 0, feasible False).
-        """
-        k = points.x.shape[0]
-        valid = points.valid
-        if not self.cascade:
-            masks = self.observe(pdep, ptable)
-            th, w, sc = self.poses(prgb, pdep, masks, points, jnp.arange(k))
-            return th, w, sc, self._feasible(masks, th, w), jnp.ones(k, bool)
-        init = (jnp.int32(0), jnp.bool_(False), *self._pm_pose(points), jnp.zeros(k),
-                jnp.zeros(k, bool), jnp.zeros(k, bool))
-
-        def body(c):
-            i, _, th, w, sc, feas, ev = c
-            one = lambda a: jax.lax.dynamic_slice_in_dim(a, i, 1)  # noqa: E731
-            mask = self.observe(one(pdep), jax.tree.map(one, ptable))
-            t, ww, ss = self.poses(one(prgb), one(pdep), mask, jax.tree.map(one, points),
-                                   i[None])
-            f = self._feasible(mask, t, ww)[0]
-            put = lambda a, v: a.at[i].set(v.astype(a.dtype))  # noqa: E731
-            done = valid[i] & (f | (self.variant == "pm"))  # PM: GR-ConvNet's first point
-            return (i + 1, done, put(th, t[0]), put(w, ww[0]), put(sc, ss[0]),
-                    put(feas, f), put(ev, jnp.bool_(True)))
-
-        n = jnp.sum(points.valid)  # valid slots come first (localize's order)
-        out = jax.lax.while_loop(lambda c: (c[0] < n) & ~c[1], body, init)
-        return out[2:]
+        """Poses at the k points → theta, width, score, feasible, evaluated, each (k,)
+        (``hybgrax.pipeline.cascade.evaluate_points``)."""
+        return cascade.evaluate_points(self, prgb, pdep, ptable, points)
 
     def choose(self, points: GraspPeaks, theta, width, score, feasible, evaluated,
                scale) -> RankedGrasps:

@@ -1,0 +1,97 @@
+"""The pipeline's evaluation of its points (``HybGrasp.evaluate_points``): each variant's pose
+at a point, and the cascade that stops at the first feasible one."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from hybgrax.models.grconvnet import GraspPeaks
+from hybgrax.quality import score_pose
+
+__all__ = ["poses", "evaluate_points", "uniform_start", "pm_pose", "feasible"]
+
+
+def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
+    """(θ, w, score) of this variant at n points: (n,) each; ``index`` (n,) int32 is each
+    point's rank (it seeds ``drlr``'s uniform start, so a point's pose does not depend on
+    which other points are evaluated with it)."""
+    if m.variant == "pm":
+        return (*pm_pose(m, points), points.quality)
+    if m.variant == "rule":
+        th, w, q = m.rule(masks)
+        return th, w, jax.nn.sigmoid(q / 100.0)
+    if m.variant == "drlr":
+        th, w, q, _ = m.refine(masks, *uniform_start(m, index))
+        return th, w, jax.nn.sigmoid(q / 100.0)
+    th, w, score = m.adapt(prgb, pdep)
+    if m.variant == "hybgrasp":
+        th, w, _, feas = m.refine(masks, th, w)
+        if m.restart:  # the ``hybgrax.pipeline`` docstring, step 5
+            def again(_):
+                th2, w2, _, f2 = m.refine(masks, *uniform_start(m, index))
+                take = ~feas & f2
+                return jnp.where(take, th2, th), jnp.where(take, w2, w)
+
+            th, w = jax.lax.cond(jnp.all(feas), lambda _: (th, w), again, None)
+    return th, w, score
+
+
+def evaluate_points(m, prgb, pdep, ptable, points: GraspPeaks):
+    """Poses at the k points → theta, width, score, feasible, evaluated, each (k,).
+
+    ``cascade=False``: every point, as one batch. ``cascade=True``: one point at a time in
+    ``localize``'s order (a ``lax.while_loop``), stopping at the first valid point whose pose
+    is feasible on the observed mask — the candidate the ranking puts first anyway, so
+    the best grasp is the same (up to float rounding of batched vs single network calls)
+    while the usual cost is one point's, not k. Points after it are not evaluated
+    (``evaluated`` False, pose = GR-ConvNet's rectangle, score 0, feasible False).
+    """
+    k = points.x.shape[0]
+    valid = points.valid
+    if not m.cascade:
+        masks = m.observe(pdep, ptable)
+        th, w, sc = poses(m, prgb, pdep, masks, points, jnp.arange(k))
+        return th, w, sc, feasible(m, masks, th, w), jnp.ones(k, bool)
+    init = (jnp.int32(0), jnp.bool_(False), *pm_pose(m, points), jnp.zeros(k),
+            jnp.zeros(k, bool), jnp.zeros(k, bool))
+
+    def body(c):
+        i, _, th, w, sc, feas, ev = c
+        one = lambda a: jax.lax.dynamic_slice_in_dim(a, i, 1)  # noqa: E731
+        mask = m.observe(one(pdep), jax.tree.map(one, ptable))
+        t, ww, ss = poses(m, one(prgb), one(pdep), mask, jax.tree.map(one, points), i[None])
+        f = feasible(m, mask, t, ww)[0]
+        put = lambda a, v: a.at[i].set(v.astype(a.dtype))  # noqa: E731
+        done = valid[i] & (f | (m.variant == "pm"))  # PM: GR-ConvNet's first point
+        return (i + 1, done, put(th, t[0]), put(w, ww[0]), put(sc, ss[0]),
+                put(feas, f), put(ev, jnp.bool_(True)))
+
+    n = jnp.sum(points.valid)  # valid slots come first (localize's order)
+    out = jax.lax.while_loop(lambda c: (c[0] < n) & ~c[1], body, init)
+    return out[2:]
+
+
+def uniform_start(m, index):
+    """The ``drlr`` variant's start at points of rank ``index`` (n,): θ0, w0, each (n,)."""
+    wmin, wmax = m.spec.width_min, m.spec.width_max
+
+    def start(i):
+        kt, kw = jax.random.split(jax.random.fold_in(jax.random.key(m.seed), i))
+        return (jax.random.uniform(kt, (), maxval=2 * jnp.pi),
+                jax.random.uniform(kw, (), minval=wmin, maxval=wmax))
+
+    return jax.vmap(start)(index)
+
+
+def pm_pose(m, points: GraspPeaks):
+    """GR-ConvNet's rectangle as the gripper's pose: θ (k,) in [0, 2π), w (k,) patch px."""
+    w = jnp.clip(points.width / m.patch_scale, m.spec.width_min, m.spec.width_max)
+    return jnp.mod(points.theta, 2 * jnp.pi), w
+
+
+def feasible(m, masks, theta, width):
+    """(n,) bool: the poses (θ, w) (n,) each pass the footprint/sweep check on the (n, S, S)
+    observed masks (``hybgrax.quality.score_pose``)."""
+    return jax.vmap(lambda mk, t, w: score_pose(mk, m.spec, t, w, m.q_params).feasible
+                    )(masks, theta, width)

@@ -1,0 +1,45 @@
+"""The ranges of ``HybGrasp``'s static fields, checked by ``HybGrasp.configured``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["VARIANTS", "check_fields"]
+
+VARIANTS = ("hybgrasp", "gadanext", "drlr", "rule", "pm")
+
+
+def check_fields(m) -> None:
+    """ValueError naming the first field of the ``HybGrasp`` ``m`` that is out of its range."""
+    if m.variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got "
+                         f"{m.variant!r}")
+    if not (isinstance(m.k, (int, np.integer)) and 1 <= m.k <= 64):
+        raise ValueError(f"k must be an integer in [1, 64], got {m.k!r}")
+    if not (isinstance(m.clearance, (int, np.integer)) and 0 <= m.clearance <= 8):
+        raise ValueError(f"clearance must be an integer in [0, 8], got {m.clearance!r}")
+    if m.table not in ("patch", "image", "local"):
+        raise ValueError(f"table must be 'patch', 'image' or 'local', got {m.table!r}")
+    if not (isinstance(m.table_window, (int, np.integer)) and 1 <= m.table_window <= 8):
+        raise ValueError(f"table_window must be an integer in [1, 8], got "
+                         f"{m.table_window!r}")
+    for name, lo in (("extra_points", 0), ("extra_stride", 1)):
+        v = getattr(m, name)
+        if not (isinstance(v, (int, np.integer)) and lo <= v <= 256):
+            raise ValueError(f"{name} must be an integer in [{lo}, 256], got {v!r}")
+    if m.obstacles not in ("reach", "object"):
+        raise ValueError(f"obstacles must be 'reach' or 'object', got {m.obstacles!r}")
+    for name in ("grasp_depth", "tip_clearance"):
+        v = getattr(m, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 0.5):
+            raise ValueError(f"{name} must be metres in [0, 0.5], got {v!r}")
+    if m.point_order not in ("quality", "centre"):
+        raise ValueError(f"point_order must be 'quality' or 'centre', got "
+                         f"{m.point_order!r}")
+    if not 0 <= m.margin_px <= 8:
+        raise ValueError(f"margin_px must be in [0, 8], got {m.margin_px!r}")
+    if m.input_px_per_m is not None and not (math.isfinite(m.input_px_per_m)
+                                                and m.input_px_per_m > 0):
+        raise ValueError(f"input_px_per_m must be positive, got {m.input_px_per_m!r}")
