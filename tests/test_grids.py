@@ -34,8 +34,18 @@ def test_named_grid_is_the_function_of_that_name_and_takes_a_gripper():
         a, b = named_grid(name, spec), make((float(spec.width_min), float(spec.width_max)))
         assert np.array_equal(a.thetas, b.thetas) and np.array_equal(a.widths, b.widths)
     assert sorted(GRIDS) == ["authors", "coarse", "exhaustive", "train"]
-    with pytest.raises(ValueError, match="unknown grid 'fine'"):
+    with pytest.raises(ValueError, match="unknown grid 'fine'; choose one of train, coarse, "
+                                         "exhaustive, authors$"):
         named_grid("fine")
+
+
+@pytest.mark.parametrize("make,steps", [(training_grid, (10, 4)), (coarse_grid, (20, 8)),
+                                        (exhaustive_grid, (1, 20)), (authors_grid, (5, 10 / 3))])
+def test_named_grids_follow_the_width_range_they_are_given(make, steps):
+    g = make((5.0, 30.0))
+    n = int(np.floor(25 / steps[1] + 1e-6)) + 1
+    np.testing.assert_allclose(g.widths, 5 + steps[1] * np.arange(n), atol=1e-5)
+    assert g.shape == (round(360 / steps[0]), n)
 
 
 def test_make_grid_steps_that_do_not_divide_the_ranges():
@@ -72,6 +82,7 @@ def test_fine_grid_wraps_angles_and_clips_widths():
 @pytest.mark.parametrize("args,needle", [
     ((0.0, 4.0), "grid steps must be positive"),
     ((10.0, -1.0), "grid steps must be positive"),
+    ((10.0, 0.0), "grid steps must be positive"),
     ((10.0, 4.0, (49.0, 9.0)), "empty width range"),
 ])
 def test_bad_grids_are_refused(args, needle):

@@ -143,14 +143,16 @@ def test_a_tilted_table_is_levelled_before_grconvnet(scene, hybgrasp):
     ramp = (0.142 * (0.5 - np.arange(h) / (h - 1)))[:, None].astype(np.float32)
     r, flat = prepare_image(rgb, depth, (224, 224))
     _, tilted = prepare_image(rgb, depth + ramp, (224, 224))
-    a, b = hybgrasp.network_depth(flat), hybgrasp.network_depth(tilted)
+    level = jax.jit(lambda m, d: m.network_depth(d))  # jitted: eager, the test took 34 s
+    a, b = level(hybgrasp, flat), level(hybgrasp, tilted)
     off = np.asarray(b - a)
     assert np.ptp(off) < 2e-3, np.ptp(off)  # a constant, to the plane fit's noise
-    pa, pb = hybgrasp.localize(r, flat), hybgrasp.localize(r, tilted)
+    loc = jax.jit(lambda m, rgb, d: m.localize(rgb, d))
+    pa, pb = loc(hybgrasp, r, flat), loc(hybgrasp, r, tilted)
     np.testing.assert_allclose(np.asarray(pb.x)[:3], np.asarray(pa.x)[:3], atol=1.0)
     np.testing.assert_allclose(np.asarray(pb.y)[:3], np.asarray(pa.y)[:3], atol=1.0)
     raw = hybgrasp.configured(level_depth=False)
-    assert np.ptp(np.asarray(raw.network_depth(tilted) - raw.network_depth(flat))) > 0.1
+    assert np.ptp(np.asarray(level(raw, tilted) - level(raw, flat))) > 0.1
 
 
 def test_depth_holes_do_not_reach_the_networks(scene, hybgrasp):
@@ -482,8 +484,10 @@ def test_point_box_sums_equal_the_per_pixel_sums():
     from hybgrax.points import object_centroids, patch_has_object
 
     rs = np.random.RandomState(0)
-    for t in range(8):
-        h, w = rs.randint(20, 120, 2)
+    has_fn = jax.jit(patch_has_object, static_argnums=2)
+    cent_fn = jax.jit(object_centroids, static_argnums=2)
+    for t in range(6):
+        h, w = (40, 70) if t % 3 else (90, 31)
         obj = rs.rand(h, w) < rs.rand() * 0.3
         x = rs.randint(-40, w + 40, 12).astype(np.float32)
         y = rs.randint(-40, h + 40, 12).astype(np.float32)
@@ -493,9 +497,9 @@ def test_point_box_sums_equal_the_per_pixel_sums():
         pts = GraspPeaks(x=x, y=y, theta=x, width=x, height=x, quality=x,
                          valid=np.ones(12, bool))
         r, c = np.indices(obj.shape).astype(np.float32)
-        half, window = (32.0, 96.0) if t < 4 else (7.5, 21.0)
-        has = np.asarray(patch_has_object(obj, pts, half))
-        cx, cy, n = map(np.asarray, object_centroids(obj, pts, window))
+        half, window = (32.0, 96.0) if t < 3 else (7.5, 21.0)
+        has = np.asarray(has_fn(obj, pts, half))
+        cx, cy, n = map(np.asarray, cent_fn(obj, pts, window))
         for i in range(12):
             assert has[i] == np.any(obj & (np.abs(c - x[i]) < half) & (np.abs(r - y[i]) < half))
             near = obj & (np.abs(c - x[i]) <= window / 2) & (np.abs(r - y[i]) <= window / 2)

@@ -84,6 +84,7 @@ def test_train_compiles_once_and_learns_trivial_variant(disc, single_runs):
         assert np.asarray(metrics["feasible"])[-3:].mean() > 0.6
 
 
+@pytest.mark.slow  # 22 s; CI runs it (.ci/run)
 def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc, single_runs):
     cfg, params, single, vtrain, traces = disc
     keys = jnp.stack([jax.random.key(k) for k in KEYS])
@@ -121,6 +122,7 @@ def test_vmap_over_hyperparameters_changes_the_result(disc):
     assert ret[1, -5:].mean() > ret[0, -5:].mean() + 0.2  # same key: only the lr differs
 
 
+@pytest.mark.slow  # 17 s; CI runs it
 def test_chunked_resume_equals_uninterrupted(disc, tmp_path):
     cfg, params, _, _, _ = disc
     cfg = dataclasses.replace(cfg, num_updates=10)

@@ -114,6 +114,7 @@ _RESUME = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # 20 s; CI runs it
 def test_checkpoint_kill_and_resume_continues(tmp_path, patches):
     killed, fresh = tmp_path / "killed", tmp_path / "fresh"
     script = _RESUME.format(root=ROOT, kill_at=5)
@@ -203,6 +204,7 @@ def _parallel(which):
         assert out["8"][k][1] != out["8"][k][0]  # the second step saw updated params
 
 
+@pytest.mark.slow  # 16 s; CI runs it, with the GR-ConvNet one
 def test_eight_devices_equal_one_device():
     _parallel("gadanext")
 
