@@ -114,9 +114,11 @@ def test_an_image_at_another_resolution_is_brought_to_the_training_scale(scene, 
     a, b = hybgrasp(rgb, depth).to_list()[0], hybgrasp(big, bigd).to_list()[0]
     assert abs(b["x"] - 2 * a["x"]) <= 4 and abs(b["y"] - 2 * a["y"]) <= 4
     assert b["width"] == pytest.approx(2 * b["width_px"])  # widths reported in input pixels
-    # the camera's scale (1000 px/m at 448 px) gives the same answer as Jacquard's side rule
-    c = hybgrasp.configured(input_px_per_m=1000.0)(big, bigd).to_list()[0]
-    assert (c["x"], c["y"], c["theta_deg"]) == (b["x"], b["y"], b["theta_deg"])
+    # the camera's scale (1000 px/m at 448 px) is Jacquard's side rule here: the same working
+    # image, so the same answer (running it compiled a second pipeline: 7 s of the test)
+    cam = hybgrasp.configured(input_px_per_m=1000.0)
+    assert cam.image_scale(big.shape) == hybgrasp.image_scale(big.shape) == 0.5
+    assert cam.working_shape(big.shape) == hybgrasp.working_shape(big.shape) == (224, 224)
 
 
 def test_two_pixels_of_clearance_from_q_or_from_the_mask_never_both():

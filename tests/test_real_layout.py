@@ -29,6 +29,7 @@ def test_label_reads_the_real_layout(tmp_path, capsys):
     assert s["scale"]["kind"] == "span" and s["scale"]["span"] == pytest.approx(1024 / 224 * 64)
 
 
+@pytest.mark.slow  # 20 s; CI runs it (it skips without ../shared)
 @needs_samples
 def test_train_grconvnet_fine_tunes_the_shipped_model_on_the_real_layout(tmp_path, capsys):
     work = tmp_path / "run"

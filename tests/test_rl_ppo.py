@@ -140,6 +140,7 @@ def test_chunked_resume_equals_uninterrupted(disc, tmp_path):
     assert not np.array_equal(resumed.metrics["q"][:, 0], resumed.metrics["q"][:, 1])
 
 
+@pytest.mark.slow  # 13 s; CI runs it
 def test_resume_skips_a_damaged_newest_checkpoint(disc, tmp_path):
     import warnings
 

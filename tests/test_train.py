@@ -262,6 +262,7 @@ def test_patch_success_fails_on_a_single_pixel_of_overlap():
     assert np.asarray(ok).tolist() == [True, False]
 
 
+@pytest.mark.slow  # 14 s; CI runs it
 def test_grconvnet_init_starts_from_another_workdirs_weights(tmp_path):
     """``--init``: a fresh run starts from the given weights (lr 0 keeps them exactly); a model
     of another width is refused by name."""
