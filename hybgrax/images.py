@@ -99,6 +99,18 @@ def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarra
     return d
 
 
+MIN_IMAGE_SIDE = 16  # px: the smallest image side the pipeline and the labeller take
+
+
+def folder_problem(path) -> str | None:
+    """Why ``path`` cannot be read as a dataset folder ("… is a file, not a folder", "… does
+    not exist"), or None when it is a folder."""
+    if os.path.isdir(path):
+        return None
+    return (f"dataset folder {path} "
+            + ("is a file, not a folder" if os.path.exists(path) else "does not exist"))
+
+
 # stored units of integer depth images in use, metres per unit: what ``integer_depth_hint``
 # suggests (RealSense's default unit is 1 mm; Kinect v2 and most PNG datasets store mm too)
 DEPTH_UNITS = ((0.001, "millimetres"), (0.0001, "tenths of a millimetre"), (0.01, "centimetres"))
@@ -118,17 +130,16 @@ def guess_depth_unit(d: np.ndarray):
     return None
 
 
-def integer_depth_hint(d: np.ndarray, how: str = "give --depth-scale {unit:g}") -> str:
+def integer_depth_hint(d: np.ndarray, how: str = "give --depth-scale {unit}") -> str:
     """What to tell a user whose depth is integer (``guess_depth_unit``); ``how`` says what
-    to do with the unit (formatted with ``unit``, metres per stored unit)."""
+    to do with the unit (``{unit}``: metres per stored unit)."""
     g = guess_depth_unit(d)
     if g is None:
         return ("no unit among millimetres, 0.1 mm and centimetres makes its readings a "
-                "tabletop distance; " + how.format(unit=0.001).replace("0.001",
-                                                                     "METRES_PER_UNIT"))
+                "tabletop distance; " + how.format(unit="METRES_PER_UNIT"))
     unit, name, med = g
     return f"median reading {med:g}: in {name} that is {med * unit:.3g} m; " + how.format(
-        unit=unit)
+        unit=f"{unit:g}")
 
 
 def write_image(path: str | os.PathLike, img: np.ndarray) -> None:

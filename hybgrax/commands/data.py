@@ -49,10 +49,10 @@ def run_label(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise ValueError(f"--workers must be ≥ 1, got {args.workers}")
-    if not Path(args.dataset).is_dir():
-        raise FileNotFoundError(f"dataset folder {args.dataset} "
-                                + ("is a file, not a folder" if Path(args.dataset).exists()
-                                   else "does not exist"))
+    from hybgrax.images import folder_problem
+
+    if folder_problem(args.dataset):
+        raise FileNotFoundError(folder_problem(args.dataset))
     spec = resolve_gripper(args.gripper)
     scale = None
     if args.scale == "metric":

@@ -77,7 +77,8 @@ def _predict(args) -> int:
 
     from hybgrax.cli import CLIError
     from hybgrax.grippers import resolve_gripper
-    from hybgrax.images import read_depth, read_image, sample_scene_paths, write_image
+    from hybgrax.images import (MIN_IMAGE_SIDE, read_depth, read_image, sample_scene_paths,
+                                write_image)
     from hybgrax.models.inference import DEFAULT_CLEARANCE
     from hybgrax.pipeline import HybGrasp
 
@@ -91,9 +92,9 @@ def _predict(args) -> int:
     if depth.shape != rgb.shape[:2]:
         raise ValueError(f"depth {depth.shape} and rgb {rgb.shape[:2]} sizes differ: "
                          f"{args.depth}, {args.rgb}")
-    if min(rgb.shape[:2]) < 16:
+    if min(rgb.shape[:2]) < MIN_IMAGE_SIDE:
         raise CLIError(f"image too small: {args.rgb} is {rgb.shape[1]}×{rgb.shape[0]} px "
-                       f"(need ≥ 16 px a side)")
+                       f"(need ≥ {MIN_IMAGE_SIDE} px a side)")
     ckpts = {k: _ckpt(k, getattr(args, f"{k}_ckpt"), spec.name)
              for k in ("grconvnet", "gadanext", "drlr")}
     clearance = DEFAULT_CLEARANCE if args.clearance is None else args.clearance

@@ -163,12 +163,11 @@ def register(sub) -> None:
     t.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     _object_args(t, flag="--object", help_="a named object (e.g. duck_vhacd), a random object "
                  "(random_019) or a URDF/OBJ/STL file")
-    view = VIEW_M
-    t.add_argument("--x", type=number(-view, view), default=0.0,
+    t.add_argument("--x", type=number(-VIEW_M, VIEW_M), default=0.0,
                    help=f"grasp centre x, metres (table centre 0; within the camera's view, "
-                        f"±{view:g})")
-    t.add_argument("--y", type=number(-view, view), default=0.0,
-                   help=f"grasp centre y, metres (±{view:g})")
+                        f"±{VIEW_M:g})")
+    t.add_argument("--y", type=number(-VIEW_M, VIEW_M), default=0.0,
+                   help=f"grasp centre y, metres (±{VIEW_M:g})")
     t.add_argument("--theta", type=number(), default=0.0,
                    help="closing-axis angle, degrees, counter-clockwise from +x seen from above")
     t.add_argument("--width", type=number(0, open_lo=True), required=True, help="opening width, metres")

@@ -35,7 +35,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from hybgrax.images import integer_depth_hint
+from hybgrax.images import folder_problem, integer_depth_hint
 
 __all__ = [
     "Intrinsics", "Grasps", "JacquardSample", "SampleRef", "DatasetFormatError", "FILES",
@@ -215,10 +215,8 @@ def scan(root) -> list[SampleRef]:
     it. Raises ``FileNotFoundError`` if ``root`` is not a folder.
     """
     root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"dataset folder {root} "
-                                + ("is a file, not a folder" if root.exists() else
-                                   "does not exist"))
+    if folder_problem(root):
+        raise FileNotFoundError(folder_problem(root))
     found: dict[tuple[str, int], set[str]] = {}
     for folder in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
         for f in folder.iterdir():
@@ -254,7 +252,7 @@ def read_depth(path) -> np.ndarray:
         raise DatasetFormatError(f"{path}: depth must be single-channel, got shape {img.shape}")
     if not np.issubdtype(img.dtype, np.floating):
         raise DatasetFormatError(f"{path}: depth must be float metres, got {img.dtype} ("
-                                 + integer_depth_hint(img, "multiply by {unit:g} and save as "
+                                 + integer_depth_hint(img, "multiply by {unit} and save as "
                                                       "float TIFF") + ")")
     img = img.astype(np.float32, copy=False)
     if not (np.isfinite(img) & (img > 0)).any():

@@ -31,6 +31,7 @@ from hybgrax.data.shards import (config_hash, read_shard_info, shard_damage, wri
                                   write_shard)
 from hybgrax.grids import named_grid
 from hybgrax.grippers import GripperSpec, gripper_to_dict
+from hybgrax.images import MIN_IMAGE_SIDE, folder_problem
 from hybgrax.quality import LABEL_Q, N_LABELS, QParams, q_params_dict
 
 __all__ = ["LabelConfig", "find_images", "label_dataset", "resolve_scale"]
@@ -143,9 +144,6 @@ def _batches(n: int, b: int):
     return out + [(i, small) for i in range(full, n, small)]
 
 
-MIN_IMAGE_SIDE = 16  # px; as the pipeline's (``hybgrax.pipeline.grasps.check_images``)
-
-
 def _read_patches(root, ref, cfg: LabelConfig):
     try:
         rec = _read_record(root, ref, cfg)
@@ -238,8 +236,8 @@ def label_dataset(root, out, cfg: LabelConfig, *, workers: int = 1, progress: bo
         first image with a problem.
     """
     t0 = time.perf_counter()
-    if not os.path.isdir(root):
-        raise ValueError(f"dataset folder not found: {root}")
+    if folder_problem(root):
+        raise ValueError(folder_problem(root))
     refs, problems = find_images(root, cfg)
     if strict and problems:
         raise ValueError(f"{problems[0][0]}: {problems[0][1]}")

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hybgrax.images import integer_depth_hint
+from hybgrax.images import MIN_IMAGE_SIDE, integer_depth_hint
 
 __all__ = ["RankedGrasps", "check_images"]
 
@@ -68,9 +68,10 @@ def check_images(rgb, depth):
     if depth.shape != rgb.shape[:3]:
         raise ValueError(f"depth must be {rgb.shape[1:3]} like the rgb (per image), got "
                          f"{depth.shape[1:] if depth.ndim == 3 else depth.shape}")
-    if min(rgb.shape[1:3]) < 16:
-        raise ValueError(f"image too small: {rgb.shape[1]}×{rgb.shape[2]} px (need ≥ 16)")
+    if min(rgb.shape[1:3]) < MIN_IMAGE_SIDE:
+        raise ValueError(f"image too small: {rgb.shape[1]}×{rgb.shape[2]} px (need ≥ "
+                         f"{MIN_IMAGE_SIDE})")
     if not np.issubdtype(depth.dtype, np.floating):
         raise ValueError(f"depth must be float metres, got {depth.dtype} ("
-                         + integer_depth_hint(depth, "multiply by {unit:g}") + ")")
+                         + integer_depth_hint(depth, "multiply by {unit}") + ")")
     return rgb, depth.astype(np.float32), single
