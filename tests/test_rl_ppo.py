@@ -158,6 +158,8 @@ def test_resume_skips_a_damaged_newest_checkpoint(disc, tmp_path):
         out = train_chunked(cfg, params, str(tmp_path), **kw)
     assert out.resumed_from == 5 and int(np.asarray(out.runner.update)[0]) == 15
     assert sum("damaged checkpoint" in str(w.message) for w in caught) == 1
+    with pytest.raises(ValueError, match="checkpoint of a different model"):  # 3 seeds ≠ 2
+        train_chunked(cfg, params, str(tmp_path), **{**kw, "seeds": 3, "hparams": None})
 
 
 def _ppo_loss_np(logits, value, action, old_logp, adv, target, eps, vf, ent):

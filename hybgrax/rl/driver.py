@@ -3,8 +3,10 @@
 ``train_chunked`` vmaps ``make_trainer(config).run`` over seeds (and per-seed hyperparameters),
 compiles one chunk of ``chunk`` updates, and between chunks shows progress (tqdm), appends the
 chunk's metrics to ``<workdir>/metrics.jsonl`` and writes an orbax checkpoint of the whole runner
-state to ``<workdir>/checkpoints`` (both through ``hybgrax.rl.io``). Started again on the same
-workdir, it restores the newest checkpoint and continues; because a chunk is the same scanned update as the uninterrupted
+state to ``<workdir>/checkpoints`` (all through ``hybgrax.rl.io``). Started again on the same
+workdir, it restores the newest checkpoint and continues (``hybgrax.train.common.resume_run``,
+the other trainers' resume step: a checkpoint of another network, env count or seed count is
+refused with a clear error); because a chunk is the same scanned update as the uninterrupted
 ``train`` and the PRNG key lives in the runner state, the result equals an uninterrupted run
 with the same key (tested).
 """
@@ -14,7 +16,6 @@ from __future__ import annotations
 import collections
 import contextlib
 import functools
-import os
 import time
 from typing import NamedTuple
 
@@ -81,6 +82,15 @@ def _signature(tree) -> tuple:
         x, "dtype") else str(x.dtype)) for x in leaves)
 
 
+def _model_entry(config: PPOConfig, seeds: int) -> dict:
+    """What must match for a checkpoint to resume into this run (``resume_run``): the
+    runner's shapes (network, envs, steps, patch size, seeds). ``num_updates`` may change: a
+    finished run is continued by asking for more updates."""
+    return {"network": config.network, "net_kwargs": [list(kv) for kv in config.net_kwargs],
+            "num_envs": config.num_envs, "num_steps": config.num_steps, "size": config.size,
+            "seeds": seeds}
+
+
 def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, seeds: int = 1,
                   seed: int = 0, hparams: PPOHParams | None = None, chunk: int = 10,
                   progress: bool = True, resume: bool = True, max_chunks: int | None = None,
@@ -99,22 +109,18 @@ def train_chunked(config: PPOConfig, env_params: EnvParams, workdir: str, *, see
     """
     if chunk < 1 or seeds < 1:
         raise ValueError(f"chunk and seeds must be ≥ 1, got chunk={chunk}, seeds={seeds}")
-    os.makedirs(workdir, exist_ok=True)
     init, run_k = _jitted(config)
     hp = hparams if hparams is not None and np.ndim(jax.tree.leaves(hparams)[0]) == 1 \
         else broadcast_hparams(hparams, seeds)
     t_start = time.perf_counter()
     runner = init(seed_keys(seed, seeds), hp, env_params)
-    with contextlib.closing(io.checkpointer(workdir)) as ckpt:
-        if resume and ckpt.latest_step() is not None:  # skips a damaged newest checkpoint
-            runner, _ = ckpt.restore(runner)
-        done = int(np.asarray(runner.update)[0])
-        resumed = done if done else None  # a checkpoint is written after ≥ 1 update
+    run_config = {"kind": "drlr", "seeds": seeds, "seed": seed, "chunk": chunk,
+                  "num_updates": int(config.num_updates), "model": _model_entry(config, seeds)}
+    with contextlib.closing(io.checkpointer(workdir)) as ckpt:  # creates workdir
         log = io.metrics_log(workdir)
-        log.truncate_after(done - 1)
+        runner, done = io.resume(ckpt, log, runner, run_config, resume=resume)
+        resumed = done if done else None  # a checkpoint is written after ≥ 1 update
         rows = log.read()
-        run_config = {"kind": "drlr", "seeds": seeds, "seed": seed, "chunk": chunk,
-                      "num_updates": int(config.num_updates)}
 
         compile_s = 0.0
 

@@ -1,8 +1,8 @@
 """DRLR's file I/O, all of it: runner checkpoints and the metrics log of a training run,
 shipped policies, and mask files. Everything else in ``hybgrax.rl`` is pure.
 
-* **Runner checkpoints and metrics** (``checkpointer``, ``metrics_log``): the one mechanism the
-  other trainers use, ``hybgrax.train.common.Checkpointer`` / ``MetricsLog``, under
+* **Runner checkpoints and metrics** (``checkpointer``, ``metrics_log``, ``resume``): the one
+  mechanism the other trainers use, ``hybgrax.train.common.Checkpointer`` / ``MetricsLog``, under
   ``<workdir>/checkpoints`` and ``<workdir>/metrics.jsonl``. The checkpoint is the whole
   ``RunnerState`` of every seed (network and optimizer state, environment states,
   observations, PRNG key data, update counter), restored into an abstract target built from a
@@ -50,7 +50,7 @@ from hybgrax.quality import QParams
 from hybgrax.rl.masks import MaskSet
 from hybgrax.rl.networks import make_network
 
-__all__ = ["checkpointer", "metrics_log", "Policy", "save_policy", "load_policy",
+__all__ = ["checkpointer", "metrics_log", "resume", "Policy", "save_policy", "load_policy",
            "load_mask_set", "POLICY_FILE", "POLICY_META", "METRICS_FILE"]
 
 POLICY_FILE = "policy.msgpack"
@@ -60,9 +60,20 @@ METRICS_FILE = "metrics.jsonl"
 
 def checkpointer(workdir: str):
     """The runner checkpoints of a DRLR workdir (``hybgrax.train.common.Checkpointer``; the
-    two newest are kept). Close it when done."""
+    two newest are kept), the workdir created. Close it when done."""
     from hybgrax.train.common import Checkpointer
+    os.makedirs(workdir, exist_ok=True)
     return Checkpointer(workdir, max_to_keep=2)
+
+
+def resume(ckpt, log, runner, run_config: dict, *, resume: bool):
+    """Restore the newest intact checkpoint of ``ckpt`` into ``runner`` (a freshly initialised
+    RunnerState with a leading seed axis) and cut ``log`` after the updates it holds:
+    ``hybgrax.train.common.resume_run`` with DRLR's counter (``runner.update``) and its
+    0-based update records. Returns (runner, updates done)."""
+    from hybgrax.train.common import resume_run
+    return resume_run(ckpt, log, runner, run_config, resume=resume, first_key=0,
+                      step_of=lambda r: int(np.asarray(r.update)[0]))
 
 
 def metrics_log(workdir: str):

@@ -188,10 +188,13 @@ class Checkpointer:
         return out["state"], out["config"]
 
     def read_config(self, step: int | None = None) -> dict:
+        """The run config saved with ``step``, or with the newest checkpoint whose config is
+        intact. Damaged ones are skipped without a warning: the ``restore`` that follows
+        gives it (once)."""
         return self._first_intact(step, lambda s: self.manager.restore(s, args=ocp.args.Composite(
-            config=ocp.args.JsonRestore())))["config"]
+            config=ocp.args.JsonRestore())), warn=False)["config"]
 
-    def _first_intact(self, step, read):
+    def _first_intact(self, step, read, warn: bool = True):
         steps = sorted(self.manager.all_steps(), reverse=True) if step is None else [step]
         if not steps:
             raise FileNotFoundError(f"no checkpoint in {self.directory}")
@@ -203,8 +206,9 @@ class Checkpointer:
                 if step is not None:
                     raise ValueError(f"{self.directory / str(s)}: damaged checkpoint "
                                      f"({why})") from None
-                warnings.warn(f"{self.directory / str(s)}: damaged checkpoint ({why}); "
-                              f"trying the previous one", stacklevel=3)
+                if warn:
+                    warnings.warn(f"{self.directory / str(s)}: damaged checkpoint ({why}); "
+                                  f"trying the previous one", stacklevel=3)
         raise ValueError(f"{self.directory}: no intact checkpoint (steps "
                          f"{', '.join(map(str, steps))} are all damaged)")
 
@@ -271,6 +275,34 @@ class MetricsLog:
         return [json.loads(ln) for ln in self.path.read_text().splitlines() if ln.strip()]
 
 
+def resume_run(ckpt: Checkpointer, log: MetricsLog, state, config: dict, *, resume: bool,
+               step_of: Callable[[Any], int], first_key: int) -> tuple[Any, int]:
+    """The one resume step of every trainer (``run_loop``; DRLR's ``train_chunked``).
+
+    With ``resume`` and a checkpoint in ``ckpt``: check that the checkpoint's config has this
+    run's "model" entry (a ValueError naming the workdir otherwise: another model's state
+    would not fit), restore the newest intact checkpoint into ``state``'s structure and read
+    the steps done from it with ``step_of``. Otherwise start at 0. Either way the metrics log
+    keeps only the records of steps already done, so a restarted run does not log a step
+    twice: ``first_key`` is the log key of the first step's record (1 when records count
+    steps done, as ``run_loop``'s do; 0 when they are 0-based update indices, as DRLR's are).
+
+    Returns:
+      (state, steps done).
+    """
+    start = 0
+    if resume and ckpt.latest_step() is not None:
+        saved = ckpt.read_config()
+        if saved.get("model") != config.get("model"):
+            raise ValueError(f"{ckpt.directory.parent} holds a checkpoint of a different model "
+                             f"({saved.get('model')} vs {config.get('model')}); use another "
+                             f"--workdir")
+        state, _ = ckpt.restore(state)
+        start = step_of(state)
+    log.truncate_after(start - 1 + first_key)
+    return state, start
+
+
 def run_loop(*, workdir, state: TrainState, config: dict, num_steps: int,
              train_step: Callable, get_batch: Callable[[int], dict], seed: int,
              ckpt_every: int, log_every: int, eval_every: int = 0,
@@ -297,18 +329,8 @@ def run_loop(*, workdir, state: TrainState, config: dict, num_steps: int,
     workdir.mkdir(parents=True, exist_ok=True)
     ckpt = Checkpointer(workdir)
     log = MetricsLog(workdir / "metrics.jsonl")
-    start = 0
-    if resume and ckpt.latest_step() is not None:
-        saved = ckpt.read_config()
-        if saved.get("model") != config.get("model"):
-            raise ValueError(f"{workdir} holds a checkpoint of a different model "
-                             f"({saved.get('model')} vs {config.get('model')}); use another "
-                             f"--workdir")
-        state, _ = ckpt.restore(state)
-        start = int(jax.device_get(state.step))
-        log.truncate_after(start)
-    elif not resume:
-        log.truncate_after(-1)
+    state, start = resume_run(ckpt, log, state, config, resume=resume,
+                              step_of=lambda s: int(jax.device_get(s.step)), first_key=1)
     bar = tqdm(total=num_steps, initial=start, disable=not progress or jax.process_index() != 0,
                desc="train", dynamic_ncols=True)
     t0 = time.perf_counter()  # "time_s" in the log: seconds since this (re)start
