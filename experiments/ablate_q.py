@@ -127,12 +127,12 @@ class AblationMethod:
     def propose(self, obs, spec, verify):
         from hybgrax.depth import object_mask_from_depth
         from hybgrax.eval.methods import Proposal
-        from hybgrax.sim.camera import crop_patch
+        from hybgrax.sim.camera import crop_world_patch
         from hybgrax.sim.trials import Grasp
 
         x, y = obs.target_centroid()
         ppm = float(spec.px_per_m)
-        depth = crop_patch(obs.frame.depth, obs.camera, x, y, ppm, 64, nearest=True)
+        depth = crop_world_patch(obs.frame.depth, obs.camera, x, y, ppm, 64, nearest=True)
         mask = np.asarray(object_mask_from_depth(depth.astype(np.float32), min_height=0.01))
         th, wd, ok = self._labels(spec, mask)
         done: dict = {}

@@ -11,7 +11,7 @@ import pytest
 from hybgrax.grippers import PRESETS, get_gripper, make_gripper
 from hybgrax.render import render_pose
 from hybgrax.sim import gripper_urdf as gu
-from hybgrax.sim.camera import Camera, crop_patch, render
+from hybgrax.sim.camera import Camera, crop_world_patch, render
 from hybgrax.sim.objects import (NAMED_OBJECTS, ObjectLoadError, folder_objects,
                                  load_object, named_objects, object_set, random_objects, split_of,
                                  stl_to_obj, write_box_urdf)
@@ -85,7 +85,7 @@ def test_urdf_footprint_matches_the_2d_renderer(client):
                                        physicsClientId=client)
     seg = np.asarray(seg).reshape(size, size)
     fingers_seen = ((seg & 0xFFFFFF) == g) & (((seg >> 24) - 1) >= 1)
-    grid = crop_patch(fingers_seen, cam, 0.0, 0.0, float(spec.px_per_m), size)
+    grid = crop_world_patch(fingers_seen, cam, 0.0, 0.0, float(spec.px_per_m), size)
     open_mask = np.asarray(render_pose(spec, theta, w_px, size)[0])
     iou = (grid & open_mask).sum() / (grid | open_mask).sum()
     assert iou > 0.93, iou
@@ -192,7 +192,7 @@ def test_camera_geometry(client):
     assert abs(f.height[f.seg == b].mean() - 0.03) < 1e-3
     assert abs(f.height[f.seg != b].max()) < 1e-3
     # crop at another scale: 250 px/m halves the box in the patch
-    patch = crop_patch(f.seg == b, cam, 0.05, -0.03, 250.0, 64)
+    patch = crop_world_patch(f.seg == b, cam, 0.05, -0.03, 250.0, 64)
     r2, c2 = np.nonzero(patch)
     assert abs(np.ptp(c2) + 1 - 10) <= 1 and abs(c2.mean() - 31.5) <= 0.6
 

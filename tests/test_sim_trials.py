@@ -271,7 +271,7 @@ def test_gadanext_method_uses_the_shipped_model_at_the_centroid(box_scene):
     import pickle
 
     from hybgrax.models.inference import predict_pose
-    from hybgrax.sim.camera import crop_patch
+    from hybgrax.sim.camera import crop_world_patch
     from hybgrax.eval.methods import GAdaNextMethod
 
     scene, pos, yaw, _ = box_scene
@@ -288,9 +288,9 @@ def test_gadanext_method_uses_the_shipped_model_at_the_centroid(box_scene):
         assert abs(g.x - pos[0]) < 0.003 and abs(g.y - pos[1]) < 0.003
         cfg, params = m._load()
         f, ppm = scene.obs.frame, float(spec.px_per_m)
-        rgb = crop_patch(f.rgb, scene.obs.camera, g.x, g.y, ppm, 64, nearest=False)
-        dep = crop_patch(f.depth, scene.obs.camera, g.x, g.y, ppm, 64, nearest=False,
-                         fill=float(f.depth.max()))
+        rgb = crop_world_patch(f.rgb, scene.obs.camera, g.x, g.y, ppm, 64, nearest=False)
+        dep = crop_world_patch(f.depth, scene.obs.camera, g.x, g.y, ppm, 64, nearest=False,
+                               fill=float(f.depth.max()))
         ref = predict_pose(params, rgb, dep.astype(np.float32), spec, config=cfg)
         assert g.theta == pytest.approx(float(ref.theta))
         assert g.width == pytest.approx(float(ref.width) / ppm)

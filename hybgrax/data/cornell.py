@@ -27,7 +27,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hybgrax.data.jacquard import (Intrinsics, DatasetFormatError, Grasps, read_depth, read_rgb)
+from hybgrax.data.jacquard import (Intrinsics, DatasetFormatError, Grasps, read_rgb,
+                                   read_tiff_depth)
 from hybgrax.rectangles import corners_to_grasp
 
 __all__ = ["CornellRef", "CornellSample", "scan", "read_rectangles", "read_pcd_depth",
@@ -192,5 +193,5 @@ def read_sample(ref: CornellRef, *, parts=("rgb", "depth")) -> CornellSample:
             raise FileNotFoundError(f"missing depth for {ref.stem}: neither "
                                     f"{ref.path('d.tiff')} nor {ref.path('.txt')}")
         shape = rgb.shape[:2] if rgb is not None else CORNELL_SHAPE
-        depth = read_depth(dp) if dp.suffix == ".tiff" else read_pcd_depth(dp, shape)
+        depth = read_tiff_depth(dp) if dp.suffix == ".tiff" else read_pcd_depth(dp, shape)
     return CornellSample(key=ref.key, rgb=rgb, depth=depth, grasps=grasps, n_skipped=skipped)

@@ -40,7 +40,7 @@ from hybgrax.images import folder_problem, integer_depth_hint
 __all__ = [
     "Intrinsics", "Grasps", "JacquardSample", "SampleRef", "DatasetFormatError", "FILES",
     "sample_path", "read_camera", "read_grasps_file", "group_jaw_sizes",
-    "scan", "read_sample", "read_rgb", "read_depth", "read_mask",
+    "scan", "read_sample", "read_rgb", "read_tiff_depth", "read_jacquard_mask",
 ]
 
 FILES = ("RGB.png", "perfect_depth.tiff", "stereo_depth.tiff", "mask.png", "grasps.txt")
@@ -233,21 +233,24 @@ def _need(path: Path) -> Path:
     return path
 
 
+def _imread(path, flags) -> np.ndarray:
+    img = cv2.imread(str(_need(Path(path))), flags)
+    if img is None:
+        raise DatasetFormatError(f"{path}: not a readable image")
+    return img
+
+
 def read_rgb(path) -> np.ndarray:
     """(H, W, 3) uint8 RGB from a colour image file."""
-    img = cv2.imread(str(_need(Path(path))), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DatasetFormatError(f"{path}: not a readable image")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(_imread(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
-def read_depth(path) -> np.ndarray:
+def read_tiff_depth(path) -> np.ndarray:
     """(H, W) float32 depth (metres) from a single-channel float TIFF; NaN, ±inf and ≤ 0 (the
     stereo depth's −1) are kept as holes. Integer depth is refused: the format stores float
-    metres, and millimetres read as metres would move every label."""
-    img = cv2.imread(str(_need(Path(path))), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise DatasetFormatError(f"{path}: not a readable image")
+    metres, and millimetres read as metres would move every label. (``hybgrax.images.
+    read_depth`` is the prediction CLI's reader of any depth file, with a unit scale.)"""
+    img = _imread(path, cv2.IMREAD_UNCHANGED)
     if img.ndim != 2:
         raise DatasetFormatError(f"{path}: depth must be single-channel, got shape {img.shape}")
     if not np.issubdtype(img.dtype, np.floating):
@@ -260,12 +263,11 @@ def read_depth(path) -> np.ndarray:
     return img
 
 
-def read_mask(path) -> np.ndarray:
-    """(H, W) bool mask: pixels > 127 of a grayscale (or colour) image."""
-    img = cv2.imread(str(_need(Path(path))), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise DatasetFormatError(f"{path}: not a readable image")
-    return img > 127
+def read_jacquard_mask(path) -> np.ndarray:
+    """(H, W) bool mask: pixels > 127 of a grayscale (or colour) image, as Jacquard's
+    ``_mask.png`` files store it. (``hybgrax.images.read_mask``, the CLI's reader of a user's
+    mask, counts any non-zero pixel.)"""
+    return _imread(path, cv2.IMREAD_GRAYSCALE) > 127
 
 
 def read_camera(root, object_id: str | None = None, index: int | None = None) -> Intrinsics | None:
@@ -302,8 +304,8 @@ def read_sample(root, ref: SampleRef | tuple[str, int], *,
 
     grasps = read_grasps_file(_need(p("grasps.txt")))
     files = dict(zip(("rgb", "perfect_depth", "stereo_depth", "mask"), FILES))
-    readers = dict(rgb=read_rgb, perfect_depth=read_depth, stereo_depth=read_depth,
-                   mask=read_mask)
+    readers = dict(rgb=read_rgb, perfect_depth=read_tiff_depth,
+                   stereo_depth=read_tiff_depth, mask=read_jacquard_mask)
     images = {k: readers[k](p(f)) if k in parts else None for k, f in files.items()}
     shapes = {k: v.shape[:2] for k, v in images.items() if v is not None}
     if len(set(shapes.values())) > 1:

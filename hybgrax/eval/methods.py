@@ -62,7 +62,7 @@ import cv2
 import numpy as np
 
 from hybgrax.grippers import GripperSpec, get_gripper
-from hybgrax.sim.camera import crop_patch
+from hybgrax.sim.camera import crop_world_patch
 from hybgrax.sim.trials import Grasp, Observation, TrialResult
 
 __all__ = ["Method", "Proposal", "RuleBased", "ParallelModel", "AntipodalParallelModel",
@@ -97,7 +97,8 @@ def patch_at(obs: Observation, x: float, y: float, spec: GripperSpec, source: st
              size: int = PATCH, margin_px: int = 0) -> np.ndarray:
     """(size, size) bool object mask around world (x, y) at the gripper's patch scale,
     dilated by ``margin_px`` pixels (a (2m+1)² square)."""
-    patch = crop_patch(obs.object_mask(source), obs.camera, x, y, float(spec.px_per_m), size)
+    patch = crop_world_patch(obs.object_mask(source), obs.camera, x, y, float(spec.px_per_m),
+                             size)
     if margin_px > 0:
         k = np.ones((2 * margin_px + 1,) * 2, np.uint8)
         patch = cv2.dilate(patch.astype(np.uint8), k).astype(bool)
@@ -311,9 +312,9 @@ class GAdaNextMethod:
         config, params = self._load()
         x, y = obs.target_centroid()
         ppm, f = float(spec.px_per_m), obs.frame
-        rgb = crop_patch(f.rgb, obs.camera, x, y, ppm, config.size, nearest=False)
-        depth = crop_patch(f.depth, obs.camera, x, y, ppm, config.size, nearest=False,
-                           fill=float(np.max(f.depth)))  # off-image: the table's depth
+        rgb = crop_world_patch(f.rgb, obs.camera, x, y, ppm, config.size, nearest=False)
+        depth = crop_world_patch(f.depth, obs.camera, x, y, ppm, config.size, nearest=False,
+                                 fill=float(np.max(f.depth)))  # off-image: the table's depth
         pose = predict_pose(params, rgb, depth.astype(np.float32), spec, config=config,
                             clearance=self.clearance)
         th, w = float(pose.theta), float(pose.width)

@@ -13,10 +13,10 @@ The patch net: 8-row strips → Dense (per strip, shared) → flatten → Dense 
 
 from __future__ import annotations
 
-
 import flax.linen as nn
 import jax.numpy as jnp
-import numpy as np
+
+from hybgrax.models.gadanext import count_params  # the one definition, re-exported here
 
 __all__ = ["frame_features", "PatchActorCritic", "ConvActorCritic", "make_network",
            "NETWORKS", "count_params"]
@@ -115,8 +115,3 @@ def make_network(name: str = "patch", **kwargs) -> nn.Module:
     return NETWORKS[name](**kwargs)
 
 
-def count_params(params) -> int:
-    """Number of scalars in a parameter pytree."""
-    import jax
-
-    return int(sum(np.size(v) for v in jax.tree.leaves(params)))

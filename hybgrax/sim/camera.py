@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from hybgrax.sim.bullet import p
 
-__all__ = ["Camera", "RGBD", "render", "crop_patch"]
+__all__ = ["Camera", "RGBD", "render", "crop_world_patch"]
 
 
 class Camera(NamedTuple):
@@ -116,9 +116,12 @@ def render(camera: Camera, client: int) -> RGBD:
                 height=(camera.height - depth).astype(np.float32), seg=seg)
 
 
-def crop_patch(image: np.ndarray, camera: Camera, x: float, y: float, px_per_m: float,
-               size: int = 64, *, nearest: bool = True, fill=0) -> np.ndarray:
+def crop_world_patch(image: np.ndarray, camera: Camera, x: float, y: float, px_per_m: float,
+                     size: int = 64, *, nearest: bool = True, fill=0) -> np.ndarray:
     """Crop a ``size``×``size`` patch centred on world point (x, y), resampled to ``px_per_m``.
+
+    The oracle methods' crop (``hybgrax.eval.methods``: they know the object's world position).
+    The pipeline and the labeller crop in image pixels with ``hybgrax.data.patches``.
 
     Patch pixel (r, c) samples the image at the table-plane point of patch offset
     ((c − (S−1)/2), −(r − (S−1)/2)) / px_per_m metres from (x, y). Out-of-image pixels get
