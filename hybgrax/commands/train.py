@@ -4,6 +4,7 @@ This module only creates the group. Every module ``hybgrax/commands/train_*.py``
 ``register_train(train_subparsers)`` adds its model there (``train_drlr.py``: ``drlr``; others
 add ``grconvnet``, ``gadanext``). Those modules define no ``register``, so the top-level CLI
 does not register them twice.
+Also here: the arguments the supervised trainers share (``add_schedule_arguments``).
 """
 
 from __future__ import annotations
@@ -25,3 +26,23 @@ def register(subparsers) -> None:
         module = importlib.import_module(f"hybgrax.commands.{info.name}")
         if hasattr(module, "register_train"):
             module.register_train(sub)
+
+
+def add_schedule_arguments(p, *, ckpt_every: int, log_every: int, eval_every: int) -> None:
+    """The arguments GR-ConvNet's and GAdaNext's trainers share (``hybgrax.train.common``'s
+    split, seed, checkpoint / log / eval intervals, multi-host start, progress bar), with each
+    trainer's default intervals."""
+    p.add_argument("--val-fraction", type=float, default=0.1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ckpt-every", type=int, default=ckpt_every)
+    p.add_argument("--log-every", type=int, default=log_every)
+    p.add_argument("--eval-every", type=int, default=eval_every)
+    p.add_argument("--distributed", action="store_true",
+                   help="multi-host: jax.distributed.initialize() from the environment")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def schedule_kwargs(args) -> dict:
+    """``add_schedule_arguments``' values as the trainers' config fields."""
+    return dict(val_fraction=args.val_fraction, seed=args.seed, ckpt_every=args.ckpt_every,
+                log_every=args.log_every, eval_every=args.eval_every)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from hybgrax.commands.train import add_schedule_arguments, schedule_kwargs
+
 
 def register_train(sub) -> None:
     p = sub.add_parser(
@@ -31,14 +33,7 @@ def register_train(sub) -> None:
                         "or paper (the whole ConvNeXt per candidate on RGB-D + mask, as the "
                         "paper's Fig. 4a; K times the cost)")
     p.add_argument("--no-rotate", action="store_true", help="no quarter-turn augmentation")
-    p.add_argument("--val-fraction", type=float, default=0.1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--ckpt-every", type=int, default=200)
-    p.add_argument("--log-every", type=int, default=20)
-    p.add_argument("--eval-every", type=int, default=200)
-    p.add_argument("--distributed", action="store_true",
-                   help="multi-host: jax.distributed.initialize() from the environment")
-    p.add_argument("--no-progress", action="store_true")
+    add_schedule_arguments(p, ckpt_every=200, log_every=20, eval_every=200)
     p.set_defaults(func=_run)
 
 
@@ -62,8 +57,7 @@ def _run(args) -> int:
     cfg = tg.GAdaNextTrainConfig(
         model=GAdaNextConfig(dim=args.dim, arch=args.arch), lr=args.lr, batch_size=args.batch_size,
         num_steps=args.steps, n_neg=args.n_neg, rotate=not args.no_rotate,
-        val_fraction=args.val_fraction, seed=args.seed, ckpt_every=args.ckpt_every,
-        log_every=args.log_every, eval_every=args.eval_every)
+        **schedule_kwargs(args))
     out = tg.train_gadanext(cfg, data, args.workdir, progress=not args.no_progress)
     last = [r for r in out["log"].read() if r["split"] == "val"][-1:]
     for d in args.test_data:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from hybgrax.commands.train import add_schedule_arguments, schedule_kwargs
+
 
 def register_train(sub) -> None:
     from hybgrax.cli import number
@@ -41,14 +43,7 @@ def register_train(sub) -> None:
                         "pixel as the original does (hybgrax.train.grconvnet's docstring)")
     p.add_argument("--angle-weight", type=number(0, open_lo=True), default=1.0, metavar="W",
                    help="with --masked-loss: the weight of the angle and width terms")
-    p.add_argument("--val-fraction", type=float, default=0.1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--ckpt-every", type=int, default=500)
-    p.add_argument("--log-every", type=int, default=50)
-    p.add_argument("--eval-every", type=int, default=500)
-    p.add_argument("--distributed", action="store_true",
-                   help="multi-host: jax.distributed.initialize() from the environment")
-    p.add_argument("--no-progress", action="store_true")
+    add_schedule_arguments(p, ckpt_every=500, log_every=50, eval_every=500)
     p.set_defaults(func=_run)
 
 
@@ -74,9 +69,7 @@ def _run(args) -> int:
     cfg = tr.GRConvNetTrainConfig(
         model=GRConvNetConfig(channels=args.channels), lr=args.lr, batch_size=args.batch_size,
         num_steps=args.steps, augment=not args.no_augment, masked_loss=args.masked_loss,
-        angle_weight=args.angle_weight, val_fraction=args.val_fraction,
-        seed=args.seed, ckpt_every=args.ckpt_every, log_every=args.log_every,
-        eval_every=args.eval_every)
+        angle_weight=args.angle_weight, **schedule_kwargs(args))
     try:
         out = tr.train_grconvnet(cfg, data, args.workdir, progress=not args.no_progress,
                                  init=args.init)

@@ -275,6 +275,24 @@ class MetricsLog:
         return [json.loads(ln) for ln in self.path.read_text().splitlines() if ln.strip()]
 
 
+def batch_getter(mesh, data, train_idx: np.ndarray, batch_size: int, seed: int):
+    """The trainers' ``get_batch``: step → this process's rows of the step's global batch
+    (``batch_indices`` over ``train_idx``), sharded over ``mesh``. ``data``: anything with
+    ``take(indices)`` (``GraspData``, ``PatchData``). A batch size the devices do not divide
+    is refused (ValueError)."""
+    n_dev = mesh.devices.size
+    if batch_size % n_dev:
+        raise ValueError(f"batch size {batch_size} must be a multiple of the {n_dev} devices")
+    rows = batch_size // jax.process_count()
+    lo = jax.process_index() * rows
+
+    def get_batch(step: int):
+        idx = train_idx[batch_indices(step, batch_size, len(train_idx), seed)]
+        return shard_batch(mesh, data.take(idx[lo:lo + rows]))
+
+    return get_batch
+
+
 def resume_run(ckpt: Checkpointer, log: MetricsLog, state, config: dict, *, resume: bool,
                step_of: Callable[[Any], int], first_key: int) -> tuple[Any, int]:
     """The one resume step of every trainer (``run_loop``; DRLR's ``train_chunked``).

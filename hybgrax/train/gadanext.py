@@ -264,26 +264,16 @@ def train_gadanext(cfg: GAdaNextTrainConfig, data: PatchData, workdir, *, mesh=N
       {"state": final TrainState, "log": MetricsLog, "val_idx": validation indices}.
     """
     mesh = mesh or common.make_data_mesh()
-    n_dev = mesh.devices.size
-    if cfg.batch_size % n_dev:
-        raise ValueError(f"batch size {cfg.batch_size} must be a multiple of the {n_dev} devices")
     if data.rgb.shape[1] != cfg.model.size:
         raise ValueError(f"patches are {data.rgb.shape[1]} px, model expects {cfg.model.size}")
+    train_idx, val_idx = common.split_groups(data.group, cfg.val_fraction, cfg.seed)
+    val_idx = val_idx[:cfg.val_max]
+    get_batch = common.batch_getter(mesh, data, train_idx, cfg.batch_size, cfg.seed)
     model, tx, step = cached_train_step(cfg.model, cfg.lr, mesh, n_neg=cfg.n_neg,
                                         rotate=cfg.rotate, grid_shape=data.grid.shape)
     bank_np = make_mask_bank(data.specs, data.grid, cfg.model.size)
     bank = common.replicate(mesh, jnp.asarray(bank_np))
-    train_idx, val_idx = common.split_groups(data.group, cfg.val_fraction, cfg.seed)
-    val_idx = val_idx[:cfg.val_max]
-    state = common.replicate(mesh, init_state(model, tx, cfg.seed,
-                                              cfg.model.size))
-    rows = cfg.batch_size // jax.process_count()
-    lo = jax.process_index() * rows
-
-    def get_batch(s):
-        idx = train_idx[common.batch_indices(s, cfg.batch_size, len(train_idx), cfg.seed)]
-        return common.shard_batch(mesh, data.take(idx[lo:lo + rows]))
-
+    state = common.replicate(mesh, init_state(model, tx, cfg.seed, cfg.model.size))
     config = {"kind": "gadanext", "model": cfg.model.to_dict(), "train": cfg.to_dict(),
               "grippers": [s.name for s in data.specs],
               "grid_shape": list(data.grid.shape)}

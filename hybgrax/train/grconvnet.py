@@ -318,14 +318,12 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
     instead, whatever ``init`` says.
     """
     mesh = mesh or common.make_data_mesh()
-    if cfg.batch_size % mesh.devices.size:
-        raise ValueError(f"batch size {cfg.batch_size} must be a multiple of the "
-                         f"{mesh.devices.size} devices")
+    train_idx, val_idx = common.split_groups(np.arange(len(data)), cfg.val_fraction, cfg.seed)
+    val_idx = val_idx[:cfg.val_max]
+    get_batch = common.batch_getter(mesh, data, train_idx, cfg.batch_size, cfg.seed)
     size = data.rgb.shape[1]
     model = GRConvNet(cfg.model)
     tx = optax.adam(cfg.lr)
-    train_idx, val_idx = common.split_groups(np.arange(len(data)), cfg.val_fraction, cfg.seed)
-    val_idx = val_idx[:cfg.val_max]
     state = init_state(model, tx, cfg.seed, size)
     if init is not None:
         init_cfg, init_vars = load_grconvnet(init)
@@ -336,13 +334,6 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
     state = common.replicate(mesh, state)
     step = make_train_step(model, tx, mesh, augment=cfg.augment, masked_loss=cfg.masked_loss,
                            angle_weight=cfg.angle_weight)
-    rows = cfg.batch_size // jax.process_count()
-    lo = jax.process_index() * rows
-
-    def get_batch(s):
-        idx = train_idx[common.batch_indices(s, cfg.batch_size, len(train_idx), cfg.seed)]
-        return common.shard_batch(mesh, data.take(idx[lo:lo + rows]))
-
     config = {"kind": "grconvnet", "model": cfg.model.to_dict(), "train": cfg.to_dict(),
               "image_size": int(size), "init": None if init is None else str(init)}
     state, log = common.run_loop(
