@@ -76,6 +76,7 @@ def q_from_args(args: argparse.Namespace):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``hybgrax`` parser, with every ``hybgrax.commands`` module's subcommands."""
     import hybgrax.commands as commands
 
     parser = _Parser(prog="hybgrax", description=__doc__.splitlines()[0])
@@ -89,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -46,6 +46,7 @@ class CandidateGrid:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(A, W): number of angles and of widths."""
         return (int(np.shape(self.thetas)[0]), int(np.shape(self.widths)[0]))
 
     def flat(self):

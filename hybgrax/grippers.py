@@ -128,10 +128,12 @@ class GripperSpec:
 
     @property
     def num_fingers(self) -> int:
+        """Number of fingers F."""
         return int(np.shape(self.finger_angle)[0])
 
     @property
     def has_palm(self) -> bool:
+        """Whether the gripper has a palm (both palm sizes > 0)."""
         return bool(np.all(np.asarray(self.palm_size) > 0))
 
     def fingers(self) -> list["Finger"]:

@@ -28,7 +28,11 @@ def sample_scene_paths() -> tuple[str, str, str]:
 
 
 def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
-    """cv2.imread that raises ``ValueError`` for a missing file or one that is not an image."""
+    """cv2.imread that raises ``ValueError`` for a missing file or one that is not an image.
+
+    Returns (H, W) or (H, W, C) as ``flags`` reads it (colour in OpenCV's BGR(A) order; the
+    file's dtype with the default ``IMREAD_UNCHANGED``, e.g. uint8, uint16 or float32).
+    """
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ValueError(f"file not found: {path}")
@@ -119,7 +123,8 @@ DEPTH_UNITS = ((0.001, "millimetres"), (0.0001, "tenths of a millimetre"), (0.01
 def guess_depth_unit(d: np.ndarray):
     """(metres per unit, its name, the median positive reading) for integer depth ``d``: the
     first of ``DEPTH_UNITS`` under which that median is a tabletop camera's distance
-    (0.2–3 m), millimetres first; None if no unit gives that (or no reading is positive)."""
+    (0.2–3 m), millimetres first; None if no unit gives that (or no reading is positive).
+    ``d``: an integer array of any shape, e.g. (H, W) uint16."""
     pos = d[d > 0]
     if not pos.size:
         return None
@@ -131,8 +136,9 @@ def guess_depth_unit(d: np.ndarray):
 
 
 def integer_depth_hint(d: np.ndarray, how: str = "give --depth-scale {unit}") -> str:
-    """What to tell a user whose depth is integer (``guess_depth_unit``); ``how`` says what
-    to do with the unit (``{unit}``: metres per stored unit)."""
+    """What to tell a user whose depth is integer (``guess_depth_unit``; ``d`` an integer
+    array, e.g. (H, W) uint16); ``how`` says what to do with the unit (``{unit}``: metres per
+    stored unit)."""
     g = guess_depth_unit(d)
     if g is None:
         return ("no unit among millimetres, 0.1 mm and centimetres makes its readings a "
@@ -144,7 +150,8 @@ def integer_depth_hint(d: np.ndarray, how: str = "give --depth-scale {unit}") ->
 
 def write_image(path: str | os.PathLike, img: np.ndarray) -> None:
     """Write an image atomically; raise ValueError if OpenCV cannot encode it there (nothing
-    is left behind) or the path is a directory."""
+    is left behind) or the path is a directory. ``img``: (H, W) or (H, W, 3|4) in OpenCV's
+    BGR(A) order, of a dtype the file format takes (uint8 always)."""
     path = os.fspath(path)
     root, ext = os.path.splitext(path)
     tmp = f"{root}.tmp{ext or '.png'}"

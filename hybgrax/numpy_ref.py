@@ -24,14 +24,26 @@ def _snap(v):
 
 
 def pixel_coords(size):
+    """Pixel-centre coordinates about the patch centre: (x, y), each (size, size) float64 px,
+    x right, y up; indexed [row, col]."""
     c = (size - 1) / 2.0
     cols, rows = np.meshgrid(np.arange(size) - c, np.arange(size) - c)
     return cols, -rows  # x right, y up
 
 
 def render_pose_np(fingers, palm, close_distance, theta, width, size=64, margin=0.0):
-    """fingers: list of (angle_rad, offset, length, thickness); palm: None or (cx, cy, sx, sy).
-    ``margin``: px of clearance around the open footprint (not the sweep)."""
+    """Open footprint and closing sweep of one pose.
+
+    Args:
+      fingers: list of (angle radians, offset px, length px, thickness px).
+      palm: None or (cx, cy, sx, sy) px, in the gripper frame.
+      close_distance: px, inner-face distance from the centre when closed.
+      theta: () radians. width: () px, the opening. size: S.
+      margin: px of clearance around the open footprint (not the sweep).
+
+    Returns:
+      open_mask, sweep: (S, S) bool.
+    """
     x, y = pixel_coords(size)
     open_mask = np.zeros((size, size), bool)
     sweep = np.zeros((size, size), bool)
@@ -52,6 +64,7 @@ def render_pose_np(fingers, palm, close_distance, theta, width, size=64, margin=
 
 
 def spec_to_np(spec):
+    """A GripperSpec as ``render_pose_np``'s (fingers, palm, close_distance), float64 px/rad."""
     fingers = list(zip(*(np.asarray(v, np.float64).tolist() for v in (
         spec.finger_angle, spec.finger_offset, spec.finger_length, spec.finger_thickness))))
     palm = None
@@ -62,7 +75,17 @@ def spec_to_np(spec):
 
 
 def q_np(mask, open_mask, sweep, width, lam=(1.0, 0.002, 0.02, 0.1), r1=50.0):
-    """Returns (q, feasible, n_open, n_sweep, r3)."""
+    """The paper's Q of one rendered pose.
+
+    Args:
+      mask: (S, S) bool object. open_mask, sweep: (S, S) bool, from ``render_pose_np``.
+      width: () px. lam: (λ1..λ4). r1: the collision reward.
+
+    Returns:
+      (q float, feasible bool, n_open int, n_sweep int, r3 float): n_open / n_sweep are the
+      object pixels under the open footprint / the sweep; r3 is −(squared distance, px², of the
+      swept object pixels' centroid from the patch centre).
+    """
     size = mask.shape[0]
     c = (size - 1) / 2.0
     n_open = int(np.count_nonzero(open_mask & mask))
@@ -86,7 +109,10 @@ PAPER_Q = dict(lam=(1.0, 0.002, 0.02, 0.1), r1=50.0, margin=0.0, centre_power=2.
 def through_np(mask, theta, width, offset, spread, pad=0.0):
     """The through check, point by point: at -offset, 0, +offset px along the closing axis
     (the gripper's x axis), is any of the five points spaced spread * (width + pad) across it
-    (rounded to the nearest pixel centre) on the object?"""
+    (rounded to the nearest pixel centre) on the object?
+
+    mask: (S, S) bool. theta: radians. width, offset, pad: px. Returns a bool.
+    """
     size = mask.shape[0]
     c = (size - 1) / 2.0
     ux, uy = math.cos(theta), math.sin(theta)  # closing axis, y up
@@ -106,7 +132,10 @@ def through_np(mask, theta, width, offset, spread, pad=0.0):
 
 def q_full_np(mask, spec_np, theta, width, prm):
     """Q with every term of QParams (``prm`` like PAPER_Q), written out for one candidate.
-    Returns (q, feasible)."""
+
+    mask: (S, S) bool. spec_np: from ``spec_to_np``. theta: radians. width: px.
+    Returns (q float, feasible bool).
+    """
     size = mask.shape[0]
     c = (size - 1) / 2.0
     o, s = render_pose_np(*spec_np, theta, width, size, prm["margin"])
@@ -131,8 +160,15 @@ def q_full_np(mask, spec_np, theta, width, prm):
 
 
 def score_grid_np(mask, spec, thetas, widths, lam=(1.0, 0.002, 0.02, 0.1), r1=50.0, margin=0.0):
-    """The per-candidate loop (``margin``: the collision clearance, px). Returns q (A, W)
-    float64 and feasible (A, W) bool."""
+    """The per-candidate loop over a grid.
+
+    Args:
+      mask: (S, S) bool. spec: GripperSpec. thetas: (A,) radians. widths: (W,) px.
+      lam, r1: Q's weights. margin: the collision clearance, px.
+
+    Returns:
+      q: (A, W) float64. feasible: (A, W) bool.
+    """
     fingers, palm, close = spec_to_np(spec)
     mask = np.asarray(mask, bool)
     q = np.zeros((len(thetas), len(widths)))
@@ -145,7 +181,11 @@ def score_grid_np(mask, spec, thetas, widths, lam=(1.0, 0.002, 0.02, 0.1), r1=50
 
 
 def weak_labels_np(q, feas, n=10):
-    """Flat indices of the n best candidates: feasible first, then Q, then lower index."""
+    """The n best candidates: feasible first, then Q, then lower index.
+
+    q: (A, W) float. feas: (A, W) bool. Returns (n,) int indices into ``q.ravel()`` and their
+    (n,) bool feasibility (fewer than n where A · W < n).
+    """
     flat_q, flat_f = q.ravel(), feas.ravel()
     order = sorted(range(flat_q.size), key=lambda k: (not flat_f[k], -flat_q[k], k))
     return np.array(order[:n]), flat_f[order[:n]]

@@ -96,13 +96,16 @@ def corners_to_grasp(corners) -> tuple[np.ndarray, ...]:
 
 
 def parallel_angle(theta) -> np.ndarray:
-    """θ modulo π, in [−π/2, π/2): the angle of a parallel (symmetric) grasp."""
+    """θ modulo π, in [−π/2, π/2): the angle of a parallel (symmetric) grasp.
+    ``theta``: radians, any shape (...); returns (...) float64 radians."""
     t = np.asarray(theta, np.float64)
     return (t + np.pi / 2) % np.pi - np.pi / 2
 
 
 def parallel_angle_diff(theta_a, theta_b) -> np.ndarray:
-    """|θa − θb| modulo π, in [0, π/2]: the angle error between two parallel grasps."""
+    """|θa − θb| modulo π, in [0, π/2]: the angle error between two parallel grasps.
+    ``theta_a``, ``theta_b``: radians, broadcastable; returns their broadcast shape, float64
+    radians."""
     d = np.abs(np.asarray(theta_a, np.float64) - np.asarray(theta_b, np.float64)) % np.pi
     return np.minimum(d, np.pi - d)
 

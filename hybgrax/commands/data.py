@@ -12,6 +12,7 @@ __all__ = ["register", "run_label"]
 
 
 def register(subparsers) -> None:
+    """Add ``hybgrax label``."""
     p = subparsers.add_parser(
         "label", help="crop patches at grasp centres and weak-label them for a gripper",
         description="Crop 64×64 RGB-D patches at every grasp centre of a dataset, derive the "
@@ -43,6 +44,7 @@ def register(subparsers) -> None:
 
 
 def run_label(args: argparse.Namespace) -> int:
+    """Run ``hybgrax label``: label the dataset, print a summary; returns the exit code."""
     from hybgrax.data.label import LabelConfig, label_dataset
     from hybgrax.data.patches import ScaleRule, default_span
     from hybgrax.grippers import resolve_gripper

@@ -8,6 +8,7 @@ import time
 
 
 def register(subparsers) -> None:
+    """Add ``hybgrax demo``."""
     from hybgrax.grippers import PAPER_GRIPPERS
 
     p = subparsers.add_parser(

@@ -27,4 +27,5 @@ def eval_subparsers(subparsers):
 
 
 def register(subparsers) -> None:
+    """Add the ``hybgrax eval`` group (its subcommands come from other modules)."""
     eval_subparsers(subparsers)

@@ -32,6 +32,7 @@ def _list(args) -> int:
 
 
 def register(sub) -> None:
+    """Add ``hybgrax gripper show`` and ``hybgrax gripper list``."""
     p = sub.add_parser("gripper", help="inspect gripper specs")
     g = p.add_subparsers(dest="gripper_command", metavar="ACTION")
     g.required = True

@@ -16,6 +16,7 @@ NO_GRASP = 3
 
 
 def register(subparsers) -> None:
+    """Add ``hybgrax predict``."""
     from hybgrax.pipeline import VARIANTS
 
     p = subparsers.add_parser(

@@ -84,6 +84,7 @@ def _score(args) -> int:
 
 
 def register(sub) -> None:
+    """Add ``hybgrax score``."""
     p = sub.add_parser("score", help="score (theta, width) candidates of a gripper on a mask image")
     p.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     p.add_argument("--mask", help="binary mask image, non-zero = object, centre = grasp point "

@@ -84,6 +84,7 @@ def _urdf(args) -> int:
 
 
 def argparse_ns(args, **kw):
+    """A copy of the ``argparse.Namespace`` ``args`` with the attributes ``kw`` set."""
     import argparse
 
     d = dict(vars(args))
@@ -154,6 +155,7 @@ def _object_args(p, *, flag: str, help_: str) -> None:
 
 
 def register(sub) -> None:
+    """Add ``hybgrax sim trial``, ``hybgrax sim urdf`` and ``hybgrax eval sim``."""
     from hybgrax.commands.eval import eval_subparsers
 
     sim = sub.add_parser("sim", help="pybullet grasp trials")

@@ -37,6 +37,7 @@ def _synth(args) -> int:
 
 
 def register(sub) -> None:
+    """Add ``hybgrax synth``."""
     p = sub.add_parser("synth", help="generate a Jacquard-format dataset in pybullet",
                        description="One object per scene (random_urdfs split by id % 10, plus "
                                    "named objects), settled, rendered top-down (RGB, perfect "

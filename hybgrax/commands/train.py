@@ -14,6 +14,7 @@ import pkgutil
 
 
 def register(subparsers) -> None:
+    """Add ``hybgrax train`` and every ``train_*`` module's model under it."""
     import hybgrax.commands as commands
 
     p = subparsers.add_parser("train", help="train a model (see `hybgrax train -h`)",

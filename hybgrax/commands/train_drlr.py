@@ -10,6 +10,7 @@ from hybgrax.cli import add_q_arguments, q_from_args
 
 
 def register_train(sub) -> None:
+    """Add ``hybgrax train drlr`` to the train group."""
     p = sub.add_parser(
         "drlr", help="train the DRLR refinement policy (in-JAX PPO)",
         description="Train DRLR with PPO entirely in JAX, in chunks that are checkpointed; "
@@ -47,6 +48,7 @@ def register_train(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``hybgrax train drlr``: train, print the held-out patch success; returns 0."""
     from hybgrax.cli import CLIError
     from hybgrax.grippers import resolve_gripper
     from hybgrax.rl.ppo import PPOConfig, PPOHParams

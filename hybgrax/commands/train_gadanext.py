@@ -8,6 +8,7 @@ from hybgrax.commands.train import add_schedule_arguments, schedule_kwargs
 
 
 def register_train(sub) -> None:
+    """Add ``hybgrax train gadanext`` to the train group."""
     p = sub.add_parser(
         "gadanext", help="train GAdaNext (angle-width candidate scorer)",
         description="Train GAdaNext on patch sets written by `hybgrax label` (one --data per "

@@ -8,6 +8,7 @@ from hybgrax.commands.train import add_schedule_arguments, schedule_kwargs
 
 
 def register_train(sub) -> None:
+    """Add ``hybgrax train grconvnet`` to the train group."""
     from hybgrax.cli import number
 
     p = sub.add_parser(

@@ -46,6 +46,7 @@ class CornellRef(NamedTuple):
     missing: tuple[str, ...]
 
     def path(self, suffix: str) -> Path:
+        """The image's file with ``suffix`` (``"r.png"``, ``"cpos.txt"``, …)."""
         return self.stem.with_name(self.stem.name + suffix)
 
 

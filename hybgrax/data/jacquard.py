@@ -71,10 +71,12 @@ class Intrinsics:
     extra: dict = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
+        """A JSON-able dict (the inverse of ``from_dict``)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "camera") -> "Intrinsics":
+        """From a ``to_dict`` dict; a DatasetFormatError naming ``source`` when it is bad."""
         try:
             return cls(fx=float(d["fx"]), fy=float(d["fy"]), cx=float(d["cx"]), cy=float(d["cy"]),
                        width=int(d["width"]), height=int(d["height"]),
@@ -99,6 +101,7 @@ class Grasps(NamedTuple):
 
     @classmethod
     def empty(cls) -> "Grasps":
+        """No grasps: five (0,) float64 arrays."""
         return cls(*(np.zeros(0) for _ in range(5)))
 
     @classmethod
@@ -147,9 +150,11 @@ class SampleRef(NamedTuple):
 
     @property
     def key(self) -> str:
+        """``"<object id>/<index>"``."""
         return f"{self.object_id}/{self.index}"
 
     def path(self, suffix: str) -> Path:
+        """The sample's file ``<folder>/<i>_<object id>_<suffix>``."""
         return self.folder / f"{self.index}_{self.object_id}_{suffix}"
 
 

@@ -40,7 +40,10 @@ FORMAT_VERSION = 1
 def evenly_spaced(total: int, n: int | None) -> np.ndarray:
     """Indices of at most ``n`` of ``total`` items, evenly spaced (all of them when
     ``n`` is None or ≥ total). Patch sets keep an image's ~40 patches together, so this covers
-    many images where a prefix would cover few."""
+    many images where a prefix would cover few.
+
+    Returns (min(n, total),) int, increasing (first and last item included when n ≥ 2).
+    """
     if n is None or n >= total:
         return np.arange(total)
     return np.linspace(0, total - 1, n).round().astype(int)
@@ -70,6 +73,7 @@ def _write_json(path: Path, obj) -> None:
 
 
 def shard_dir(out, index: int) -> Path:
+    """The folder of shard ``index``: ``<out>/shard-<index:05d>``."""
     return Path(out) / f"shard-{index:05d}"
 
 
@@ -183,7 +187,12 @@ class PatchSet:
         return int(self._starts[-1])
 
     def shard_array(self, shard: int, field: str) -> np.ndarray:
-        """The memory-mapped (count, ...) array of one field of one shard."""
+        """The memory-mapped (count, ...) array of one field of one shard.
+
+        ``count`` is the shard's patch count; the per-patch shape and dtype are the manifest's
+        for ``field`` (e.g. ``rgb`` (S, S, 3) uint8, ``depth`` (S, S) float32, ``feasible``
+        (A, W) bool). A KeyError for an unknown field, a ValueError for a damaged file.
+        """
         if field not in self.manifest["fields"]:
             raise KeyError(f"no field {field!r}; fields are {self.fields}")
         key = (shard, field)
@@ -198,7 +207,11 @@ class PatchSet:
         return self._maps[key]
 
     def get(self, indices, fields=None) -> dict[str, np.ndarray]:
-        """Patches at global ``indices`` (any order) as a dict of (len(indices), ...) arrays."""
+        """Patches at global ``indices`` (any order, (N,) int or a scalar).
+
+        Returns a dict field → (N, ...) array (per-patch shape and dtype from the manifest),
+        in the order of ``indices``, for ``fields`` (default: all).
+        """
         idx = np.asarray(indices, np.int64).reshape(-1)
         if idx.size and (idx.min() < 0 or idx.max() >= len(self)):
             raise IndexError(f"patch index out of range [0, {len(self)})")

@@ -86,11 +86,35 @@ Verify = Callable[[GripperSpec, Grasp], TrialResult]
 
 
 class Method(Protocol):
+    """What the trial runner needs of a grasp-proposing method (see the module docstring).
+
+    ``name`` identifies it in reports. Methods must be picklable (sent to worker processes).
+    """
+
     name: str
 
-    def extra_grippers(self, spec: GripperSpec) -> tuple: ...
+    def extra_grippers(self, spec: GripperSpec) -> tuple:
+        """Grippers besides ``spec`` that ``propose`` verifies with (loaded into the scene);
+        ``()`` when it needs none."""
+        ...
 
-    def propose(self, obs: Observation, spec: GripperSpec, verify: Verify) -> Proposal: ...
+    def propose(self, obs: Observation, spec: GripperSpec, verify: Verify) -> Proposal:
+        """A grasp for the target object of one settled scene.
+
+        Args:
+          obs: the scene's ``Observation``: ``obs.frame`` (an ``RGBD`` of (S, S) images, S =
+            ``obs.camera.size``: rgb (S, S, 3) uint8, depth and height (S, S) float32 metres,
+            seg (S, S) int32 body ids), ``obs.camera``, ``obs.object_ids`` and ``obs.target``.
+          spec: the gripper to plan for (sizes in patch px, ``spec.px_per_m`` px per metre).
+          verify: ``verify(gripper, grasp) -> TrialResult``, a physics trial on the same scene
+            (restored before every trial) with ``spec`` or one of ``extra_grippers(spec)``.
+
+        Returns:
+          A ``Proposal``: ``grasp`` a world ``Grasp`` (x, y metres, theta radians yaw, width
+          metres opening), ``info`` a dict of JSON-able scalars, ``abstain`` True when the
+          method expects no collision-free grasp.
+        """
+        ...
 
 
 def patch_at(obs: Observation, x: float, y: float, spec: GripperSpec, source: str = "seg",
@@ -153,12 +177,14 @@ class RuleBased:
         self._scorer = _Scorer()
 
     def extra_grippers(self, spec):
+        """``()`` at the centroid; with ``point="label"`` the 2 cm-jaw labelling gripper."""
         if self.point == "centroid":
             return ()
         from hybgrax.data.synth import jaw_gripper
         return (jaw_gripper(0.02, float(spec.px_per_m)),)
 
     def propose(self, obs, spec, verify):
+        """The best exhaustive-grid candidate by Q on the dilated mask, at the grasp point."""
         x, y = obs.target_centroid()
         if self.point == "label":
             g, verified, _ = verified_parallel_label(obs, verify, px_per_m=float(spec.px_per_m))
@@ -186,9 +212,11 @@ class ParallelModel:
         self._scorer = _Scorer()
 
     def extra_grippers(self, spec):
+        """The parallel gripper that verifies the labels, unless ``spec`` is it."""
         return () if spec.name == self.parallel else (get_gripper(self.parallel),)
 
     def propose(self, obs, spec, verify):
+        """The first physics-verified parallel label at the target's centroid, unchanged."""
         par = get_gripper(self.parallel)
         x, y = obs.target_centroid()
         patch = patch_at(obs, x, y, par, self.mask_source, margin_px=self.margin_px)
@@ -214,9 +242,16 @@ def verified_parallel_label(obs: Observation, verify: Verify, *, px_per_m: float
     seeded from the mask so the result is deterministic for a scene), nearest to the mask
     centroid first, each tried with the ``jaw``-metre parallel gripper until one succeeds.
 
+    Args:
+      obs: the scene (its target's mask is ``obs.frame.seg == obs.target``, (S, S) bool).
+      verify: the scene's trial function. px_per_m: the labelling gripper's px per metre.
+      candidates: antipodal candidates drawn. verify_top: at most this many tried.
+      jaw: the parallel gripper's jaw size, metres.
+
     Returns:
-      (grasp, verified, n_candidates): the first verified grasp (opening = chord + 2 cm), or the
-      nearest candidate with ``verified=False``, or ``None`` when there is no candidate.
+      (grasp, verified, n_candidates): the first verified world ``Grasp`` (x, y metres, theta
+      radians, width metres: opening = chord + 2 cm), or the nearest candidate with
+      ``verified=False``, or ``(None, False, 0)`` when there is no candidate.
     """
     import zlib
 
@@ -259,10 +294,12 @@ class AntipodalParallelModel:
         self.candidates, self.verify_top, self.jaw = int(candidates), int(verify_top), jaw
 
     def extra_grippers(self, spec):
+        """The ``jaw``-metre parallel gripper that verifies the candidates."""
         from hybgrax.data.synth import jaw_gripper
         return (jaw_gripper(self.jaw, float(spec.px_per_m)),)
 
     def propose(self, obs, spec, verify):
+        """The verified antipodal label (``verified_parallel_label``), unchanged."""
         g, verified, n = verified_parallel_label(obs, verify, px_per_m=float(spec.px_per_m),
                                                  candidates=self.candidates,
                                                  verify_top=self.verify_top, jaw=self.jaw)
@@ -291,6 +328,7 @@ class GAdaNextMethod:
         return dict(self.__dict__, _model=None)  # workers load the model themselves
 
     def extra_grippers(self, spec):
+        """``()``: GAdaNext verifies nothing."""
         return ()
 
     def _load(self):
@@ -307,6 +345,7 @@ class GAdaNextMethod:
         return self._model
 
     def propose(self, obs, spec, verify):
+        """GAdaNext's coarse-to-fine (θ, w) on the RGB-D patch at the target's centroid."""
         from hybgrax.models.inference import predict_pose
 
         config, params = self._load()

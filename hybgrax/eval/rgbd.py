@@ -56,6 +56,7 @@ class PipelineMethod:
         return dict(self.__dict__, _models={})  # workers build their own models
 
     def extra_grippers(self, spec):
+        """``()``: the pipeline verifies nothing in physics."""
         return ()
 
     def config(self) -> dict:
@@ -82,6 +83,7 @@ class PipelineMethod:
         return self._models[key]
 
     def propose(self, obs, spec, verify):
+        """The variant's best-ranked grasp on the frame's RGB-D, mapped to the world."""
         cam, f = obs.camera, obs.frame
         g = self.model(spec, cam.px_per_m)(f.rgb, f.depth)
         g = {k: np.asarray(v) for k, v in vars(g).items()}

@@ -56,6 +56,7 @@ class EvalReport(NamedTuple):
     executed: dict | None = None
 
     def to_json(self) -> dict:
+        """The report as a JSON-able dict, without the per-trial records."""
         return dict(sr=self.sr, cfr=self.cfr, trials=self.trials, by_category=self.by_category,
                     broken=self.broken, unsettled=self.unsettled, seconds=round(self.seconds, 2),
                     executed=self.executed)

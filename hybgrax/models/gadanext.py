@@ -91,6 +91,7 @@ class GAdaNextConfig:
                              f"{self.arch!r}")
 
     def to_dict(self) -> dict:
+        """A JSON-able dict (tuples as lists; the inverse of ``from_dict``)."""
         d = dataclasses.asdict(self)
         d["depths"] = list(self.depths)
         d["head_hidden"] = list(self.head_hidden)
@@ -98,6 +99,7 @@ class GAdaNextConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "GAdaNextConfig":
+        """From a ``to_dict`` dict (missing ``depths`` / ``head_hidden`` take the defaults)."""
         d = dict(d)
         d["depths"] = tuple(d.get("depths", cls.depths))
         d["head_hidden"] = tuple(d.get("head_hidden", cls.head_hidden))
@@ -165,6 +167,7 @@ class GAdaNext(nn.Module):
     config: GAdaNextConfig = GAdaNextConfig()
 
     def setup(self):
+        """Build the submodules of ``config.arch``; a ValueError for an inconsistent config."""
         c = self.config
         if c.size % (2 * c.patch):
             raise ValueError(f"patch size {c.size} must be divisible by 2*patch={2 * c.patch}")

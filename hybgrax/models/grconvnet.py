@@ -57,10 +57,12 @@ class GRConvNetConfig:
     res_blocks: int = 5
 
     def to_dict(self) -> dict:
+        """A JSON-able dict (the inverse of ``from_dict``)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "GRConvNetConfig":
+        """From a ``to_dict`` dict."""
         return cls(**d)
 
 

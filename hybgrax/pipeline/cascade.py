@@ -38,7 +38,8 @@ def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
 
 
 def evaluate_points(m, prgb, pdep, ptable, points: GraspPeaks):
-    """Poses at the k points → theta, width, score, feasible, evaluated, each (k,).
+    """Poses at the n points of ``localize`` (its slots, valid first) → theta, width, score,
+    feasible, evaluated, each (n,).
 
     ``cascade=False``: every point, as one batch. ``cascade=True``: one point at a time in
     ``localize``'s order (a ``lax.while_loop``), stopping at the first valid point whose pose
@@ -85,7 +86,8 @@ def uniform_start(m, index):
 
 
 def pm_pose(m, points: GraspPeaks):
-    """GR-ConvNet's rectangle as the gripper's pose: θ (k,) in [0, 2π), w (k,) patch px."""
+    """GR-ConvNet's rectangle as the gripper's pose at the n points: θ (n,) in [0, 2π), w (n,)
+    patch px."""
     w = jnp.clip(points.width / m.patch_scale, m.spec.width_min, m.spec.width_max)
     return jnp.mod(points.theta, 2 * jnp.pi), w
 

@@ -183,7 +183,15 @@ class HybGrasp:
         """Stage A on a prepared image: every point the pipeline may try, valid first, in the
         cascade's order (``hybgrax.points.grasp_points``, training-scale px). GR-ConvNet sees
         ``network_depth``. ``prepare_image`` has filled every hole, so the plane and the mask
-        skip the hole filling (``fill_iters=0``: the same result, 3 ms less)."""
+        skip the hole filling (``fill_iters=0``: the same result, 3 ms less).
+
+        Args:
+          rgb: (h, w, 3) float32 [0, 1]. depth: (h, w) float32 metres (``prepare_image``).
+
+        Returns:
+          GraspPeaks of (n,) arrays, n slots as ``grasp_points`` counts them (x, y: column /
+          row of the prepared image; width: its px).
+        """
         plane = table_plane(depth, min_height=self.min_height, fill_iters=0)
         maps = GRConvNet(grconvnet_config(self.grconvnet)).apply(
             self.grconvnet, rgb[None], self.network_depth(depth, plane)[None], train=False)
@@ -209,17 +217,22 @@ class HybGrasp:
         --grconvnet … --jacquard DATA/synthj/test --min-grasps 1 --tilt 0.142 [--level]``):
         the tilt takes the shipped GR-ConvNet's rectangle accuracy from 72.2 to 25.3 %,
         levelling gives back 72.2 %. A top-down camera's plane is flat: levelling changes
-        nothing there but the fit's sub-millimetre noise (``hybgrax.depth.level_table``)."""
+        nothing there but the fit's sub-millimetre noise (``hybgrax.depth.level_table``).
+
+        depth: (h, w) float32 metres; plane: None or (h, w) float32 metres. Returns (h, w)
+        float32 metres.
+        """
         if not self.level_depth:
             return depth
         return level_table(depth, plane, min_height=self.min_height)
 
     def crop(self, rgb, depth, points: GraspPeaks):
-        """Patches at the points: rgb (n, S, S, 3) float32, depth (n, S, S), and the table
+        """Patches of the prepared image (rgb (h, w, 3) float32 [0, 1], depth (h, w) metres) at
+        the n points (GraspPeaks of (n,)): rgb (n, S, S, 3) float32, depth (n, S, S), and the table
         under them: with ``table="local"`` (default) ``TableWindows``, the depth windows
         ``table_window`` (2) patch sides wide around the points, on which ``observe`` measures
         the table's plane and noise (``local_table``) only for the points the cascade
-        evaluates (fitted up front for all 22 slots they took 50 ms, ``experiments/
+        evaluates (fitted up front for all the slots, 22 then, they took 50 ms, ``experiments/
         bench_pipeline.py``); with ``"image"`` the plane fitted on the whole image, (n, S,
         S); with ``"patch"`` None (each patch fits its own). A large object leaves its patch
         little table: the patch's own plane then sits on a bowl's floor, its noise estimate
@@ -247,7 +260,8 @@ class HybGrasp:
 
     def local_table(self, depth, x, y):
         """``hybgrax.observe.window_table`` at (x, y) with this pipeline's fields: the table's
-        plane under the patch, (S, S), and its noise σ, ()."""
+        plane under the patch, (S, S), and its noise σ, (). depth: (h, w) float32 metres, the
+        prepared image's; x, y: () column / row in its px."""
         return window_table(depth, x, y, self.patch_scale, self.gadanext_config.size,
                             self.table_window, band=self._plane_band,
                             min_height=self.min_height)
@@ -272,20 +286,30 @@ class HybGrasp:
                               margin_px=self.margin_px)
 
     def adapt(self, prgb, pdep):
-        """Stage B: GAdaNext coarse-to-fine → theta0 (k,), w0 (k,), score (k,)."""
+        """Stage B: GAdaNext coarse-to-fine on n patches (prgb (n, S, S, 3) float32 [0, 1],
+        pdep (n, S, S) metres) → theta0 (n,) radians, w0 (n,) patch px, score (n,) sigmoid."""
         out = coarse_to_fine(self.gadanext, prgb, pdep, self.spec, *self.coarse,
                              config=self.gadanext_config, n_centres=self.n_centres,
                              clearance=self.clearance)
         return out.theta, out.width, out.score
 
     def refine(self, masks, theta0, w0):
-        """Stage C: the DRLR policy from (theta0, w0) on the observed masks → theta, width."""
+        """Stage C: the DRLR policy from (theta0, w0) on the observed masks.
+
+        Args:
+          masks: (n, S, S) bool observed masks. theta0: (n,) radians. w0: (n,) patch px.
+
+        Returns:
+          theta (n,) radians, width (n,) patch px, q (n,) float32, feasible (n,) bool: the best
+          pose visited (by Q on ``masks``).
+        """
         res = refine(self.policy, masks, self.spec, theta0, w0, network=self.network,
                      q_params=self.q_params, dtheta=self.dtheta, dw=self.dw, steps=self.steps)
         return res.theta, res.width, res.q, res.feasible
 
     def rule(self, masks):
-        """The rule-based search on the observed masks → theta (k,), width (k,), q (k,)."""
+        """The rule-based search on the observed (n, S, S) bool masks → theta (n,) radians,
+        width (n,) patch px, q (n,): the best feasible exhaustive-grid candidate (else best Q)."""
         terms = jax.vmap(score_bank, in_axes=(0, None, None))(masks, self.bank, self.q_params)
         q = terms.q.reshape(masks.shape[0], -1)
         feas = terms.feasible.reshape(masks.shape[0], -1)
@@ -294,18 +318,35 @@ class HybGrasp:
             q, best[:, None], axis=-1)[:, 0]
 
     def poses(self, prgb, pdep, masks, points: GraspPeaks, index):
-        """(θ, w, score) of this variant at n points (``hybgrax.pipeline.cascade.poses``)."""
+        """(θ, w, score) of this variant at n points (``hybgrax.pipeline.cascade.poses``).
+
+        Args:
+          prgb: (n, S, S, 3) float32 [0, 1]. pdep: (n, S, S) metres. masks: (n, S, S) bool
+            observed masks. points: GraspPeaks of (n,). index: (n,) int32, each point's rank.
+
+        Returns:
+          theta (n,) radians, width (n,) patch px, score (n,).
+        """
         return cascade.poses(self, prgb, pdep, masks, points, index)
 
     def evaluate_points(self, prgb, pdep, ptable, points: GraspPeaks):
-        """Poses at the k points → theta, width, score, feasible, evaluated, each (k,)
-        (``hybgrax.pipeline.cascade.evaluate_points``)."""
+        """Poses at the n points → theta, width, score, feasible, evaluated, each (n,)
+        (``hybgrax.pipeline.cascade.evaluate_points``); inputs as ``crop`` returns them."""
         return cascade.evaluate_points(self, prgb, pdep, ptable, points)
 
     def choose(self, points: GraspPeaks, theta, width, score, feasible, evaluated,
                scale) -> RankedGrasps:
         """Rank the candidates (the ``hybgrax.pipeline`` docstring, step 6) and map them to
-        input pixels; ``scale`` = (rows, columns) of the prepared image per input pixel."""
+        input pixels; ``scale`` = (rows, columns) of the prepared image per input pixel.
+
+        Args:
+          points: GraspPeaks of (n,), prepared-image px. theta: (n,) radians. width: (n,)
+            patch px. score: (n,). feasible, evaluated: (n,) bool (``evaluate_points``).
+          scale: (float, float).
+
+        Returns:
+          RankedGrasps of (k,) arrays, best first.
+        """
         valid = points.valid
         fits = (feasible & evaluated) if self.variant != "pm" else jnp.zeros_like(feasible)
         key = 2 * valid.astype(jnp.int32) + fits.astype(jnp.int32)
@@ -320,7 +361,9 @@ class HybGrasp:
         return jax.tree.map(lambda v: v[order][:self.k], g)  # the k best of k + extra_points
 
     def run_one(self, rgb, depth) -> RankedGrasps:
-        """The whole pipeline on one input image (traceable; ``__call__`` jits and vmaps it)."""
+        """The whole pipeline on one input image (traceable; ``__call__`` jits and vmaps it):
+        rgb (H, W, 3) uint8 or float [0, 1], depth (H, W) float32 metres → RankedGrasps of
+        (k,)."""
         shape = self.working_shape(rgb.shape)
         scale = (shape[0] / rgb.shape[0], shape[1] / rgb.shape[1])
         rgb_t, depth_t = prepare_image(rgb, depth, shape)
@@ -344,8 +387,9 @@ class HybGrasp:
         return _run_batch(self, rgb, depth)
 
     def timed(self, rgb, depth, repeats: int = 1) -> tuple[RankedGrasps, dict]:
-        """One image through the stages one at a time, each jitted and timed:
-        (RankedGrasps, {stage: median ms}); see ``hybgrax.pipeline.timing.timed``."""
+        """One image ((H, W, 3) rgb, (H, W) depth metres) through the stages one at a time,
+        each jitted and timed: (RankedGrasps of (k,), {stage: median ms}); see
+        ``hybgrax.pipeline.timing.timed``."""
         from hybgrax.pipeline.timing import timed
 
         return timed(self, rgb, depth, repeats)

@@ -190,6 +190,7 @@ class RefineEnv(environment.Environment[EnvState, EnvParams]):
 
     @property
     def default_params(self) -> EnvParams:
+        """EnvParams of a built-in bank of 64 random shapes and the 2f gripper (cached)."""
         return _default_params(self.size)
 
     def _pose(self, params: EnvParams, mask_idx, theta, width):
@@ -197,6 +198,10 @@ class RefineEnv(environment.Environment[EnvState, EnvParams]):
                                     params.q_params)
 
     def step_env(self, key, state: EnvState, action, params: EnvParams):
+        """One action: (obs (S, S, 3) uint8, state, reward () float32, terminated () bool, info).
+
+        ``info``: q, feasible (of the new pose), q0, feasible0 (of the initial pose), all ().
+        """
         del key
         theta, width = apply_action(state.theta, state.width, action, params.dtheta, params.dw,
                                     params.width_min, params.width_max)
@@ -210,6 +215,7 @@ class RefineEnv(environment.Environment[EnvState, EnvParams]):
         return new.frames, new, reward.astype(jnp.float32), jnp.bool_(False), info
 
     def reset_env(self, key, params: EnvParams):
+        """A random mask and initial pose: (obs (S, S, 3) uint8, state)."""
         k_idx, k_pose = jax.random.split(key)
         n = params.masks.shape[0]
         idx = jnp.minimum((jax.random.uniform(k_idx) * n).astype(jnp.int32), n - 1)
@@ -227,23 +233,29 @@ class RefineEnv(environment.Environment[EnvState, EnvParams]):
         return frames, state
 
     def get_obs(self, state: EnvState, params=None, key=None):
+        """The frame stack, (S, S, 3) uint8, oldest first."""
         return state.frames
 
     def is_terminated(self, state: EnvState, params: EnvParams):
+        """Always False: episodes end only by truncation."""
         return jnp.bool_(False)
 
     @property
     def name(self) -> str:
+        """The environment's name, ``"DRLR-Refine"``."""
         return "DRLR-Refine"
 
     @property
     def num_actions(self) -> int:
+        """Number of discrete actions (4, ``ACTIONS``)."""
         return len(ACTIONS)
 
     def action_space(self, params: EnvParams | None = None):
+        """``Discrete(4)``, indices into ``ACTIONS``."""
         return spaces.Discrete(len(ACTIONS))
 
     def observation_space(self, params: EnvParams | None = None):
+        """``Box(0, 3, (S, S, 3), uint8)``, the frame stack."""
         return spaces.Box(0, 3, (self.size, self.size, 3), jnp.uint8)
 
 

@@ -91,18 +91,22 @@ class Policy(NamedTuple):
 
     @property
     def dtheta(self) -> float:
+        """Rotation step the policy was trained with, radians."""
         return math.radians(self.meta["dtheta_deg"])
 
     @property
     def dw(self) -> float:
+        """Width step the policy was trained with, px."""
         return float(self.meta["dw"])
 
     @property
     def q_params(self) -> QParams:
+        """The weights of Q the policy was trained with."""
         return QParams(**self.meta["q_params"])
 
     @property
     def steps(self) -> int:
+        """Episode length the policy was trained with (``max_steps_in_episode``)."""
         return int(self.meta["max_steps_in_episode"])
 
 

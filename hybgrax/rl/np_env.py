@@ -56,6 +56,7 @@ class NumpyRefineEnv:
         return frame, q, feas
 
     def reset_to(self, mask_idx: int, theta: float, width: float):
+        """Start at mask ``mask_idx``, pose (theta radians, width px); obs (S, S, 3) uint8."""
         self.mask_idx, self.theta, self.width = int(mask_idx), float(theta), float(width)
         frame, self.qv, self.feasible = self._render()
         self.frames = np.repeat(frame[..., None], 3, axis=-1)
@@ -63,6 +64,7 @@ class NumpyRefineEnv:
         return self.frames.copy()
 
     def reset(self, rng: np.random.Generator):
+        """Start at a random mask and initial pose drawn from ``rng``; obs (S, S, 3) uint8."""
         idx = int(rng.integers(len(self.masks)))
         valid = np.flatnonzero(self.init_valid[idx])
         if valid.size == 0 or rng.random() < self.uniform_prob:
@@ -76,6 +78,7 @@ class NumpyRefineEnv:
                              min(max(width, self.wmin), self.wmax))
 
     def step(self, action: int):
+        """One action in 0..3: (obs (S, S, 3) uint8, reward, False, truncated, {q, feasible})."""
         action = int(action)
         dt = (self.dtheta, -self.dtheta, 0.0, 0.0)[action]
         dw = (0.0, 0.0, self.dw, -self.dw)[action]

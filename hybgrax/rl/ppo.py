@@ -76,10 +76,12 @@ class PPOConfig:
                              f"divisible by num_minibatches = {self.num_minibatches}")
 
     def make_network(self):
+        """The actor-critic module named by ``network`` and ``net_kwargs``."""
         return make_network(self.network, **dict(self.net_kwargs))
 
     @property
     def steps_per_update(self) -> int:
+        """Environment steps per update: ``num_envs * num_steps``."""
         return self.num_envs * self.num_steps
 
 
@@ -102,6 +104,16 @@ class RunnerState:
 
 
 class Transition(NamedTuple):
+    """One rollout step of all environments; a rollout stacks them to (T, B, ...).
+
+    Per step (B = num_envs, S = patch size): obs (B, S, S, 3) uint8, the observation acted on;
+    action (B,) int32; logp (B,) float32, log π_old(action); value (B,) float32, V(obs);
+    reward (B,) float32, bootstrapped at truncation (``bootstrap``); done (B,) bool, the episode
+    ended after this step; q (B,) float32 and feasible (B,) bool, of the new pose;
+    ep_return (B,) float32, undiscounted return so far including this step; feasible0 (B,)
+    bool, of the episode's initial pose.
+    """
+
     obs: jnp.ndarray
     action: jnp.ndarray
     logp: jnp.ndarray
@@ -155,11 +167,13 @@ def ppo_loss(params, hp: PPOHParams, batch, apply_fn):
 
     Args:
       params: network parameters. hp: PPOHParams (clip_eps, vf_coef, ent_coef).
-      batch: (obs, action, old_logp, adv, target). apply_fn: ``(params, obs) → (logits,
-        value)``.
+      batch: (obs, action, old_logp, adv, target) of M samples: obs (M, S, S, 3) uint8;
+        action (M,) int32; old_logp (M,) float32, log π_old(action); adv (M,) float32, GAE
+        advantages (unnormalised); target (M,) float32, value targets.
+      apply_fn: ``(params, obs) → (logits (M, 4), value (M,))``.
 
     Returns:
-      (total, (pg, v_loss, entropy, approx_kl, clip_frac)).
+      (total, (pg, v_loss, entropy, approx_kl, clip_frac)), all () float32.
     """
     obs, action, old_logp, adv, target = batch
     logits, value = apply_fn(params, obs)
@@ -189,6 +203,14 @@ def _optimizer(hp: PPOHParams, config: PPOConfig):
 
 
 class Trainer(NamedTuple):
+    """The pieces of a PPO run, from ``make_trainer``.
+
+    ``init(key, hparams, env_params) -> RunnerState``; ``run(runner, hparams, env_params,
+    num_updates) -> (runner, metrics)``; ``train(key, hparams=None, env_params=None) ->
+    (runner, metrics)``; metrics a dict of (num_updates,) arrays. ``network`` is the flax
+    module, ``env`` the environment.
+    """
+
     config: PPOConfig
     network: Any
     env: RefineEnv

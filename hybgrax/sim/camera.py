@@ -72,10 +72,12 @@ class Camera(NamedTuple):
         return np.array([[self.focal, 0, u], [0, self.focal, v], [0, 0, 1.0]])
 
     def view_matrix(self):
+        """pybullet view matrix of the camera (16 floats, column-major 4 × 4)."""
         return p.computeViewMatrix([self.cx, self.cy, self.height], [self.cx, self.cy, 0.0],
                                    [0, 1, 0])
 
     def projection_matrix(self):
+        """pybullet projection matrix (16 floats, column-major 4 × 4; square, near/far clip)."""
         fov = math.degrees(2 * math.atan(self.size / (2 * self.focal)))
         return p.computeProjectionMatrixFOV(fov, 1.0, self.near, self.far)
 

@@ -173,6 +173,8 @@ def object_set(name_or_dir: str, **folder_kwargs) -> list[ObjectSpec]:
 
 
 def size_category(extent_xy: float) -> str:
+    """Size class of an object's horizontal extent in metres: ``random-small`` below 4 cm,
+    ``random-medium`` below 7 cm, else ``random-large``."""
     return ("random-small" if extent_xy < 0.04 else
             "random-medium" if extent_xy < 0.07 else "random-large")
 

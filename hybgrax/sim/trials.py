@@ -152,6 +152,7 @@ class Scene:
         self.obs: Observation | None = None
 
     def close(self):
+        """Disconnect the pybullet client (idempotent)."""
         if self.client is not None:
             p.disconnect(self.client)
             self.client = None
@@ -301,7 +302,11 @@ class Scene:
           spec: a gripper passed to ``setup``.
           grasp: world grasp; width in metres (clamped to the spec's range).
           z: fingertip height override, m (default: from the depth image).
-          frames: if a list, RGB pictures of the trial are appended to it.
+          frames: if a list, RGB pictures of the trial are appended to it ((240, 240, 3)
+            uint8, ``picture``: after descent, close and lift, as far as the trial gets).
+
+        Returns:
+          TrialResult: ``cause`` one of CAUSES; z, rise, width in metres.
         """
         if self._state is None:
             raise ValueError("call setup() before trial()")
@@ -388,7 +393,7 @@ class Scene:
                                                      lift=t3 - t2), **res)
 
     def picture(self, size: int = 240) -> np.ndarray:
-        """(size, size, 3) uint8 oblique view of the table centre (for README pictures)."""
+        """(size, size, 3) uint8 RGB oblique view of the table centre (for README pictures)."""
         c = self.client
         view = p.computeViewMatrixFromYawPitchRoll([0, 0, 0.08], 0.5, 20, -15, 0, 2)
         proj = p.computeProjectionMatrixFOV(50, 1.0, 0.05, 3.0)

@@ -61,12 +61,14 @@ class NestedModelConfig:
     a model config with its own ``to_dict``/``from_dict`` (shared by the two trainers)."""
 
     def to_dict(self) -> dict:
+        """A JSON-able dict, ``model`` as its own ``to_dict``."""
         d = dataclasses.asdict(self)
         d["model"] = self.model.to_dict()
         return d
 
     @classmethod
     def from_dict(cls, d: dict):
+        """From a ``to_dict`` dict (the inverse of ``to_dict``)."""
         d = dict(d)
         model_cls = type(cls.__dataclass_fields__["model"].default)
         d["model"] = model_cls.from_dict(d["model"])
@@ -170,6 +172,7 @@ class Checkpointer:
             item_names=("state", "config"))
 
     def latest_step(self) -> int | None:
+        """The newest saved step, or None when there is none."""
         return self.manager.latest_step()
 
     def save(self, state, config: dict, step: int | None = None) -> None:
@@ -213,9 +216,11 @@ class Checkpointer:
                          f"{', '.join(map(str, steps))} are all damaged)")
 
     def wait(self) -> None:
+        """Block until asynchronous saves have finished."""
         self.manager.wait_until_finished()
 
     def close(self) -> None:
+        """Finish pending saves and release the checkpoint manager."""
         self.manager.wait_until_finished()
         self.manager.close()
 
@@ -262,6 +267,7 @@ class MetricsLog:
         os.replace(tmp, self.path)
 
     def write(self, record: dict) -> None:
+        """Append one record (NumPy / JAX scalars as floats); a no-op off process 0."""
         if not self.enabled:
             return
         clean = {k: (float(v) if isinstance(v, (np.floating, np.integer, jax.Array)) else v)
@@ -270,6 +276,7 @@ class MetricsLog:
             f.write(json.dumps(clean) + "\n")
 
     def read(self) -> list[dict]:
+        """Every record, in file order ([] when there is no file)."""
         if not self.path.is_file():
             return []
         return [json.loads(ln) for ln in self.path.read_text().splitlines() if ln.strip()]

@@ -47,6 +47,16 @@ __all__ = ["GAdaNextTrainConfig", "PatchData", "load_patch_dirs", "make_mask_ban
 
 @dataclasses.dataclass(frozen=True)
 class GAdaNextTrainConfig(common.NestedModelConfig):
+    """GAdaNext's training run (static; saved with the checkpoints).
+
+    Attributes:
+      model: the architecture. lr: Adam learning rate. batch_size: patches per step (global).
+      num_steps: optimiser steps. n_neg: negatives sampled per patch (``sample_negatives``).
+      rotate: random quarter-turn augmentation (``rotate_examples``).
+      val_fraction: share of source images held out. val_max: at most this many val patches.
+      seed: split, initialisation and batch order. ckpt_every, log_every, eval_every: steps.
+    """
+
     model: GAdaNextConfig = GAdaNextConfig()
     lr: float = 2e-4
     batch_size: int = 128
@@ -123,6 +133,8 @@ def _jitted_init(model):
 
 
 def init_state(model, tx, seed: int, size: int = 64) -> common.TrainState:
+    """Step-0 TrainState of ``model`` (initialised on (1, size, size) inputs, one candidate)
+    and optax ``tx``; ``batch_stats`` is empty."""
     key = jax.random.key(seed, impl="rbg")  # see common.INIT_PRNG_NOTE
     params = _jitted_init(model)(key, jnp.zeros((1, size, size, 3), jnp.uint8),
                                  jnp.zeros((1, size, size)), jnp.zeros((1, 1, size, size)))

@@ -54,6 +54,16 @@ MAPS = ("quality", "cos", "sin", "width")
 
 @dataclasses.dataclass(frozen=True)
 class GRConvNetTrainConfig(common.NestedModelConfig):
+    """GR-ConvNet's training run (static; saved with the checkpoints).
+
+    Attributes:
+      model: the architecture. lr: Adam learning rate. batch_size: images per step (global).
+      num_steps: optimiser steps. augment: random quarter turns and mirrors.
+      masked_loss, angle_weight: ``maps_loss``'s ``masked`` and ``weight`` (module docstring).
+      val_fraction: share of images held out. val_max: at most this many validation images.
+      seed: split, initialisation and batch order. ckpt_every, log_every, eval_every: steps.
+    """
+
     model: GRConvNetConfig = GRConvNetConfig()
     lr: float = 1e-3
     batch_size: int = 8
@@ -96,6 +106,8 @@ class GraspData:
         return int(self.rgb.shape[0])
 
     def take(self, idx) -> dict:
+        """Images ``idx`` ((B,) int): rgb (B, H, W, 3) uint8, depth (B, H, W) float32, rects
+        (B, R, 5) float32, valid (B, R) bool."""
         return {"rgb": self.rgb[idx], "depth": self.depth[idx], "rects": self.rects[idx],
                 "valid": self.valid[idx]}
 
@@ -231,6 +243,7 @@ def _jitted_init(model):
 
 
 def init_state(model, tx, seed: int, size: int = 224) -> common.TrainState:
+    """Step-0 TrainState of ``model`` (initialised on (1, size, size) inputs) and optax ``tx``."""
     key = jax.random.key(seed, impl="rbg")  # see common.INIT_PRNG_NOTE
     v = _jitted_init(model)(key, jnp.zeros((1, size, size, 3), jnp.uint8), jnp.zeros((1, size, size)))
     return common.TrainState(step=jnp.zeros((), jnp.int32), params=v["params"],

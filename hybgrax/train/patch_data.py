@@ -68,14 +68,17 @@ class PatchData:
         return int(self.positives.shape[0])
 
     def image_rows(self, idx) -> np.ndarray:
-        """Rows of rgb/depth/mask that the label rows ``idx`` refer to."""
+        """Rows of rgb/depth/mask that the label rows ``idx`` refer to: (B,) int → (B,) int."""
         idx = np.asarray(idx)
         return idx if self.rows is None else self.rows[idx]
 
     def masks(self, idx) -> np.ndarray:
+        """Object masks of label rows ``idx`` ((B,) int): (B, S, S) bool (``mask`` must be set)."""
         return np.asarray(self.mask[self.image_rows(idx)])
 
     def take(self, idx) -> dict:
+        """A batch of label rows ``idx`` ((B,) int), NumPy arrays: rgb (B, S, S, 3) uint8, depth
+        (B, S, S) float32 metres, positives (B, P) int32, valid (B, P) bool, gripper (B,) int32."""
         r = self.image_rows(idx)
         b = {"rgb": self.rgb[r], "depth": self.depth[r], "positives": self.positives[idx],
              "valid": self.valid[idx], "gripper": self.gripper[idx]}
