@@ -87,7 +87,7 @@ def _lateral(spec: GripperSpec, l, margin=0.0):
     return jnp.abs(l - off) <= half + margin
 
 
-def _palm(spec: GripperSpec, theta, size: int, margin=0.0):
+def _palm(spec: GripperSpec, theta, size: int, margin):
     x, y = pixel_grid(size)
     ct, st = jnp.cos(theta), jnp.sin(theta)
     px = _snap(x * ct + y * st)

@@ -7,7 +7,7 @@ import pytest
 from reference import render_pose_np, spec_to_np
 
 from hybgrax.grippers import PRESETS, get_gripper, make_gripper
-from hybgrax.render import render_open, render_pose, render_sweep
+from hybgrax.render import pixel_grid, render_open, render_pose, render_sweep
 
 
 def random_spec(rng):
@@ -92,3 +92,68 @@ def test_wider_opening_moves_fingers_out():
     assert n[0] == n[1] == n[2] == 160  # same finger area while inside the patch
     sweeps = [int(np.asarray(render_sweep(spec, 0.0, w)).sum()) for w in (9.0, 29.0, 49.0)]
     assert sweeps[0] < sweeps[1] < sweeps[2]
+
+
+def _palm_only(palm, theta, margin=0.0, size=64):
+    """The open footprint of a gripper whose two fingers stand far outside the palm."""
+    spec = make_gripper([(0, 0, 4, 2), (180, 0, 4, 2)], width_range=(9, 49), palm=palm)
+    o = np.asarray(render_open(spec, theta, 40.0, size, margin))
+    x, y = pixel_xy(size)
+    along = x * math.cos(theta) + y * math.sin(theta)
+    return o & ~(np.abs(along) >= 19 - margin)  # |s| ≥ w/2 − m holds only the fingers
+
+
+def pixel_xy(size):
+    idx = np.arange(size) - (size - 1) / 2
+    return np.broadcast_to(idx[None], (size, size)), np.broadcast_to(-idx[:, None], (size, size))
+
+
+def test_palm_hand_worked_edges_margin_and_rotation():
+    """The palm is |p − c| ≤ size/2 (+ margin) in the gripper frame (render.py's docstring),
+    closed: a 5 × 9 px palm's edges at ±2.5 and ±4.5 px fall on pixel centres (S = 64, centre
+    31.5) and are inside; a 1 px margin adds a pixel on every side; θ = 90° swaps the axes."""
+    expect = np.zeros((64, 64), bool)
+    expect[27:37, 29:35] = True  # |y| ≤ 4.5 → rows 27..36; |x| ≤ 2.5 → cols 29..34
+    assert (_palm_only(((0, 0), (5, 9)), 0.0) == expect).all()
+    grown = np.zeros((64, 64), bool)
+    grown[26:38, 28:36] = True  # ≤ 5.5 and ≤ 3.5
+    assert (_palm_only(((0, 0), (5, 9)), 0.0, margin=1.0) == grown).all()
+    assert (_palm_only(((0, 0), (5, 9)), math.pi / 2) == expect.T).all()
+    shifted = np.zeros((64, 64), bool)
+    shifted[25:35, 31:37] = True  # centre (2, 2): x ∈ [−0.5, 4.5], y ∈ [−2.5, 6.5]
+    assert (_palm_only(((2, 2), (5, 9)), 0.0) == shifted).all()
+    small = np.zeros((64, 64), bool)
+    small[30:34, 31:33] = True  # a palm under 2 px: half-sizes 0.75, 1.5
+    assert (_palm_only(((0, 0), (1.5, 3)), 0.0) == small).all()
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.8])
+def test_palm_with_margin_matches_numpy_on_random_poses(margin):
+    rng = np.random.default_rng(7)
+    for _ in range(6):
+        spec = make_gripper([(0, 0, 6, 4), (180, 1, 6, 4)], width_range=(9, 49),
+                            palm=((float(rng.uniform(-3, 3)), float(rng.uniform(-3, 3))),
+                                  (float(rng.uniform(2, 8)), float(rng.uniform(2, 20)))))
+        theta, width = float(rng.uniform(0, 2 * math.pi)), float(rng.uniform(9, 49))
+        o, c = render_pose(spec, theta, width, 64, margin)
+        ro, rc = render_pose_np(*spec_to_np(spec), np.float32(theta), np.float32(width), 64,
+                                margin)
+        assert (np.asarray(o) == ro).all() and (np.asarray(c) == rc).all()
+
+
+def test_pixel_grid_definition_and_bad_sizes():
+    x, y = pixel_grid(3)
+    assert x.dtype == y.dtype == np.float32
+    assert x.tolist() == [[-1, 0, 1]] * 3 and y.tolist() == [[1, 1, 1], [0, 0, 0], [-1, -1, -1]]
+    assert pixel_grid(1)[0].tolist() == [[0.0]] and pixel_grid(1)[1].tolist() == [[0.0]]
+    for bad in (0, -2, 2.5):
+        with pytest.raises(ValueError, match=f"patch size must be a positive int, got {bad}"):
+            pixel_grid(bad)
+
+
+def test_render_sweep_and_open_honour_the_size():
+    spec = get_gripper("3f-v1")
+    for size in (31, 48):
+        o, c = render_pose(spec, 0.4, 21.0, size)
+        assert (np.asarray(render_sweep(spec, 0.4, 21.0, size)) == np.asarray(c)).all()
+        assert (np.asarray(render_open(spec, 0.4, 21.0, size)) == np.asarray(o)).all()
