@@ -119,6 +119,10 @@ def compute_terms(n_open, n_sweep, sum_x, sum_y, width, params: QParams, size: i
       size: static patch size S.
       through_ok: bool, the through check's outcome (``through_hits``); only read when
         ``params.through`` is non-zero.
+
+    Returns:
+      QTerms whose fields have the inputs' broadcast shape (() for one candidate, (K,) for a
+      bank's).
     """
     n_open = jnp.asarray(n_open, jnp.float32)
     n_sweep = jnp.asarray(n_sweep, jnp.float32)

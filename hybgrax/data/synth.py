@@ -193,7 +193,8 @@ def antipodal_candidates(mask: np.ndarray, n: int, rng: np.random.Generator, *,
 
 
 def stereo_depth(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """A stereo-like noisy copy of a perfect depth image (module docstring's noise model)."""
+    """A stereo-like noisy copy of a perfect depth image (module docstring's noise model):
+    (H, W) float metres → (H, W) float32 metres, NaN where a reading is dropped."""
     d = depth.astype(np.float64)
     white = rng.standard_normal(d.shape)
     corr = cv2.blur(white, (3, 3)) * 3.0  # a 3×3 mean has σ = 1/3

@@ -108,7 +108,9 @@ class EnvState:
 
 
 def apply_action(theta, width, action, dtheta, dw, width_min, width_max):
-    """The pose after one action (θ wrapped to [0, 2π), w clipped). Broadcasts."""
+    """The pose after one action (θ wrapped to [0, 2π), w clipped): theta radians, width px
+    and action int32 (0: θ+, 1: θ−, 2: w+, 3: w−) of any broadcastable shapes → (theta,
+    width) of their broadcast shape."""
     action = jnp.asarray(action)
     d_t = jnp.where(action == 0, dtheta, jnp.where(action == 1, -dtheta, 0.0))
     d_w = jnp.where(action == 2, dw, jnp.where(action == 3, -dw, 0.0))
