@@ -7,7 +7,9 @@
 * The paper's GAdaNext (``arch="paper"``, the whole network per candidate), coarse-to-fine,
   beside the default.
 * GR-ConvNet per 224×224 image (``hybgrax.models.inference.localize``: network + post-processing) at
-  the default width C = 8, at C = 16 and at the original's C = 32.
+  the default width C = 8, at C = 16 and at the original's C = 32; and its forward pass with
+  the two full-resolution 9×9 layers computed on 2×2 pixel blocks (``blocked_conv``, the
+  default) beside plain ``nn.Conv``, interleaved in one run.
 
 Weights are random: latency does not depend on them. Every figure is the median of ``--reps``
 timed calls after a warm-up call (compilation excluded). Targets (issue 5): GAdaNext ≤ 20 ms
@@ -97,6 +99,16 @@ def main():
         res[f"grconvnet_c{c}_ms_per_image"] = _median_ms(
             lambda: localize(gv, img, dimg, n=1).x, args.reps)
         res[f"grconvnet_c{c}_params"] = count_params(gv["params"])
+    plain = GRConvNet(GRConvNetConfig(channels=8), blocked=False)  # the 9×9s by nn.Conv
+    gv = jax.jit(plain.init)(jax.random.key(0, impl="rbg"), jnp.zeros((1, 224, 224, 3)),
+                             jnp.zeros((1, 224, 224)))
+    fwd = {name: jax.jit(lambda v, r, d, net=net: net.apply(v, r, d, train=False))
+           for name, net in (("blocked", GRConvNet(GRConvNetConfig(channels=8))), ("plain", plain))}
+    r, d = jnp.asarray(img)[None], jnp.asarray(dimg)[None]
+    for name in ("blocked", "plain", "blocked", "plain"):  # interleaved: the same machine load
+        ms = _median_ms(lambda: fwd[name](gv, r, d)["quality"], args.reps)
+        res[f"grconvnet_c8_forward_{name}_ms"] = min(ms, res.get(f"grconvnet_c8_forward_{name}_ms",
+                                                                 ms))
 
     print(json.dumps(res, indent=1))
     c2f, fg = res["gadanext_c2f_ms_per_patch"], res["gadanext_full_grid_ms_per_patch"]
@@ -107,6 +119,9 @@ def main():
     pc = res["gadanext_paper_c2f_ms_per_patch"]
     print(f"GAdaNext arch=paper (the whole network per candidate): {pc:.1f} ms/patch "
           f"coarse-to-fine, {pc / c2f:.1f}x the default head's")
+    fb, fp = res["grconvnet_c8_forward_blocked_ms"], res["grconvnet_c8_forward_plain_ms"]
+    print(f"GR-ConvNet C=8 forward, 9x9 layers on 2x2 blocks (default) {fb:.1f} ms vs plain "
+          f"nn.Conv {fp:.1f} ms: {fp / fb:.2f}x faster")
     g8, g32 = res["grconvnet_c8_ms_per_image"], res["grconvnet_c32_ms_per_image"]
     print(f"GR-ConvNet 224x224: C=8 {g8:.1f} ms/image (target 50 ms: {g8 / 50:.2f}x of budget); "
           f"C=16 {res['grconvnet_c16_ms_per_image']:.1f} ms; C=32 {g32:.1f} ms ({g32 / g8:.2f}x "

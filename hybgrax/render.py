@@ -92,10 +92,10 @@ def _palm(spec: GripperSpec, theta, size: int, margin):
     ct, st = jnp.cos(theta), jnp.sin(theta)
     px = _snap(x * ct + y * st)
     py = _snap(y * ct - x * st)
-    c = jnp.asarray(spec.palm_center, jnp.float32)
-    half = jnp.asarray(spec.palm_size, jnp.float32) / 2
-    inside = (jnp.abs(px - c[0]) <= half[0] + margin) & (jnp.abs(py - c[1]) <= half[1] + margin)
-    return inside & jnp.all(half > 0)
+    cx, cy = jnp.asarray(spec.palm_center, jnp.float32)
+    hx, hy = jnp.asarray(spec.palm_size, jnp.float32) / 2
+    inside = (jnp.abs(px - cx) <= hx + margin) & (jnp.abs(py - cy) <= hy + margin)
+    return inside & (hx > 0) & (hy > 0)
 
 
 def render_pose(spec: GripperSpec, theta, width, size: int = 64, margin=0.0):

@@ -10,6 +10,7 @@ from hybgrax.models.gadanext import (GAdaNext, GAdaNextConfig, config_from_param
                                      count_params, gripper_mask_channel)
 from hybgrax.models.grconvnet import (WIDTH_SCALE, GRConvNet, GRConvNetConfig, grasp_targets,
                                       postprocess, rect_mask)
+from hybgrax.models.grconvnet import blocked_conv
 from hybgrax.models.grconvnet import config_from_params as gr_config
 from hybgrax.render import render_pose
 from hybgrax.train.grconvnet import augment_maps
@@ -273,3 +274,46 @@ def test_grasp_targets_mark_the_centre_third_of_each_rectangle():
         np.testing.assert_allclose(t["cos"][want], np.cos(2 * theta), atol=1e-6)
         np.testing.assert_allclose(t["width"][want], 33.0 / WIDTH_SCALE, rtol=1e-6)
         assert not t["quality"][~want].any()
+
+
+def _correlate_np(x, k):
+    """A stride-1 'SAME' cross-correlation (what nn.Conv computes), written out tap by tap."""
+    r = k.shape[0] // 2
+    pad = np.pad(x.astype(np.float64), ((0, 0), (r, r), (r, r), (0, 0)))
+    h, w = x.shape[1:3]
+    out = np.zeros(x.shape[:3] + (k.shape[-1],))
+    for a in range(k.shape[0]):
+        for b in range(k.shape[1]):
+            out += pad[:, a:a + h, b:b + w] @ k[a, b].astype(np.float64)
+    return out
+
+
+@pytest.mark.parametrize("k,b,ci,co", [(9, 2, 4, 8), (9, 4, 8, 8), (5, 2, 3, 2), (3, 2, 1, 5)])
+def test_blocked_conv_matches_a_numpy_correlation(k, b, ci, co):
+    rng = np.random.default_rng(k * 10 + b)
+    x = rng.standard_normal((2, 12, 16, ci)).astype(np.float32)
+    kern = rng.standard_normal((k, k, ci, co)).astype(np.float32)
+    got = np.asarray(jax.jit(blocked_conv, static_argnums=2)(x, kern, b))
+    np.testing.assert_allclose(got, _correlate_np(x, kern), rtol=0, atol=2e-4)
+
+
+def test_grconvnet_blocked_layers_are_the_plain_network():
+    """The 9×9 layers by ``blocked_conv`` (default) and by nn.Conv / nn.ConvTranspose: the same
+    parameter tree and initial weights, the same maps up to float32 rounding."""
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 255, (2, 32, 40, 3)).astype(np.uint8)
+    depth = rng.uniform(0.5, 0.6, (2, 32, 40)).astype(np.float32)
+    cfg = GRConvNetConfig(channels=4, res_blocks=1)
+    fast, plain = GRConvNet(cfg), GRConvNet(cfg, blocked=False)
+    key = jax.random.key(0, impl="rbg")
+    v = fast.init(key, rgb, depth)
+    vp = plain.init(key, rgb, depth)
+    assert jax.tree.structure(v) == jax.tree.structure(vp)
+    for a, b in zip(jax.tree.leaves(v), jax.tree.leaves(vp)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    v = jax.tree.map(lambda a: a + 0.1 * rng.standard_normal(a.shape).astype(np.float32), v)
+    for train in (False, True):
+        out = fast.apply(v, rgb, depth, train=train, mutable=["batch_stats"] if train else [])
+        ref = plain.apply(v, rgb, depth, train=train, mutable=["batch_stats"] if train else [])
+        for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)

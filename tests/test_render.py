@@ -7,7 +7,7 @@ import pytest
 from reference import render_pose_np, spec_to_np
 
 from hybgrax.grippers import PRESETS, get_gripper, make_gripper
-from hybgrax.render import pixel_grid, render_open, render_pose, render_sweep
+from hybgrax.render import finger_coords, pixel_grid, render_open, render_pose, render_sweep
 
 
 def random_spec(rng):
@@ -157,3 +157,16 @@ def test_render_sweep_and_open_honour_the_size():
         o, c = render_pose(spec, 0.4, 21.0, size)
         assert (np.asarray(render_sweep(spec, 0.4, 21.0, size)) == np.asarray(c)).all()
         assert (np.asarray(render_open(spec, 0.4, 21.0, size)) == np.asarray(o)).all()
+
+
+def test_coordinates_stay_float32_with_x64_enabled():
+    """``pixel_grid`` and ``finger_coords`` are float32 (their docstrings), also for a user who
+    runs JAX with 64-bit floats and passes a float64 θ: the snapping to 1/1024 px and every
+    boundary tie are decided in float32, as the NumPy reference decides them."""
+    spec = get_gripper("3f-v1")
+    with jax.enable_x64(True):
+        s, l = finger_coords(spec, np.float64(0.3), 16)
+        assert s.dtype == l.dtype == jnp.float32
+        o, c = render_pose(spec, np.float64(0.3), np.float64(21.0), 32, np.float64(0.5))
+    o32, c32 = render_pose(spec, 0.3, 21.0, 32, 0.5)
+    assert (np.asarray(o) == np.asarray(o32)).all() and (np.asarray(c) == np.asarray(c32)).all()

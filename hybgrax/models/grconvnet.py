@@ -76,17 +76,80 @@ def preprocess_image(rgb, depth):
     return jnp.concatenate([rgb, d[..., None]], axis=-1)
 
 
+def _blocked_kernel(kernel, b: int):
+    """(k, k, Ci, Co) kernel of a stride-1 'SAME' convolution → the (U, U, b²Ci, b²Co) kernel
+    of the same convolution on b×b pixel blocks (``blocked_conv``), U = 2⌈(k//2)/b⌉ + 1."""
+    r = kernel.shape[0] // 2
+    reach = -(-r // b)
+    taps = np.zeros((2 * reach + 1, b, b), np.int64)  # [block offset u, input pos, output pos]
+    inside = np.zeros(taps.shape, bool)
+    for ui, u in enumerate(range(-reach, reach + 1)):
+        for i in range(b):
+            for o in range(b):
+                a = b * u + i - o  # the tap that carries input pos i of block u to output pos o
+                taps[ui, i, o], inside[ui, i, o] = a + r, -r <= a <= r
+    big = kernel[taps[:, None, :, None, :, None], taps[None, :, None, :, None, :]]
+    big = jnp.where((inside[:, None, :, None, :, None] & inside[None, :, None, :, None, :])
+                    [..., None, None], big, 0)  # (U, U, i_r, i_c, o_r, o_c, Ci, Co)
+    u = big.shape[0]
+    ci, co = kernel.shape[2:]
+    return big.transpose(0, 1, 2, 3, 6, 4, 5, 7).reshape(u, u, b * b * ci, b * b * co)
+
+
+def blocked_conv(x, kernel, b: int = 2):
+    """A stride-1 'SAME' convolution (cross-correlation, as ``nn.Conv``) computed on b×b
+    pixel blocks: the image becomes (H/b, W/b, b²·Ci) and the kernel a smaller one on b²·Ci →
+    b²·Co channels (``_blocked_kernel``; the taps outside the original kernel are zeros).
+
+    The same sums in another order (float32 rounding apart), but XLA's CPU convolution is
+    several times faster per multiply-add with 16–32 channels than with GR-ConvNet's 4–8:
+    the two 9×9 layers at full resolution take about half the time (module docstring).
+
+    Args:
+      x: (B, H, W, Ci) float32, H and W multiples of b. kernel: (k, k, Ci, Co), k odd.
+
+    Returns:
+      (B, H, W, Co) float32.
+    """
+    n, h, w, ci = x.shape
+    co = kernel.shape[-1]
+    xb = x.reshape(n, h // b, b, w // b, b, ci).transpose(0, 1, 3, 2, 4, 5)
+    y = jax.lax.conv_general_dilated(
+        xb.reshape(n, h // b, w // b, b * b * ci), _blocked_kernel(kernel, b), (1, 1), "SAME",
+        dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    return y.reshape(n, h // b, w // b, b, b, co).transpose(0, 1, 3, 2, 4, 5).reshape(n, h, w, co)
+
+
+class _BlockedConv(nn.Module):
+    """``nn.Conv`` / stride-1 ``nn.ConvTranspose`` with 'SAME' padding (for stride 1 the two
+    are the same map) computed by ``blocked_conv``: the same parameters, names and
+    initialisers, so checkpoints and initial weights are unchanged."""
+
+    features: int
+    kernel: int
+
+    @nn.compact
+    def __call__(self, x):
+        k = self.param("kernel", nn.initializers.lecun_normal(),
+                       (self.kernel, self.kernel, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return blocked_conv(x.astype(jnp.float32), k) + bias
+
+
 class _ConvBN(nn.Module):
     features: int
     kernel: int
     stride: int = 1
     transpose: bool = False
     relu: bool = True
+    blocked: bool = True
 
     @nn.compact
     def __call__(self, x, train: bool):
         k, s = (self.kernel, self.kernel), (self.stride, self.stride)
-        if self.transpose:
+        if self.blocked and self.stride == 1 and self.kernel >= 7:  # the full-resolution 9×9s
+            x = _BlockedConv(self.features, self.kernel, name="conv")(x)
+        elif self.transpose:
             x = nn.ConvTranspose(self.features, k, strides=s, padding="SAME", name="conv")(x)
         else:
             x = nn.Conv(self.features, k, strides=s, padding="SAME", name="conv")(x)
@@ -113,6 +176,7 @@ class GRConvNet(nn.Module):
     """
 
     config: GRConvNetConfig = GRConvNetConfig()
+    blocked: bool = True  # the 9×9 layers by ``blocked_conv`` (False: plain nn.Conv, to compare)
 
     @nn.compact
     def __call__(self, rgb, depth, train: bool = False):
@@ -122,14 +186,14 @@ class GRConvNet(nn.Module):
             raise ValueError(f"GR-ConvNet needs H, W multiples of 4 and matching depth, got "
                              f"rgb {rgb.shape}, depth {depth.shape}")
         x = preprocess_image(rgb, depth)
-        x = _ConvBN(c, 9)(x, train)
+        x = _ConvBN(c, 9, blocked=self.blocked)(x, train)
         x = _ConvBN(2 * c, 4, 2)(x, train)
         x = _ConvBN(4 * c, 4, 2)(x, train)
         for _ in range(self.config.res_blocks):
             x = _Residual(4 * c)(x, train)
         x = _ConvBN(2 * c, 4, 2, transpose=True)(x, train)
         x = _ConvBN(c, 4, 2, transpose=True)(x, train)
-        x = _ConvBN(c, 9, 1, transpose=True)(x, train)
+        x = _ConvBN(c, 9, 1, transpose=True, blocked=self.blocked)(x, train)
         heads = nn.Conv(4, (2, 2), padding="SAME", name="heads")(x)
         return {k: heads[..., i] for i, k in enumerate(("quality", "cos", "sin", "width"))}
 
