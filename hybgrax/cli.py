@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import io
+import os
 import pkgutil
 import sys
 
@@ -89,8 +91,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def keep_stdout_ours() -> None:
+    """From now on, what C code writes to file descriptor 1 goes to stderr; Python's
+    ``sys.stdout`` keeps the real standard output.
+
+    pybullet prints from C to descriptor 1, also outside the loads that ``hybgrax.sim.bullet.
+    quiet`` guards: a destructor's ``Error: InMemoryFile…`` line after a URDF that failed to
+    load, at disconnect or at exit. Moved for the rest of the process, none of it can precede
+    or follow a ``--json`` object. Only done when ``sys.stdout`` is descriptor 1 itself (not
+    under a test's capture, nor when a caller has redirected it)."""
+    try:
+        if sys.stdout.fileno() != 1:
+            return
+        sys.stdout.flush()
+        real = os.dup(1)
+    except (AttributeError, ValueError, OSError, io.UnsupportedOperation):
+        return
+    os.dup2(2, 1)
+    sys.stdout = io.TextIOWrapper(os.fdopen(real, "wb", buffering=0), write_through=True,
+                                  encoding=sys.stdout.encoding, errors=sys.stdout.errors,
+                                  line_buffering=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    keep_stdout_ours()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
