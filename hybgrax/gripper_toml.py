@@ -153,7 +153,11 @@ def save_gripper(spec: GripperSpec, path: str | os.PathLike) -> None:
 
 def load_gripper(path: str | os.PathLike) -> GripperSpec:
     """Read a gripper TOML file. Raises ValueError (with the path) on any problem."""
+    from hybgrax.images import file_problem
+
     path = os.fspath(path)
+    if (why := file_problem(path)) is not None:
+        raise ValueError(f"gripper {why}" if why.startswith("file not found") else why)
     try:
         with open(path, "rb") as fh:
             d = tomllib.load(fh)

@@ -32,11 +32,14 @@ def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np
 
     Returns (H, W) or (H, W, C) as ``flags`` reads it (colour in OpenCV's BGR(A) order; the
     file's dtype with the default ``IMREAD_UNCHANGED``, e.g. uint8, uint16 or float32).
+    Pixels as stored: a JPEG's EXIF orientation is not applied (the depth image it pairs with
+    has none, so turning the colour image alone would misalign the two).
     """
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise ValueError(f"file not found: {path}")
-    img = cv2.imread(path, flags)
+    if (why := file_problem(path)) is not None:
+        raise ValueError(why)
+    img = cv2.imread(path, flags if flags == cv2.IMREAD_UNCHANGED
+                     else flags | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise ValueError(f"not an image (or an unsupported format): {path}")
     return img
@@ -75,8 +78,8 @@ def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarra
         raise ValueError(f"depth scale must be a positive number of metres per unit, got {scale}")
     path = os.fspath(path)
     if path.lower().endswith(".npy"):
-        if not os.path.isfile(path):
-            raise ValueError(f"file not found: {path}")
+        if (why := file_problem(path)) is not None:
+            raise ValueError(why)
         with open(path, "rb") as fh:
             magic = fh.read(6)
         if magic != b"\x93NUMPY":
@@ -104,6 +107,26 @@ def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarra
 
 
 MIN_IMAGE_SIDE = 16  # px: the smallest image side the pipeline and the labeller take
+
+
+def file_problem(path) -> str | None:
+    """Why ``path`` cannot be read as a file ("file not found: …", "… is a directory", "… is
+    not a regular file (a FIFO, socket or device)", "… cannot be read (too many levels of
+    symbolic links)"), or None when it is a regular file. Checked before opening: a FIFO
+    would block the open until something writes to it."""
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return f"file not found: {path}"
+    except OSError as e:
+        return f"{path} cannot be read ({e.strerror.lower() if e.strerror else e})"
+    if stat.S_ISDIR(mode):
+        return f"{path} is a directory, not a file"
+    if not stat.S_ISREG(mode):
+        return f"{path} is not a regular file (a FIFO, socket or device)"
+    return None
 
 
 def folder_problem(path) -> str | None:

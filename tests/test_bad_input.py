@@ -257,6 +257,29 @@ ARG_CASES = [
      "--min-grasps: '-1' is not an integer"),
     (["train", "grconvnet", "--synthetic", "4", "--size", "32", "--workdir", "w", "--init",
       "nowhere"], "GR-ConvNet checkpoint not found: nowhere/checkpoints"),
+    (["predict", "--gripper", "2f", "--px-per-m", "5"],
+     "would be 22400×22400 px at the training scale (500 px/m), outside [16, 1024] px a side"),
+    (["predict", "--gripper", "2f", "--px-per-m", "1e-300"], "px at the training scale"),
+    (["predict", "--gripper", "2f", "--px-per-m", "1e308"], "outside [16, 1024] px a side"),
+    (["eval", "sim", "--objects", "named", "--gripper", "2f", "--trials", "1000000000"],
+     "--trials: '1000000000' is not an integer in [1, 1e+06]"),
+    (["sim", "trial", "--gripper", "2f", "--object", "duck_vhacd", "--theta", "1e308",
+      "--width", "0.05"], "--theta: '1e308' is not a finite number in [-3600, 3600]"),
+    (["train", "grconvnet", "--synthetic", "4", "--workdir", "w", "--steps", "0"],
+     "--steps: '0' is not an integer ≥ 1"),
+    (["train", "grconvnet", "--synthetic", "4", "--workdir", "w", "--lr", "nan"],
+     "--lr: 'nan' is not a finite number in (0, 1]"),
+    (["train", "grconvnet", "--synthetic", "-5", "--workdir", "w"], "--synthetic: '-5'"),
+    (["train", "gadanext", "--synthetic", "8", "--workdir", "w", "--batch-size", "0"],
+     "--batch-size: '0' is not an integer in [1, 65536]"),
+    (["train", "gadanext", "--synthetic", "8", "--workdir", "w", "--n-neg", "-1"],
+     "--n-neg: '-1' is not an integer in [1, 256]"),
+    (["train", "drlr", "--gripper", "2f", "--workdir", "w", "--lr", "nan"], "--lr: 'nan'"),
+    (["train", "drlr", "--gripper", "2f", "--workdir", "w", "--num-envs", "0"],
+     "--num-envs: '0'"),
+    (["demo", "--seed", "-1"], "--seed: '-1' is not an integer ≥ 0"),
+    (["label", "--dataset", ".", "--gripper", "2f", "--out", "p", "--span", "1e308"],
+     "--span: '1e308' is not a finite number in [1, 8192]"),
 ]
 
 
@@ -505,3 +528,36 @@ def test_label_skips_and_names_a_too_small_image(capsys, tmp_path):
     assert code == 0 and out["images_skipped"] == 1 and out["images_labelled"] == 1
     (skip,) = out["skipped"]
     assert "dot" in skip["image"] and skip["why"].startswith("image too small: 12×12 px"), skip
+
+
+def test_fifos_and_symlink_loops_are_named_not_waited_on(capsys, tmp_path):
+    """A FIFO would block ``open`` until something writes to it (the CLI hung); a symlink loop
+    was "file not found". Both get one line naming the path."""
+    from hybgrax.cli import main
+
+    os.mkfifo(tmp_path / "g.toml")
+    os.mkfifo(tmp_path / "d.tiff")
+    os.symlink(tmp_path / "loop2", tmp_path / "loop1")
+    os.symlink(tmp_path / "loop1", tmp_path / "loop2")
+    rgb = os.path.join(os.path.dirname(__file__), "..", "hybgrax", "assets",
+                       "sample_scene_rgb.png")
+    for argv, needle in (
+            (["score", "--gripper", str(tmp_path / "g.toml")], "g.toml is not a regular file"),
+            (["predict", "--gripper", "2f", "--rgb", rgb, "--depth", str(tmp_path / "d.tiff")],
+             "d.tiff is not a regular file (a FIFO, socket or device)"),
+            (["predict", "--gripper", "2f", "--rgb", str(tmp_path / "loop1"), "--depth",
+              str(tmp_path / "d.tiff")], "loop1 cannot be read (too many levels of symbolic")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_sim_trial_json_stdout_holds_nothing_of_pybullets(tmp_path):
+    """A URDF pybullet cannot load: its C destructor's "Error: InMemoryFile…" line went to
+    stdout after the error; now stdout is empty and stderr ends with our one line."""
+    (tmp_path / "empty.urdf").write_text("")
+    r = _cli("sim", "trial", "--gripper", "2f", "--width", "0.05", "--json", "--object",
+             str(tmp_path / "empty.urdf"))
+    assert r.returncode == 2 and r.stdout == "", (r.stdout, r.stderr)
+    assert r.stderr.strip().splitlines()[-1].startswith("hybgrax sim: error: ")
+    assert "pybullet build time" not in r.stderr  # the import banner is dropped

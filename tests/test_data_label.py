@@ -101,8 +101,12 @@ def test_span_rule_without_camera(tmp_path, capsys):
     s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert s["scale"] == {"kind": "span", "span": 100.0, "px_per_m": None}
     np.testing.assert_allclose(load_patch_set(tmp_path / "o").get([0])["scale"], 100 / 64)
-    assert _label(root, tmp_path / "p", "--scale", "metric") == 0
-    assert "camera intrinsics" in capsys.readouterr().out  # reported per image
+    assert _label(root, tmp_path / "p", "--scale", "metric") == 3  # every image skipped
+    out = capsys.readouterr()
+    assert "camera intrinsics" in out.out  # reported per image
+    assert out.err.strip().splitlines()[-1] == (
+        f"hybgrax label: no patch written: all 1 image(s) of {root} were skipped (reasons "
+        f"under 'skipped')")
 
 
 @pytest.mark.slow

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
-from hybgrax.cli import add_q_arguments, q_from_args
+from hybgrax.cli import add_q_arguments, number, q_from_args
 
 __all__ = ["register", "run_label"]
 
@@ -18,12 +19,13 @@ def register(subparsers) -> None:
         description="Crop 64×64 RGB-D patches at every grasp centre of a dataset, derive the "
                     "object mask from depth, score every (θ, w) candidate of the gripper with Q "
                     "and keep the best feasible ones as weak labels. Writes memory-mappable "
-                    "shards and a manifest; rerunning resumes.")
+                    "shards and a manifest; rerunning resumes. Exit code 3 when every image "
+                    "was skipped (the reasons are listed) and no patch written.")
     p.add_argument("--dataset", required=True, help="dataset folder")
     p.add_argument("--format", choices=("jacquard", "cornell"), default="jacquard")
     p.add_argument("--gripper", required=True, help="preset name or TOML file")
     p.add_argument("--out", required=True, help="output folder of the patch set")
-    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--workers", type=number(1, 256, integer=True), default=1, help="processes (default 1)")
     add_q_arguments(p)
     p.add_argument("--grid", choices=("train", "coarse", "exhaustive", "authors"), default="train",
                    help="candidate grid (default: train, 10° × 4 px)")
@@ -33,9 +35,9 @@ def register(subparsers) -> None:
                    help="mask the labels are scored on: from depth (paper) or ground truth")
     p.add_argument("--scale", choices=("auto", "metric", "span"), default="auto",
                    help="patch scale rule: metric needs camera.json (auto: metric if present)")
-    p.add_argument("--span", type=float, default=None,
+    p.add_argument("--span", type=number(1, 8192), default=None,
                    help="image px a patch spans for --scale span (default: per format)")
-    p.add_argument("--images-per-shard", type=int, default=32)
+    p.add_argument("--images-per-shard", type=number(1, 100_000, integer=True), default=32)
     p.add_argument("--strict", action="store_true",
                    help="fail on the first image with a missing or malformed file")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
@@ -85,4 +87,9 @@ def run_label(args: argparse.Namespace) -> int:
               f"({c['images_skipped']} skipped, {c['patches_no_feasible']} patches with no "
               f"feasible candidate) in {m['wall_s']:.1f} s ({rate:.0f} patches/s), "
               f"{len(m['shards'])} shards → {summary['out']} [{m['content_hash'][:12]}]")
+    if c["patches"] == 0 and c["images_labelled"] == 0 and c["images_skipped"]:
+        # nothing could be read: say so, and exit 3 (as predict's "no grasp found")
+        print(f"hybgrax label: no patch written: all {c['images_skipped']} image(s) of "
+              f"{args.dataset} were skipped (reasons under 'skipped')", file=sys.stderr)
+        return 3
     return 0

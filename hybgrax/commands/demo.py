@@ -9,6 +9,7 @@ import time
 
 def register(subparsers) -> None:
     """Add ``hybgrax demo``."""
+    from hybgrax.cli import number
     from hybgrax.grippers import PAPER_GRIPPERS
 
     p = subparsers.add_parser(
@@ -17,14 +18,15 @@ def register(subparsers) -> None:
                     "each rendered RGB-D image for each gripper, execute the grasps; print SR, "
                     "CFR and ms per grasp, draw one row per gripper (image + grasp, lifted).")
     p.add_argument("--out", default="demo.png", help="picture to write (default demo.png)")
-    p.add_argument("--scenes", type=int, default=3, help="objects per gripper (1–6, default 3)")
+    p.add_argument("--scenes", type=number(1, 6, integer=True), default=3,
+                   help="objects per gripper (1–6, default 3)")
     p.add_argument("--gripper", action="append", choices=PAPER_GRIPPERS,
                    help="a gripper (repeatable; default: all five)")
     p.add_argument("--variant", default="hybgrasp",
                    choices=("hybgrasp", "gadanext", "drlr", "rule", "pm"))
     p.add_argument("--quick", action="store_true",
                    help="one scene, grippers 2f and 4f-v2 (a smoke run)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=number(0, integer=True), default=0)
     p.add_argument("--json", action="store_true", help="last line: the results as JSON")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_demo)

@@ -170,7 +170,7 @@ def register(sub) -> None:
                         f"±{VIEW_M:g})")
     t.add_argument("--y", type=number(-VIEW_M, VIEW_M), default=0.0,
                    help=f"grasp centre y, metres (±{VIEW_M:g})")
-    t.add_argument("--theta", type=number(), default=0.0,
+    t.add_argument("--theta", type=number(-3600, 3600), default=0.0,
                    help="closing-axis angle, degrees, counter-clockwise from +x seen from above")
     t.add_argument("--width", type=number(0, open_lo=True), required=True, help="opening width, metres")
     t.add_argument("--seed", type=number(0, integer=True), default=0, help="scene seed (object pose)")
@@ -195,7 +195,8 @@ def register(sub) -> None:
                         "centroid (hybgrax.eval.methods): rule-oracle, rule-label, pm-oracle, "
                         "pm-antipodal, gadanext-oracle, gadanext-cN (N = 0…8), gadanext-random; "
                         "or a registered method")
-    e.add_argument("--trials", type=number(1, integer=True), help="number of trials (default: one per object)")
+    e.add_argument("--trials", type=number(1, 1_000_000, integer=True),
+                   help="number of trials (default: one per object)")
     e.add_argument("--workers", type=number(1, 256, integer=True), default=1, help="worker processes")
     e.add_argument("--seed", type=number(0, integer=True), default=0)
     e.add_argument("--clutter", type=number(1, 16, integer=True), default=1,

@@ -33,11 +33,14 @@ def add_schedule_arguments(p, *, ckpt_every: int, log_every: int, eval_every: in
     """The arguments GR-ConvNet's and GAdaNext's trainers share (``hybgrax.train.common``'s
     split, seed, checkpoint / log / eval intervals, multi-host start, progress bar), with each
     trainer's default intervals."""
-    p.add_argument("--val-fraction", type=float, default=0.1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--ckpt-every", type=int, default=ckpt_every)
-    p.add_argument("--log-every", type=int, default=log_every)
-    p.add_argument("--eval-every", type=int, default=eval_every)
+    from hybgrax.cli import number
+
+    p.add_argument("--val-fraction", type=number(0, 0.9), default=0.1)
+    p.add_argument("--seed", type=number(0, integer=True), default=0)
+    p.add_argument("--ckpt-every", type=number(1, integer=True), default=ckpt_every)
+    p.add_argument("--log-every", type=number(1, integer=True), default=log_every)
+    p.add_argument("--eval-every", type=number(0, integer=True), default=eval_every,
+                   help="0: no validation during training")
     p.add_argument("--distributed", action="store_true",
                    help="multi-host: jax.distributed.initialize() from the environment")
     p.add_argument("--no-progress", action="store_true")

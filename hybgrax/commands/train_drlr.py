@@ -6,7 +6,7 @@ import json
 import shlex
 import sys
 
-from hybgrax.cli import add_q_arguments, q_from_args
+from hybgrax.cli import add_q_arguments, number, q_from_args
 
 
 def register_train(sub) -> None:
@@ -20,26 +20,26 @@ def register_train(sub) -> None:
     p.add_argument("--data", default="shapes",
                    help="directory (or file) of object-mask .npy/.npz files, or 'shapes[:N]' "
                         "for N generated masks (development; default: shapes = 4096 masks)")
-    p.add_argument("--max-masks", type=int, default=None, metavar="N",
+    p.add_argument("--max-masks", type=number(1, integer=True), default=None, metavar="N",
                    help="use at most N masks of --data, evenly spaced (the 9:1 split follows)")
     p.add_argument("--gripper", required=True, help="preset name or gripper .toml")
     p.add_argument("--workdir", required=True, help="output directory (resumes if it has one)")
-    p.add_argument("--seeds", type=int, default=1, help="parallel runs in one compiled call")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--updates", type=int, default=200, help="PPO updates (default 200)")
-    p.add_argument("--num-envs", type=int, default=64)
-    p.add_argument("--num-steps", type=int, default=64, help="rollout length per update")
-    p.add_argument("--epochs", type=int, default=4)
-    p.add_argument("--minibatches", type=int, default=4)
-    p.add_argument("--chunk", type=int, default=10, help="updates per jitted call")
-    p.add_argument("--lr", type=float, default=3e-4)
-    p.add_argument("--ent-coef", type=float, default=0.01)
-    p.add_argument("--embed", type=int, default=32, help="patch-embedding width")
-    p.add_argument("--hidden", type=int, default=256, help="last dense layer width")
+    p.add_argument("--seeds", type=number(1, 1024, integer=True), default=1, help="parallel runs in one compiled call")
+    p.add_argument("--seed", type=number(0, integer=True), default=0)
+    p.add_argument("--updates", type=number(1, integer=True), default=200, help="PPO updates (default 200)")
+    p.add_argument("--num-envs", type=number(1, 65536, integer=True), default=64)
+    p.add_argument("--num-steps", type=number(1, 65536, integer=True), default=64, help="rollout length per update")
+    p.add_argument("--epochs", type=number(1, 1024, integer=True), default=4)
+    p.add_argument("--minibatches", type=number(1, 65536, integer=True), default=4)
+    p.add_argument("--chunk", type=number(1, integer=True), default=10, help="updates per jitted call")
+    p.add_argument("--lr", type=number(0, 1, open_lo=True), default=3e-4)
+    p.add_argument("--ent-coef", type=number(0, 10), default=0.01)
+    p.add_argument("--embed", type=number(1, 4096, integer=True), default=32, help="patch-embedding width")
+    p.add_argument("--hidden", type=number(1, 65536, integer=True), default=256, help="last dense layer width")
     p.add_argument("--init", choices=("weak", "uniform"), default="weak",
                    help="initial poses: perturbed weak labels (default) or uniform "
                         "('Only DRLR')")
-    p.add_argument("--eval-starts", type=int, default=4, help="starts per held-out mask")
+    p.add_argument("--eval-starts", type=number(1, 4096, integer=True), default=4, help="starts per held-out mask")
     add_q_arguments(p, default="paper")  # the shipped policies' reward: their cards reproduce
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true",

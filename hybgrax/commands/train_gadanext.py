@@ -8,6 +8,8 @@ from hybgrax.commands.train import add_schedule_arguments, schedule_kwargs
 
 
 def register_train(sub) -> None:
+    from hybgrax.cli import number
+
     """Add ``hybgrax train gadanext`` to the train group."""
     p = sub.add_parser(
         "gadanext", help="train GAdaNext (angle-width candidate scorer)",
@@ -19,16 +21,16 @@ def register_train(sub) -> None:
     p.add_argument("--test-data", action="append", default=[], metavar="PATCHES_DIR",
                    help="patch set evaluated after training (e.g. a gripper left out); "
                         "coarse-to-fine patch success per set goes to metrics.jsonl")
-    p.add_argument("--synthetic", type=int, default=0, metavar="N",
+    p.add_argument("--synthetic", type=number(0, integer=True), default=0, metavar="N",
                    help="instead of --data: N generated patches per --gripper (smoke runs)")
     p.add_argument("--gripper", action="append", default=[],
                    help="with --synthetic: preset name or .toml (repeatable; default 2f)")
     p.add_argument("--workdir", required=True)
-    p.add_argument("--steps", type=int, default=2000)
-    p.add_argument("--batch-size", type=int, default=128)
-    p.add_argument("--lr", type=float, default=2e-4)
-    p.add_argument("--n-neg", type=int, default=32, help="sampled negatives per patch")
-    p.add_argument("--dim", type=int, default=32, help="GAdaNext channel width C")
+    p.add_argument("--steps", type=number(1, integer=True), default=2000)
+    p.add_argument("--batch-size", type=number(1, 65536, integer=True), default=128)
+    p.add_argument("--lr", type=number(0, 1, open_lo=True), default=2e-4)
+    p.add_argument("--n-neg", type=number(1, 256, integer=True), default=32, help="sampled negatives per patch")
+    p.add_argument("--dim", type=number(1, 1024, integer=True), default=32, help="GAdaNext channel width C")
     p.add_argument("--arch", choices=("head", "paper"), default="head",
                    help="head (default: the trunk once per patch, a small head per candidate) "
                         "or paper (the whole ConvNeXt per candidate on RGB-D + mask, as the "

@@ -19,22 +19,22 @@ def register_train(sub) -> None:
     p.add_argument("--data", action="append", default=[], metavar="DIR",
                    help="Jacquard-format dataset folder (repeatable: several are trained on "
                         "together, e.g. both looks of hybgrax synth)")
-    p.add_argument("--synthetic", type=int, default=0, metavar="N",
+    p.add_argument("--synthetic", type=number(0, integer=True), default=0, metavar="N",
                    help="instead of --data: N generated box images (smoke runs)")
     p.add_argument("--workdir", required=True)
-    p.add_argument("--size", type=int, default=224, help="input side, px (multiple of 4)")
-    p.add_argument("--crop", type=int, default=None, metavar="PX",
+    p.add_argument("--size", type=number(16, 2048, integer=True), default=224, help="input side, px (multiple of 4)")
+    p.add_argument("--crop", type=number(16, integer=True), default=None, metavar="PX",
                    help="train on the central PX×PX of each resized image (same scale; "
                         "the fully convolutional model still runs on whole images)")
     p.add_argument("--depth", choices=("perfect", "stereo"), default="perfect")
-    p.add_argument("--limit", type=int, default=None, help="use the first N images only")
+    p.add_argument("--limit", type=number(1, integer=True), default=None, help="use the first N images only")
     p.add_argument("--min-grasps", type=number(0, integer=True), default=0, metavar="N",
                    help="leave out images with fewer than N ground-truth grasps (1: the scenes "
                         "of synth --look jacquard whose object nothing could lift)")
-    p.add_argument("--steps", type=int, default=5000)
-    p.add_argument("--batch-size", type=int, default=8)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--channels", type=int, default=8, help="channel width C (original: 32)")
+    p.add_argument("--steps", type=number(1, integer=True), default=5000)
+    p.add_argument("--batch-size", type=number(1, 4096, integer=True), default=8)
+    p.add_argument("--lr", type=number(0, 1, open_lo=True), default=1e-3)
+    p.add_argument("--channels", type=number(1, 256, integer=True), default=8, help="channel width C (original: 32)")
     p.add_argument("--init", metavar="CKPT", default=None,
                    help="start from this GR-ConvNet workdir's weights (fine-tune; e.g. "
                         "hybgrax/checkpoints/grconvnet); --channels must match")

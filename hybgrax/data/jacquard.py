@@ -239,7 +239,9 @@ def _need(path: Path) -> Path:
 
 
 def _imread(path, flags) -> np.ndarray:
-    img = cv2.imread(str(_need(Path(path))), flags)
+    """The image as stored (an EXIF orientation is not applied: the depth has none)."""
+    img = cv2.imread(str(_need(Path(path))), flags if flags == cv2.IMREAD_UNCHANGED
+                     else flags | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise DatasetFormatError(f"{path}: not a readable image")
     return img

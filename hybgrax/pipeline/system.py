@@ -15,6 +15,7 @@ from flax import struct
 from hybgrax.depth import REACH_TOLERANCE, level_table, object_mask_from_depth, table_plane
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
+from hybgrax.images import MIN_IMAGE_SIDE
 from hybgrax.models.gadanext import GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GraspPeaks
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
@@ -31,6 +32,7 @@ from hybgrax.rl.refine import refine
 
 __all__ = ["HybGrasp", "VARIANTS", "default_margin_px"]
 
+MAX_WORKING_SIDE = 1024  # px a side at the training scale (2 m of table): ``working_shape``
 CLEARANCE_PX = 2  # the collision clearance every pose gets, px (``default_margin_px``)
 
 
@@ -171,9 +173,20 @@ class HybGrasp:
 
     def working_shape(self, shape) -> tuple[int, int]:
         """The (h, w) GR-ConvNet sees for an input of ``shape``: scaled, rounded to multiples
-        of 4 (the network's stride)."""
+        of 4 (the network's stride). A ValueError where that is under ``MIN_IMAGE_SIDE`` or
+        over ``MAX_WORKING_SIDE`` px a side (an ``input_px_per_m`` that cannot be the
+        camera's: at the training scale's 2 mm per pixel 1024 px are 2 m of table)."""
         s = self.image_scale(shape)
+        if not math.isfinite(s * max(shape[:2])):
+            raise ValueError(f"input_px_per_m={self.input_px_per_m!r} makes the {shape[1]}×"
+                             f"{shape[0]} px image infinitely large at the training scale")
         h, w = (max(4, int(round(v * s / 4)) * 4) for v in shape[:2])
+        if max(h, w) > MAX_WORKING_SIDE or min(shape[0] * s, shape[1] * s) < MIN_IMAGE_SIDE:
+            raise ValueError(
+                f"the {shape[1]}×{shape[0]} px image at {TRAIN_PX_PER_M / s:g} px/m would be "
+                f"{_px(shape[1] * s)}×{_px(shape[0] * s)} px at the training scale ({TRAIN_PX_PER_M:g} px/m), outside "
+                f"[{MIN_IMAGE_SIDE}, {MAX_WORKING_SIDE}] px a side: is the image's px per "
+                f"metre (--px-per-m) right?")
         return h, w
 
 
@@ -382,6 +395,7 @@ class HybGrasp:
           ValueError: for mismatched or malformed shapes, or an image smaller than 16 px.
         """
         rgb, depth, single = check_images(rgb, depth)
+        self.working_shape(rgb.shape[1:])  # its range check, before anything is traced
         if single:  # unbatched: the cascade's and the restart's branches stay branches (under
             return _run_single(self, rgb[0], depth[0])  # vmap a cond computes both sides)
         return _run_batch(self, rgb, depth)
@@ -393,6 +407,10 @@ class HybGrasp:
         from hybgrax.pipeline.timing import timed
 
         return timed(self, rgb, depth, repeats)
+
+
+def _px(v: float) -> str:
+    return f"{v:.0f}" if v < 1e7 else f"{v:.3g}"
 
 
 @jax.jit
