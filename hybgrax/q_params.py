@@ -108,6 +108,9 @@ class QParams:
 
     def __post_init__(self):
         for name in _WEIGHTS + ("margin", "centre_power", "through_offset", "through_spread"):
+            if isinstance(getattr(self, name), (str, bytes)):
+                raise ValueError(f"QParams.{name} must be a number, got "
+                                 f"{getattr(self, name)!r}")
             a = _concrete(getattr(self, name))
             if a is None:
                 continue
