@@ -95,7 +95,7 @@ def _palm(spec: GripperSpec, theta, size: int, margin):
     cx, cy = jnp.asarray(spec.palm_center, jnp.float32)
     hx, hy = jnp.asarray(spec.palm_size, jnp.float32) / 2
     inside = (jnp.abs(px - cx) <= hx + margin) & (jnp.abs(py - cy) <= hy + margin)
-    return inside & (hx > 0) & (hy > 0)
+    return inside & (hx > 0)  # no palm: both sizes 0 (a GripperSpec has both or neither)
 
 
 def render_pose(spec: GripperSpec, theta, width, size: int = 64, margin=0.0):

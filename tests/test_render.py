@@ -125,6 +125,7 @@ def test_palm_hand_worked_edges_margin_and_rotation():
     small = np.zeros((64, 64), bool)
     small[30:34, 31:33] = True  # a palm under 2 px: half-sizes 0.75, 1.5
     assert (_palm_only(((0, 0), (1.5, 3)), 0.0) == small).all()
+    assert (_palm_only(((0, 0), (3, 1.5)), 0.0) == small.T).all()
 
 
 @pytest.mark.parametrize("margin", [0.0, 0.8])
