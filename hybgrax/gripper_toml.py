@@ -114,6 +114,8 @@ def gripper_from_dict(d: dict, *, source: str = "gripper") -> GripperSpec:
         if max(max(abs(x) for x in pair["center"]), *pair["size"]) > MAX_WIDTH_PX:
             raise ValueError(f"{source}: palm sizes must be at most {MAX_WIDTH_PX:g} px")
         palm = (pair["center"], pair["size"])
+    if not isinstance(d.get("name", "custom"), str):
+        raise ValueError(f"{source}: name must be a string, got {d['name']!r}")
     try:
         return make_gripper(
             rows,

@@ -72,7 +72,8 @@ def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarra
 
     Raises:
       ValueError: naming the file: missing, not a NumPy array / image, not single-channel,
-        integer without ``scale``, or without a single valid reading.
+        integer without ``scale``, without a single valid reading, or with a median reading
+        outside ``DEPTH_RANGE_M`` (0.05–20 m: float millimetres read as metres, say).
     """
     if scale is not None and not (np.isfinite(scale) and scale > 0):
         raise ValueError(f"depth scale must be a positive number of metres per unit, got {scale}")
@@ -100,10 +101,22 @@ def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarra
     if scale is None and not np.issubdtype(d.dtype, np.floating):
         raise ValueError(f"depth must be float metres, got {d.dtype} "
                          f"({integer_depth_hint(d)}): {path}")
+    raw = d
     d = d.astype(np.float32) * np.float32(1.0 if scale is None else scale)
-    if not (np.isfinite(d) & (d > 0)).any():
+    valid = np.isfinite(d) & (d > 0)
+    if not valid.any():
         raise ValueError(f"depth has no valid reading (all NaN, ±inf or ≤ 0): {path}")
+    med = float(np.median(d[valid]))
+    if not DEPTH_RANGE_M[0] <= med <= DEPTH_RANGE_M[1]:  # float millimetres read as metres
+        hint = (integer_depth_hint(np.where(np.isfinite(raw), raw, 0)) if scale is None
+                else "check --depth-scale")
+        raise ValueError(f"depth's median reading is {med:g} m, not a camera's distance to "
+                         f"a table ({DEPTH_RANGE_M[0]:g}–{DEPTH_RANGE_M[1]:g} m; {hint}): "
+                         f"{path}")
     return d
+
+
+DEPTH_RANGE_M = (0.05, 20.0)  # the median depth ``read_depth`` takes for a tabletop camera
 
 
 MIN_IMAGE_SIDE = 16  # px: the smallest image side the pipeline and the labeller take
@@ -171,6 +184,23 @@ def integer_depth_hint(d: np.ndarray, how: str = "give --depth-scale {unit}") ->
         unit=f"{unit:g}")
 
 
+def output_problem(path, *, image: bool = True) -> str | None:
+    """Why a file cannot be written at ``path`` (its folder missing or not writable, the path a
+    folder, with ``image`` an extension OpenCV cannot write), or None. Commands check their
+    outputs with it before the work, not after."""
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(d):
+        return f"output directory does not exist: {d} (for {path})"
+    if os.path.isdir(path):
+        return f"output is a directory, not {'an image ' if image else 'a '}file: {path}"
+    if not os.access(d, os.W_OK):
+        return f"output directory is not writable: {d} (for {path})"
+    if image and not cv2.haveImageWriter(path):
+        return f"could not write image {path} (unsupported extension?)"
+    return None
+
+
 def write_image(path: str | os.PathLike, img: np.ndarray) -> None:
     """Write an image atomically; raise ValueError if OpenCV cannot encode it there (nothing
     is left behind) or the path is a directory. ``img``: (H, W) or (H, W, 3|4) in OpenCV's
@@ -178,11 +208,8 @@ def write_image(path: str | os.PathLike, img: np.ndarray) -> None:
     path = os.fspath(path)
     root, ext = os.path.splitext(path)
     tmp = f"{root}.tmp{ext or '.png'}"
-    d = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(d):
-        raise ValueError(f"output directory does not exist: {d} (for {path})")
-    if os.path.isdir(path):
-        raise ValueError(f"output is a directory, not an image file: {path}")
+    if (why := output_problem(path)) is not None:
+        raise ValueError(why)
     try:
         ok = cv2.imwrite(tmp, img)
     except cv2.error:

@@ -125,6 +125,7 @@ def _files(tmp_path):
     np.save(tmp_path / "cm.npy", np.full((64, 64), 70, np.uint16))
     np.save(tmp_path / "rgbd.npy", np.full((64, 64, 3), 0.7, np.float32))
     np.save(tmp_path / "small.npy", np.full((32, 32), 0.7, np.float32))
+    np.save(tmp_path / "mmf.npy", np.full((64, 64), 700.0, np.float32))
     (tmp_path / "empty.npy").write_bytes(b"")
     (tmp_path / "text.npy").write_text("abcd")
     (tmp_path / "outdir").mkdir()
@@ -139,6 +140,8 @@ PREDICT_CASES = [
     ("cm.npy", [], "in centimetres that is 0.7 m; give --depth-scale 0.01"),
     ("rgbd.npy", [], "single-channel"),
     ("small.npy", [], "sizes differ"),
+    ("mmf.npy", [], "median reading is 700 m, not a camera's distance to a table (0.05–20 m; "
+                    "median reading 700: in millimetres that is 0.7 m; give --depth-scale 0.001"),
     ("empty.npy", [], "empty file"),
     ("text.npy", [], "no .npy header"),
     ("missing.npy", [], "file not found"),
@@ -195,6 +198,8 @@ TOML_CASES = [
      + "\n[palm]\ncenter = [0, 0]\nsize = [inf, 2]\n", "palm.size[0] must be finite"),
     ("palmneg.toml", "width_min = 9\nwidth_max = 49\n" + GOOD_FINGERS
      + "\n[palm]\ncenter = [0, 0]\nsize = [4, -2]\n", "palm.size[1] must be positive"),
+    ("nameint.toml", "name = 42\nwidth_min = 9\nwidth_max = 49\n" + GOOD_FINGERS,
+     "name must be a string, got 42"),
 ]
 
 
@@ -278,6 +283,14 @@ ARG_CASES = [
     (["train", "drlr", "--gripper", "2f", "--workdir", "w", "--num-envs", "0"],
      "--num-envs: '0'"),
     (["demo", "--seed", "-1"], "--seed: '-1' is not an integer ≥ 0"),
+    (["eval", "sim", "--objects", "named", "--gripper", "2f", "--records", "."],
+     "--records: output is a directory, not a file: ."),
+    (["eval", "sim", "--objects", "named", "--gripper", "2f", "--records", "no/r.jsonl"],
+     "--records: output directory does not exist"),
+    (["sim", "trial", "--gripper", "2f", "--object", "duck_vhacd", "--width", "0.05",
+      "--mass", "1e308"], "--mass: '1e308' is not a finite number in (0, 1000]"),
+    (["gripper", "show", "2f", "--thetas", "1e308", "--out", "x.png"], "--thetas: '1e308'"),
+    (["score", "--gripper", "2f", "--out", "x.xyz"], "could not write image x.xyz"),
     (["label", "--dataset", ".", "--gripper", "2f", "--out", "p", "--span", "1e308"],
      "--span: '1e308' is not a finite number in [1, 8192]"),
 ]
@@ -384,7 +397,8 @@ def test_predict_depth_scale_reads_millimetres_as_the_same_scene(capsys, tmp_pat
 
 @pytest.mark.parametrize("side,needle", [(1, "smaller than the closed 2f gripper"),
                                          (20, "smaller than the closed 2f gripper"),
-                                         (4000, "at most 256 px")])
+                                         (4000, "at most 256 px"),
+                                         (64, "the mask has no object pixel")])
 def test_score_refuses_masks_it_cannot_judge(capsys, tmp_path, side, needle):
     """A 1×1 mask used to get "feasible" candidates (its fingers on unseen pixels); a 4000 px
     one ended in a JaxRuntimeError."""
@@ -394,7 +408,8 @@ def test_score_refuses_masks_it_cannot_judge(capsys, tmp_path, side, needle):
     from hybgrax.cli import main
 
     m = np.zeros((side, side), np.uint8)
-    m[side // 2, side // 2] = 255
+    if side != 64:  # 64: an empty mask
+        m[side // 2, side // 2] = 255
     cv2.imwrite(str(tmp_path / "m.png"), m)
     assert main(["score", "--gripper", "2f", "--mask", str(tmp_path / "m.png"), "--json"]) == 2
     err = capsys.readouterr().err
@@ -561,3 +576,25 @@ def test_sim_trial_json_stdout_holds_nothing_of_pybullets(tmp_path):
     assert r.returncode == 2 and r.stdout == "", (r.stdout, r.stderr)
     assert r.stderr.strip().splitlines()[-1].startswith("hybgrax sim: error: ")
     assert "pybullet build time" not in r.stderr  # the import banner is dropped
+
+
+def test_weights_with_nan_are_refused_at_load(tmp_path):
+    """A run trained with a diverging learning rate saved NaN weights, which predict read as
+    "no grasp found" (or, for DRLR, as a silently different pose)."""
+    import shutil
+
+    import jax
+    import numpy as np
+
+    from importlib import resources
+
+    from hybgrax.rl.io import load_policy, save_policy
+    from hybgrax.train.common import check_finite
+
+    pol = load_policy(str(resources.files("hybgrax") / "checkpoints" / "drlr" / "2f"))
+    bad = jax.tree.map(lambda v: np.full_like(np.asarray(v), np.nan), pol.params)
+    save_policy(str(tmp_path / "nan"), bad, pol.meta)
+    with pytest.raises(ValueError, match=r"DRLR policy .*nan: its weights hold NaN or inf"):
+        load_policy(str(tmp_path / "nan"))
+    check_finite(pol.params, "the shipped policy")  # finite: no error
+    shutil.rmtree(tmp_path / "nan")

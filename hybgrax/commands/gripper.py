@@ -39,7 +39,7 @@ def register(sub) -> None:
     show = g.add_parser("show", help="draw open footprint and closing sweep at a few poses")
     show.add_argument("gripper", help="preset name or FILE.toml")
     show.add_argument("--out", required=True, help="output image, e.g. gripper.png")
-    show.add_argument("--thetas", type=number(), nargs="+", default=[0.0, 30.0, 90.0],
+    show.add_argument("--thetas", type=number(-3600, 3600), nargs="+", default=[0.0, 30.0, 90.0],
                       help="angles in degrees (default: 0 30 90)")
     show.add_argument("--widths", type=number(1, 1000), nargs="+", help="widths in px (default: min mid max)")
     show.set_defaults(func=_show)

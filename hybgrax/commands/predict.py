@@ -88,6 +88,10 @@ def _predict(args) -> int:
     if args.rgb is None:
         args.rgb, args.depth, _ = sample_scene_paths()
     spec = resolve_gripper(args.gripper)
+    from hybgrax.images import output_problem
+
+    if args.out and (why := output_problem(args.out)) is not None:
+        raise ValueError(why)
     rgb = cv2.cvtColor(read_image(args.rgb, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     depth = read_depth(args.depth, scale=args.depth_scale)
     if depth.shape != rgb.shape[:2]:

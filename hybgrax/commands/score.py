@@ -60,8 +60,14 @@ def _score(args) -> int:
     if args.top < 1:
         raise ValueError(f"--top must be at least 1, got {args.top}")
     spec = resolve_gripper(args.gripper)
+    from hybgrax.images import output_problem
+
+    if args.out and (why := output_problem(args.out)) is not None:
+        raise ValueError(why)
     path = args.mask or sample_mask_path()
     mask = read_mask(path)
+    if not mask.any():
+        raise ValueError(f"{path}: the mask has no object pixel (object = non-zero)")
     cands = score_mask(mask, spec, args.grid, args.top, q_from_args(args))
     if args.out:
         from hybgrax.images import write_image

@@ -28,6 +28,10 @@ def _trial(args) -> int:
     from hybgrax.sim.trials import Grasp, Scene
 
     spec = resolve_gripper(args.gripper)
+    from hybgrax.images import output_problem
+
+    if args.out and (why := output_problem(args.out)) is not None:
+        raise ValueError(why)
     lo_m, hi_m = (float(v) / float(spec.px_per_m) for v in (spec.width_min, spec.width_max))
     if not lo_m - 1e-9 <= args.width <= hi_m + 1e-9:
         raise ValueError(f"--width {args.width:g} m is outside {spec.name}'s range "
@@ -98,6 +102,10 @@ def _eval_sim(args) -> int:
     from hybgrax.eval.runner import evaluate
 
     spec = resolve_gripper(args.gripper)
+    from hybgrax.images import output_problem
+
+    if args.records and (why := output_problem(args.records, image=False)) is not None:
+        raise ValueError(f"--records: {why}")
     objs = _objects(args)
     if args.mask is not None and args.method not in ("rule-oracle", "pm-oracle"):
         raise ValueError(f"--mask applies to rule-oracle and pm-oracle only, not "
@@ -149,9 +157,10 @@ def _eval_sim(args) -> int:
 
 def _object_args(p, *, flag: str, help_: str) -> None:
     p.add_argument(flag, required=True, help=help_)
-    p.add_argument("--scale", type=number(0, open_lo=True), default=1.0,
+    p.add_argument("--scale", type=number(0, 1000, open_lo=True), default=1.0,
                    help="scale of OBJ/STL meshes in a folder (0.001 for millimetres)")
-    p.add_argument("--mass", type=number(0, open_lo=True), default=0.1, help="mass of OBJ/STL meshes, kg")
+    p.add_argument("--mass", type=number(0, 1000, open_lo=True), default=0.1,
+                   help="mass of OBJ/STL meshes, kg")
 
 
 def register(sub) -> None:

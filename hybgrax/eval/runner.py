@@ -212,6 +212,10 @@ def write_records(path: str, report: EvalReport) -> None:
     import json
     import os
 
+    from hybgrax.images import output_problem
+
+    if (why := output_problem(path, image=False)) is not None:
+        raise ValueError(why)
     tmp = f"{path}.tmp"
     with open(tmp, "w") as fh:
         for r in report.records:

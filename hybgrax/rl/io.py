@@ -133,7 +133,8 @@ def save_policy(directory: str, params: Any, meta: dict) -> None:
 
 
 def load_policy(directory: str) -> Policy:
-    """Load a policy written by ``save_policy`` (or a shipped one)."""
+    """Load a policy written by ``save_policy`` (or a shipped one); a ValueError for weights
+    with NaN or inf (``hybgrax.train.common.check_finite``)."""
     meta_path = os.path.join(directory, POLICY_META)
     if not os.path.exists(meta_path):
         raise FileNotFoundError(f"no {POLICY_META} in {directory}")
@@ -147,6 +148,9 @@ def load_policy(directory: str) -> Policy:
     like = net.init(jax.random.key(0), jnp.zeros((1, size, size, 3), jnp.uint8))
     with open(os.path.join(directory, POLICY_FILE), "rb") as f:
         params = serialization.from_bytes(like, f.read())
+    from hybgrax.train.common import check_finite
+
+    check_finite(params, f"DRLR policy {directory}")
     return Policy(params=params, network=net, meta=meta)
 
 

@@ -42,7 +42,7 @@ unrolled per parameter), with ``rbg`` in 3-5 s. Training-step keys stay threefry
 
 __all__ = ["INIT_PRNG_NOTE", "TrainState", "make_data_mesh", "init_distributed", "replicate", "shard_batch",
            "batch_indices", "split_groups", "Checkpointer", "MetricsLog", "run_loop",
-           "step_key", "load_trained"]
+           "step_key", "load_trained", "check_finite", "resume_run", "batch_getter"]
 
 
 @struct.dataclass
@@ -244,7 +244,20 @@ def load_trained(path, kind: str, name: str, abstract_state: Callable[[dict], An
         state, _ = ckpt.restore(abstract_state(saved))
     finally:
         ckpt.close()
+    check_finite(state.params, f"{name} checkpoint {workdir}")
     return saved, state
+
+
+def check_finite(params, what: str) -> None:
+    """A ValueError naming ``what`` when a parameter pytree holds NaN or ±inf (a run that
+    diverged, e.g. with too high a learning rate): such weights give NaN scores everywhere,
+    which would read as "no grasp found"."""
+    bad = [jax.tree_util.keystr(k) for k, v in jax.tree_util.tree_leaves_with_path(params)
+           if not np.isfinite(np.asarray(v)).all()]
+    if bad:
+        raise ValueError(f"{what}: its weights hold NaN or inf ({len(bad)} of "
+                         f"{len(jax.tree.leaves(params))} arrays, e.g. {bad[0]}): a diverged "
+                         f"run? Train it again")
 
 
 class MetricsLog:
