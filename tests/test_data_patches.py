@@ -123,3 +123,46 @@ def test_jacquard_span_is_the_1024_to_224_resize():
     assert TRAIN_SIDE == 224
     assert default_span("jacquard") == pytest.approx(64 * 1024 / TRAIN_SIDE, rel=1e-12)
     assert default_span("cornell") == 64.0  # Cornell's 640 × 480 images are used as they are
+
+
+def test_metric_scale_is_the_median_depth_of_a_5x5_window():
+    """The metric rule's depth at a centre (module docstring): the median of the valid
+    readings (finite, > 0) in the 5×5 window around its nearest pixel, clipped at the border;
+    the image's median valid depth where the window has none; an error where nothing is valid."""
+    rng = np.random.default_rng(4)
+    depth = rng.uniform(0.5, 0.9, (40, 50)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.3] = np.nan
+    depth[rng.random(depth.shape) < 0.1] = 0.0
+    depth[10:17, 20:27] = np.nan  # a window with no valid reading around (23, 13)
+    cam = make_camera(50)
+    rec = ImageRecord("k", np.zeros((40, 50, 3), np.uint8), depth, None, Grasps.empty(), cam)
+    centres = np.array([[0.0, 0.0], [49.0, 39.0], [10.4, 20.6], [23.0, 13.0], [2.5, 37.5],
+                        [30.0, 5.0]])
+    got = patch_scales(rec, centres, ScaleRule("metric", px_per_m=400.0))
+    ok = np.isfinite(depth) & (depth > 0)
+    for (x, y), s in zip(centres, got):
+        c, r = int(round(x)), int(round(y))
+        win = depth[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3]
+        win = win[np.isfinite(win) & (win > 0)]
+        z = np.median(win) if win.size else np.median(depth[ok])
+        assert s == pytest.approx(cam.fx / (400.0 * z), rel=1e-6), (x, y)
+    none = ImageRecord("k", rec.rgb, np.full((40, 50), np.nan, np.float32), None,
+                       Grasps.empty(), cam)
+    with pytest.raises(ValueError, match="^k: no valid depth to set the patch scale$"):
+        patch_scales(none, centres[:1], ScaleRule("metric", px_per_m=400.0))
+    np.testing.assert_array_equal(patch_scales(rec, centres, ScaleRule("span", span=96.0),
+                                               size=32), np.full(6, 3.0))
+
+
+@pytest.mark.parametrize("kw,needle", [
+    (dict(kind="metric"), "metric scale rule needs px_per_m > 0, got None"),
+    (dict(kind="metric", px_per_m=-2.0), "metric scale rule needs px_per_m > 0, got -2.0"),
+    (dict(kind="span"), "span scale rule needs span > 0 image px, got None"),
+    (dict(kind="span", span=0.0), "span scale rule needs span > 0 image px, got 0.0"),
+    (dict(kind="pixels", span=3.0), "scale rule must be 'metric' or 'span', got 'pixels'"),
+])
+def test_scale_rule_checks(kw, needle):
+    with pytest.raises(ValueError, match=f"^{needle}$"):
+        ScaleRule(**kw)
+    ScaleRule("metric", px_per_m=1.0)  # the smallest valid ones construct
+    ScaleRule("span", span=1e-3)
