@@ -360,6 +360,7 @@ def test_label_refuses_a_folder_with_nothing_to_label(capsys, tmp_path):
         assert len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow  # 22 s (two predictions); CI runs it
 def test_predict_depth_scale_reads_millimetres_as_the_same_scene(capsys, tmp_path):
     """A uint16 millimetre PNG with ``--depth-scale 0.001`` gives the grasp of the same scene in
     float metres; without it the file is refused (never read as metres)."""

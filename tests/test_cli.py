@@ -82,6 +82,7 @@ def test_gripper_show_writes_png(capsys, tmp_path):
     assert (np.abs(img.astype(int) - [130, 60, 20]).sum(-1) == 0).sum() > 100
 
 
+@pytest.mark.slow  # 17 s (a fresh interpreter); CI runs it
 def test_console_script_entry_point():
     """The installed ``hybgrax`` script (not only ``python -m``) reaches ``cli.main`` and its
     exit codes."""

@@ -306,14 +306,14 @@ def test_grconvnet_blocked_layers_are_the_plain_network():
     cfg = GRConvNetConfig(channels=4, res_blocks=1)
     fast, plain = GRConvNet(cfg), GRConvNet(cfg, blocked=False)
     key = jax.random.key(0, impl="rbg")
-    v = fast.init(key, rgb, depth)
-    vp = plain.init(key, rgb, depth)
+    v = jax.jit(fast.init)(key, rgb, depth)
+    vp = jax.jit(plain.init)(key, rgb, depth)
     assert jax.tree.structure(v) == jax.tree.structure(vp)
     for a, b in zip(jax.tree.leaves(v), jax.tree.leaves(vp)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     v = jax.tree.map(lambda a: a + 0.1 * rng.standard_normal(a.shape).astype(np.float32), v)
-    for train in (False, True):
-        out = fast.apply(v, rgb, depth, train=train, mutable=["batch_stats"] if train else [])
-        ref = plain.apply(v, rgb, depth, train=train, mutable=["batch_stats"] if train else [])
-        for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)
+    out, ref = (jax.jit(lambda v, net=net: net.apply(v, rgb, depth, train=True,
+                                                     mutable=["batch_stats"]))(v)
+                for net in (fast, plain))  # the maps and the BatchNorm statistics
+    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)

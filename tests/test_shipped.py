@@ -23,7 +23,7 @@ from hybgrax.images import read_mask, sample_scene_paths
 CKPT = resources.files("hybgrax") / "checkpoints"
 
 
-@pytest.mark.parametrize("gripper", ["3f-v1", "4f-v2"])
+@pytest.mark.parametrize("gripper", ["3f-v1", pytest.param("4f-v2", marks=pytest.mark.slow)])
 def test_predict_on_sample_scene_with_shipped_models(gripper, capsys, tmp_path):
     assert os.path.isdir(CKPT / "grconvnet" / "checkpoints")
     assert os.path.isdir(CKPT / "gadanext" / "checkpoints")
