@@ -2,6 +2,8 @@
 
 import math
 
+import cv2
+
 import numpy as np
 import pytest
 
@@ -166,3 +168,70 @@ def test_scale_rule_checks(kw, needle):
         ScaleRule(**kw)
     ScaleRule("metric", px_per_m=1.0)  # the smallest valid ones construct
     ScaleRule("span", span=1e-3)
+
+
+def _coded_record(h=40, w=50, mask=True):
+    """An image whose pixels encode their own coordinates (depth = col + 1000·row)."""
+    rows, cols = np.mgrid[0:h, 0:w]
+    depth = (cols + 1000.0 * rows).astype(np.float32)
+    rgb = np.stack([cols * 5 % 256, rows * 5 % 256, (cols + rows) % 256], -1).astype(np.uint8)
+    return ImageRecord("k", rgb, depth, (cols % 3 == 0) if mask else None, Grasps.empty())
+
+
+def test_crop_at_the_border_and_when_enlarging():
+    """Boxes that cross one border only (rows or columns) repeat the edge pixels; a box smaller
+    than the patch is enlarged bilinearly (area-averaged only when shrinking), its depth and
+    mask by nearest pixel: patch pixel j samples box pixel ⌊(j + ½)·n/S⌋."""
+    rec = _coded_record()
+    size = 8
+    # (25, 1): rows 1−4 … 1+3 cross the top border only; (48, 20): columns the right only.
+    # scale 0.5: a 4 px box enlarged to 8.
+    centres = np.array([[25.0, 1.0], [48.0, 20.0], [20.0, 20.0]])
+    out = crop_patches(rec, centres, np.array([1.0, 1.0, 0.5]), size=size)
+    h, w = rec.depth.shape
+    for k, ((x, y), n) in enumerate(zip(centres, (8, 8, 4))):
+        r0, c0 = int(np.floor(y - (n - 1) / 2 + 0.5)), int(np.floor(x - (n - 1) / 2 + 0.5))
+        rows = np.clip(np.arange(r0, r0 + n), 0, h - 1)
+        cols = np.clip(np.arange(c0, c0 + n), 0, w - 1)
+        pick = ((np.arange(size) + 0.5) * n / size).astype(int)
+        np.testing.assert_array_equal(out["depth"][k], rec.depth[np.ix_(rows[pick], cols[pick])])
+        np.testing.assert_array_equal(out["mask_gt"][k], rec.mask[np.ix_(rows[pick], cols[pick])])
+        box = rec.rgb[np.ix_(rows, cols)]
+        how = cv2.INTER_AREA if n >= size else cv2.INTER_LINEAR
+        np.testing.assert_array_equal(out["rgb"][k], cv2.resize(box, (size, size),
+                                                                interpolation=how))
+    assert out["rgb"].dtype == np.uint8 and out["depth"].dtype == np.float32
+    assert out["mask_gt"].dtype == bool
+    assert "mask_gt" not in crop_patches(_coded_record(mask=False), centres[:1], np.ones(1), 8)
+    # a 1-pixel box: every patch pixel is that pixel
+    one = crop_patches(rec, np.array([[7.0, 9.0]]), np.array([0.01]), size=4)
+    assert (one["depth"][0] == 7 + 9000).all()
+
+
+def test_extract_patches_fields_at_another_patch_size():
+    rec = _coded_record()
+    g = Grasps.from_array([[10, 12, 0.3, 20, 5], [10, 12, -0.4, 30, 5], [30.4, 20.6, 1.0, 8, 4]])
+    rec = ImageRecord("k", rec.rgb, rec.depth, rec.mask, g, None)
+    out = extract_patches(rec, ScaleRule("span", span=64.0), size=32)
+    assert out["rgb"].shape == (2, 32, 32, 3) and out["depth"].shape == (2, 32, 32)
+    np.testing.assert_array_equal(out["centre"], np.float32([[10, 12], [30.4, 20.6]]))
+    np.testing.assert_array_equal(out["scale"], np.float32([2.0, 2.0]))
+    np.testing.assert_array_equal(out["pm_theta"], np.float32([0.3, 1.0]))  # the first line's
+    np.testing.assert_array_equal(out["pm_width"], np.float32([10.0, 4.0]))  # opening / scale
+    np.testing.assert_array_equal(out["n_parallel"], [2, 1])
+    for k, v in (("centre", np.float32), ("scale", np.float32), ("pm_theta", np.float32),
+                 ("pm_width", np.float32), ("n_parallel", np.int32)):
+        assert out[k].dtype == v, k
+
+
+def test_grasp_centres_of_none_and_of_one():
+    c, first, counts = grasp_centres(Grasps.empty())
+    assert c.shape == (0, 2) and first.shape == counts.shape == (0,)
+    assert first.dtype == counts.dtype == np.int64
+    c, first, counts = grasp_centres(Grasps.from_array([[3.0004, 4, 0.1, 9, 1]]))
+    np.testing.assert_array_equal(c, [[3.0004, 4]])
+    assert first.tolist() == [0] and counts.tolist() == [1]
+    # centres equal to 3 decimals are one; the default rounding is 3 decimals
+    c, _, counts = grasp_centres(Grasps.from_array([[3.0004, 4, 0.1, 9, 1], [3.0001, 4, 1, 9, 1],
+                                                    [3.002, 4, 1, 9, 1]]))
+    assert counts.tolist() == [2, 1]

@@ -9,7 +9,11 @@ Architecture (C = ``GRConvNetConfig.channels``; every conv is conv → BatchNorm
 H and W must be multiples of 4. Parameters: 1 900 964 with C = 32 (the original's width) and
 121 772 with C = 8, the default here: on the 2-core CPU a 224×224 image takes ~26 ms at C = 8,
 ~60 ms at C = 12 and ~143 ms at C = 16 (the 9×9 convolutions at full resolution dominate), and
-the target is ≤ 50 ms. Train wider (``--channels 32``) where latency does not matter.
+the target is ≤ 50 ms. Train wider (``--channels 32``) where latency does not matter. Those two
+9×9 layers (4 → C and C → C channels) are computed on 2×2 pixel blocks (``blocked_conv``: the
+same sums, as a 5×5 convolution on 4× the channels, where XLA's CPU convolution is far more
+efficient): the forward pass is about 2× faster than with plain ``nn.Conv``, same parameters
+(``python experiments/bench_models.py`` prints the two side by side).
 
 Targets (``grasp_targets``): for every labelled rectangle (x, y, θ, w, h) — centre, closing-axis
 angle, opening width along that axis, jaw size across it, image pixels — the pixels of its
