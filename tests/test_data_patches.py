@@ -9,8 +9,8 @@ import pytest
 
 from data_fixtures import TABLE_DEPTH, make_camera, make_sample
 from hybgrax.data.jacquard import Grasps
-from hybgrax.data.patches import (ImageRecord, ScaleRule, crop_patches, extract_patches,
-                                  grasp_centres, make_labeller, patch_scales)
+from hybgrax.data.patches import (ImageRecord, ScaleRule, box_indices, crop_patches,
+                                  extract_patches, grasp_centres, make_labeller, patch_scales)
 from hybgrax.grids import coarse_grid
 from hybgrax.grippers import get_gripper
 from hybgrax.quality import LABEL_Q
@@ -186,10 +186,11 @@ def test_crop_at_the_border_and_when_enlarging():
     size = 8
     # (25, 1): rows 1−4 … 1+3 cross the top border only; (48, 20): columns the right only.
     # scale 0.5: a 4 px box enlarged to 8.
-    centres = np.array([[25.0, 1.0], [48.0, 20.0], [20.0, 20.0]])
-    out = crop_patches(rec, centres, np.array([1.0, 1.0, 0.5]), size=size)
+    # scale 1.5: a 12 px box shrunk to 8 (area-averaged; bilinear would differ at 1.5×).
+    centres = np.array([[25.0, 1.0], [48.0, 20.0], [20.0, 20.0], [30.0, 25.0]])
+    out = crop_patches(rec, centres, np.array([1.0, 1.0, 0.5, 1.5]), size=size)
     h, w = rec.depth.shape
-    for k, ((x, y), n) in enumerate(zip(centres, (8, 8, 4))):
+    for k, ((x, y), n) in enumerate(zip(centres, (8, 8, 4, 12))):
         r0, c0 = int(np.floor(y - (n - 1) / 2 + 0.5)), int(np.floor(x - (n - 1) / 2 + 0.5))
         rows = np.clip(np.arange(r0, r0 + n), 0, h - 1)
         cols = np.clip(np.arange(c0, c0 + n), 0, w - 1)
@@ -206,6 +207,16 @@ def test_crop_at_the_border_and_when_enlarging():
     # a 1-pixel box: every patch pixel is that pixel
     one = crop_patches(rec, np.array([[7.0, 9.0]]), np.array([0.01]), size=4)
     assert (one["depth"][0] == 7 + 9000).all()
+    assert crop_patches(rec, centres[:1], np.ones(1))["depth"].shape == (1, 64, 64)  # default S
+    area = cv2.resize(rec.rgb[19:31, 24:36], (8, 8), interpolation=cv2.INTER_AREA)
+    assert not np.array_equal(area, cv2.resize(rec.rgb[19:31, 24:36], (8, 8)))  # they differ
+
+
+def test_box_indices_unclipped_run_off_the_image():
+    """``clip=False`` (the pipeline's jitted cropper masks what falls off the image itself)."""
+    np.testing.assert_array_equal(box_indices(1.0, 6, 10, clip=False), np.arange(-1, 5))
+    np.testing.assert_array_equal(box_indices(1.0, 6, 10), [0, 0, 1, 2, 3, 4])
+    np.testing.assert_array_equal(box_indices(9.0, 4, 10, clip=False), [8, 9, 10, 11])
 
 
 def test_extract_patches_fields_at_another_patch_size():
@@ -231,6 +242,7 @@ def test_grasp_centres_of_none_and_of_one():
     c, first, counts = grasp_centres(Grasps.from_array([[3.0004, 4, 0.1, 9, 1]]))
     np.testing.assert_array_equal(c, [[3.0004, 4]])
     assert first.tolist() == [0] and counts.tolist() == [1]
+    assert first.dtype == counts.dtype == np.int64
     # centres equal to 3 decimals are one; the default rounding is 3 decimals
     c, _, counts = grasp_centres(Grasps.from_array([[3.0004, 4, 0.1, 9, 1], [3.0001, 4, 1, 9, 1],
                                                     [3.002, 4, 1, 9, 1]]))
