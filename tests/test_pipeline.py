@@ -134,6 +134,7 @@ def test_two_pixels_of_clearance_from_q_or_from_the_mask_never_both():
     assert HybGrasp.shipped("4f-v2", margin_px=2).margin_px == 2
 
 
+@pytest.mark.slow  # 12-13 s; CI runs it (the fast suite's 10-minute budget)
 def test_a_tilted_table_is_levelled_before_grconvnet(scene, hybgrasp):
     """Jacquard's tilted camera (the table recedes 14.2 cm bottom to top): with
     ``level_depth`` GR-ConvNet is given the flat table's depth up to a constant (which its

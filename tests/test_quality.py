@@ -148,6 +148,7 @@ def test_jit_equals_eager_and_no_retrace():
     assert (np.asarray(f2) == np.asarray(ef)).all()
 
 
+@pytest.mark.slow  # 12-13 s; CI runs it (the fast suite's 10-minute budget)
 def test_vmap_over_masks_and_over_params():
     spec = get_gripper("2f")
     grid = training_grid()

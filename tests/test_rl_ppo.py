@@ -112,6 +112,7 @@ def test_stack_hparams_outer_product():
         stack_hparams(learning_rate=[1.0])
 
 
+@pytest.mark.slow  # 12-13 s; CI runs it (the fast suite's 10-minute budget)
 def test_vmap_over_hyperparameters_changes_the_result(disc):
     cfg, params, _, vtrain, _ = disc
     hp, _ = stack_hparams(lr=[1e-5, 3e-3], ent_coef=[0.0])

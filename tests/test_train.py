@@ -64,6 +64,7 @@ def test_rotate_examples_moves_labels_a_quarter_of_the_rows():
     np.testing.assert_array_equal(p, [9 * 11, 8 * 11 + 10, 18 * 11 + 3])
 
 
+@pytest.mark.slow  # 12-13 s; CI runs it (the fast suite's 10-minute budget)
 def test_gadanext_steps_lower_the_loss(patches):
     mesh = common.make_data_mesh()
     # the setting of the resume test below, so both share one compiled step
