@@ -63,6 +63,7 @@ def test_pipeline_method_sees_only_rgbd_and_grasps_household_objects():
     assert clone._models == {} and m._models
 
 
+@pytest.mark.slow  # 11-22 s; CI runs it (the fast suite's 10-minute budget)
 def test_pipeline_method_abstains_where_no_pose_fits():
     """A box longer than 4f-v2's widest opening: no pose is collision-free on the observed mask,
     so the method declines (a failure, not a collision) and the runner still records what the

@@ -94,6 +94,7 @@ def test_batch_of_two_equals_two_single_calls(scene, hybgrasp):
                 np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.slow  # 11-22 s; CI runs it (the fast suite's 10-minute budget)
 def test_cascade_gives_the_full_rankings_best_grasp(scene, every_peak):
     """Evaluating points in order up to the first feasible one = evaluating all of them."""
     rgb, depth, _ = scene
