@@ -27,6 +27,12 @@ def sample_scene_paths() -> tuple[str, str, str]:
     return tuple(str(root / f"sample_scene_{k}") for k in ("rgb.png", "depth.tiff", "mask.png"))
 
 
+def as_stored(flags: int) -> int:
+    """cv2.imread ``flags`` that keep the pixels as stored: EXIF orientation not applied
+    (``IMREAD_UNCHANGED`` already ignores it)."""
+    return flags if flags == cv2.IMREAD_UNCHANGED else flags | cv2.IMREAD_IGNORE_ORIENTATION
+
+
 def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
     """cv2.imread that raises ``ValueError`` for a missing file or one that is not an image.
 
@@ -38,8 +44,7 @@ def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np
     path = os.fspath(path)
     if (why := file_problem(path)) is not None:
         raise ValueError(why)
-    img = cv2.imread(path, flags if flags == cv2.IMREAD_UNCHANGED
-                     else flags | cv2.IMREAD_IGNORE_ORIENTATION)
+    img = cv2.imread(path, as_stored(flags))
     if img is None:
         raise ValueError(f"not an image (or an unsupported format): {path}")
     return img

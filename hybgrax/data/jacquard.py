@@ -35,7 +35,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from hybgrax.images import folder_problem, integer_depth_hint
+from hybgrax.images import as_stored, folder_problem, integer_depth_hint
 
 __all__ = [
     "Intrinsics", "Grasps", "JacquardSample", "SampleRef", "DatasetFormatError", "FILES",
@@ -240,8 +240,7 @@ def _need(path: Path) -> Path:
 
 def _imread(path, flags) -> np.ndarray:
     """The image as stored (an EXIF orientation is not applied: the depth has none)."""
-    img = cv2.imread(str(_need(Path(path))), flags if flags == cv2.IMREAD_UNCHANGED
-                     else flags | cv2.IMREAD_IGNORE_ORIENTATION)
+    img = cv2.imread(str(_need(Path(path))), as_stored(flags))
     if img is None:
         raise DatasetFormatError(f"{path}: not a readable image")
     return img
