@@ -112,6 +112,13 @@ def test_policy_roundtrip(tmp_path, policy):
     assert pol.network == net and pol.steps == 100 and pol.dw == 2.0
     with pytest.raises(ValueError, match="lacks"):
         save_policy(str(tmp_path), params, {"network": "patch"})
+    # weights of another width than policy.json says: refused, naming the file and the array
+    # (the structure is built abstractly, so from_bytes alone would not notice)
+    meta["net_kwargs"]["hidden"] = 24
+    save_policy(str(tmp_path / "wide"), params, meta)
+    with pytest.raises(ValueError, match=r"wide/policy.msgpack: .* is float32\(.*\), the "
+                                         r"network in policy.json needs float32"):
+        load_policy(str(tmp_path / "wide"))
 
 
 def test_cli_has_train_drlr():

@@ -145,9 +145,18 @@ def load_policy(directory: str) -> Policy:
     size = int(meta.get("size", 64))
     import jax.numpy as jnp
 
-    like = net.init(jax.random.key(0), jnp.zeros((1, size, size, 3), jnp.uint8))
-    with open(os.path.join(directory, POLICY_FILE), "rb") as f:
+    # the structure only (eval_shape): running the initialisers compiled ~50 small programs,
+    # 4-5 s of every CLI start; the shapes are then checked here, since from_bytes does not
+    like = jax.eval_shape(net.init, jax.random.key(0), jnp.zeros((1, size, size, 3), jnp.uint8))
+    path = os.path.join(directory, POLICY_FILE)
+    with open(path, "rb") as f:
         params = serialization.from_bytes(like, f.read())
+    for (key, want), got in zip(jax.tree_util.tree_leaves_with_path(like),
+                                jax.tree.leaves(params)):
+        got = np.asarray(got)
+        if got.shape != want.shape or got.dtype != want.dtype:
+            raise ValueError(f"{path}: {jax.tree_util.keystr(key)} is {got.dtype}{got.shape}, "
+                             f"the network in {POLICY_META} needs {want.dtype}{want.shape}")
     from hybgrax.train.common import check_finite
 
     check_finite(params, f"DRLR policy {directory}")
