@@ -113,9 +113,21 @@ def keep_stdout_ours() -> None:
                                   line_buffering=True)
 
 
+def quiet_opencv() -> None:
+    """OpenCV's own log lines (libtiff's "TIFF_Error …" before a truncated file, "can not
+    handle images with 32-bit samples") off for the command: every read that fails raises
+    our one-line error naming the file, and the log lines came before it, unasked."""
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")  # read when cv2 is first imported
+    if "cv2" in sys.modules:
+        import cv2.utils.logging as cvlog
+
+        cvlog.setLogLevel(cvlog.LOG_LEVEL_SILENT)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     keep_stdout_ours()
+    quiet_opencv()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

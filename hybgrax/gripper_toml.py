@@ -48,6 +48,7 @@ _TOP_KEYS = {"name", "width_min", "width_max", "close_distance", "px_per_m", "fi
 _FINGER_KEYS = {"angle_deg", "offset", "length", "thickness"}
 
 
+FLOAT32_TINY, FLOAT32_MAX = 1.1754944e-38, 3.4028235e38  # normal float32 magnitudes
 MAX_WIDTH_PX = 1000.0  # 2 m at the paper's 500 px/m: a larger opening is a units mistake
 
 
@@ -59,6 +60,9 @@ def _number(v, where: str, source: str, *, positive: bool = False) -> float:
         raise ValueError(f"{source}: {where} must be finite, got {v!r}")
     if positive and v <= 0:
         raise ValueError(f"{source}: {where} must be positive, got {v!r}")
+    if v != 0 and not FLOAT32_TINY <= abs(v) <= FLOAT32_MAX:  # sizes are float32 arrays
+        raise ValueError(f"{source}: {where} = {v!r} is outside float32's range (|v| within "
+                         f"[{FLOAT32_TINY:.3g}, {FLOAT32_MAX:.3g}], or 0)")
     return float(v)
 
 
@@ -161,8 +165,8 @@ def load_gripper(path: str | os.PathLike) -> GripperSpec:
     if (why := file_problem(path)) is not None:
         raise ValueError(f"gripper {why}" if why.startswith("file not found") else why)
     try:
-        with open(path, "rb") as fh:
-            d = tomllib.load(fh)
+        with open(path, "rb") as fh:  # a UTF-8 byte-order mark (some Windows editors) is read
+            d = tomllib.loads(fh.read().decode("utf-8-sig"))  # past, as TOML 1.0 allows
     except FileNotFoundError:
         raise ValueError(f"gripper file not found: {path}") from None
     except IsADirectoryError:

@@ -46,7 +46,13 @@ def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np
         raise ValueError(why)
     img = cv2.imread(path, as_stored(flags))
     if img is None:
-        raise ValueError(f"not an image (or an unsupported format): {path}")
+        raw = None if flags == cv2.IMREAD_UNCHANGED else cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        if raw is not None:  # e.g. a float depth TIFF given as the colour image
+            what = "a colour image" if flags == cv2.IMREAD_COLOR else f"with flags {flags}"
+            ch = 1 if raw.ndim == 2 else raw.shape[2]
+            raise ValueError(f"{path}: holds {ch}-channel {raw.dtype} pixels, which cannot be "
+                             f"read as {what} (a depth image given in its place?)")
+        raise ValueError(f"not an image (or an unsupported format, or truncated): {path}")
     return img
 
 
@@ -54,9 +60,12 @@ def read_mask(path: str | os.PathLike) -> np.ndarray:
     """A binary mask image: (S, S) bool, non-zero (in any channel) = object.
 
     Raises:
-      ValueError: missing file, not an image, or not square.
+      ValueError: missing file, not an image, a float image with NaN or inf, or not square.
     """
     img = read_image(path)
+    if np.issubdtype(img.dtype, np.floating) and not np.isfinite(img).all():
+        raise ValueError(f"mask holds NaN or inf (a float mask must be 0 = free, non-zero = "
+                         f"object): {os.fspath(path)}")
     mask = img.reshape(img.shape[0], img.shape[1], -1)
     if img.ndim == 3 and img.shape[2] == 4:  # ignore alpha
         mask = mask[..., :3]
@@ -80,8 +89,9 @@ def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarra
         integer without ``scale``, without a single valid reading, or with a median reading
         outside ``DEPTH_RANGE_M`` (0.05–20 m: float millimetres read as metres, say).
     """
-    if scale is not None and not (np.isfinite(scale) and scale > 0):
-        raise ValueError(f"depth scale must be a positive number of metres per unit, got {scale}")
+    if scale is not None and not (np.isfinite(scale) and 0 < scale <= MAX_DEPTH_SCALE):
+        raise ValueError(f"depth scale must be a positive number of metres per unit, at most "
+                         f"{MAX_DEPTH_SCALE:g}, got {scale}")
     path = os.fspath(path)
     if path.lower().endswith(".npy"):
         if (why := file_problem(path)) is not None:
@@ -121,6 +131,7 @@ def read_depth(path: str | os.PathLike, scale: float | None = None) -> np.ndarra
     return d
 
 
+MAX_DEPTH_SCALE = 1000.0  # metres per stored unit: beyond it float32 readings overflow to inf
 DEPTH_RANGE_M = (0.05, 20.0)  # the median depth ``read_depth`` takes for a tabletop camera
 
 

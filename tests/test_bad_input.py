@@ -200,6 +200,12 @@ TOML_CASES = [
      + "\n[palm]\ncenter = [0, 0]\nsize = [4, -2]\n", "palm.size[1] must be positive"),
     ("nameint.toml", "name = 42\nwidth_min = 9\nwidth_max = 49\n" + GOOD_FINGERS,
      "name must be a string, got 42"),
+    # beyond float32 (the spec's arrays): they were "at most 1000 px" and "finger 0 has 0"
+    ("f32big.toml", "width_min = 9\nwidth_max = 49\n[[fingers]]\nangle_deg = 0\n"
+                    "length = 1e39\nthickness = 6\n", "fingers[0].length = 1e+39 is outside "
+                                                       "float32's range"),
+    ("f32tiny.toml", "width_min = 9\nwidth_max = 49\n[[fingers]]\nangle_deg = 0\n"
+                     "length = 1e-46\nthickness = 6\n", "fingers[0].length = 1e-46 is outside"),
 ]
 
 
@@ -221,11 +227,18 @@ def test_gripper_toml_bad_input_one_line_exit_2(capsys, tmp_path, name, text, ne
 
 
 def test_a_good_gripper_toml_still_loads(tmp_path):
+    import jax
+    import numpy as np
+
     from hybgrax.grippers import load_gripper
 
     (tmp_path / "ok.TOML").write_text("width_min = 9\nwidth_max = 49\n" + GOOD_FINGERS)
     spec = load_gripper(tmp_path / "ok.TOML")
     assert float(spec.width_max) == 49.0 and spec.finger_angle.shape == (2,)
+    # a UTF-8 byte-order mark (Windows editors write one) is read past, not "Invalid statement"
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "ok.TOML").read_bytes())
+    bom = load_gripper(tmp_path / "bom.toml")
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(bom), jax.tree.leaves(spec)))
 
 
 ARG_CASES = [
@@ -293,6 +306,8 @@ ARG_CASES = [
     (["score", "--gripper", "2f", "--out", "x.xyz"], "could not write image x.xyz"),
     (["label", "--dataset", ".", "--gripper", "2f", "--out", "p", "--span", "1e308"],
      "--span: '1e308' is not a finite number in [1, 8192]"),
+    (["predict", "--gripper", "2f", "--depth-scale", "1e308"],  # overflowed to "no reading"
+     "--depth-scale: '1e308' is not a finite number in (0, 1000]"),
 ]
 
 
@@ -599,3 +614,49 @@ def test_weights_with_nan_are_refused_at_load(tmp_path):
         load_policy(str(tmp_path / "nan"))
     check_finite(pol.params, "the shipped policy")  # finite: no error
     shutil.rmtree(tmp_path / "nan")
+
+
+def test_files_of_the_wrong_kind_are_named_for_what_they_are(tmp_path):
+    """A float depth TIFF given as ``--rgb``, a truncated TIFF, an image given as an object
+    and a float mask with NaN: one line each, naming the file and what it holds, and none of
+    OpenCV's or libtiff's log lines before it (they were "not an image", two ``TIFF_Error``
+    lines, "must name one object, got 0" and a silent all-object mask)."""
+    import cv2
+    import numpy as np
+
+    from hybgrax.images import sample_scene_paths
+
+    rgb, depth, _ = sample_scene_paths()
+    cv2.imwrite(str(tmp_path / "float.tiff"), np.full((64, 64), 0.7, np.float32))
+    (tmp_path / "trunc.tiff").write_bytes((tmp_path / "float.tiff").read_bytes()[:200])
+    cv2.imwrite(str(tmp_path / "image.png"), np.zeros((32, 32, 3), np.uint8))
+    m = np.zeros((64, 64), np.float32)
+    m[20:40, 20:40], m[0, 0] = 1.0, np.nan
+    cv2.imwrite(str(tmp_path / "nanmask.tiff"), m)
+    cases = [
+        (["predict", "--gripper", "2f", "--rgb", "float.tiff", "--depth", depth],
+         "float.tiff: holds 1-channel float32 pixels, which cannot be read as a colour image"),
+        (["predict", "--gripper", "2f", "--rgb", rgb, "--depth", "trunc.tiff"],
+         "not an image (or an unsupported format, or truncated): trunc.tiff"),
+        (["sim", "trial", "--gripper", "2f", "--object", "image.png", "--width", "0.05"],
+         "image.png: not an object file (objects are .urdf, .obj, .stl files"),
+        (["eval", "sim", "--objects", "image.png", "--gripper", "2f", "--trials", "1"],
+         "image.png: not an object file"),
+        (["score", "--gripper", "2f", "--mask", "nanmask.tiff"],
+         "mask holds NaN or inf (a float mask must be 0 = free, non-zero = object): "
+         "nanmask.tiff"),
+    ]
+    for argv, needle in cases:
+        r = _cli(*argv, cwd=tmp_path)
+        assert r.returncode == 2, (argv, r.stderr)
+        assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (argv, r.stderr)
+
+
+def test_a_target_pushed_off_by_clutter_is_said_to_be(tmp_path):
+    """Sixteen ducks in one scene push the target out of the camera's view: the skip says so
+    and points at ``--clutter`` (it said only "does not settle")."""
+    r = _cli("eval", "sim", "--objects", "duck_vhacd", "--gripper", "2f", "--trials", "1",
+             "--clutter", "16", "--method", "rule-oracle", "--no-progress")
+    assert r.returncode == 2, r.stderr
+    assert "it left the camera's view, |x|, |y| ≤ 0.15 m, pushed by the 15 other objects " \
+           "(fewer: --clutter)" in r.stderr, r.stderr

@@ -17,6 +17,7 @@ NO_GRASP = 3
 
 def register(subparsers) -> None:
     """Add ``hybgrax predict``."""
+    from hybgrax.images import MAX_DEPTH_SCALE
     from hybgrax.pipeline import VARIANTS
 
     p = subparsers.add_parser(
@@ -27,7 +28,7 @@ def register(subparsers) -> None:
                                  "sample scene (the first scene of our synthetic test split)")
     p.add_argument("--depth", help="depth in metres: .tiff (float) or .npy; NaN, inf, ≤ 0 "
                                    "(Jacquard's −1) are holes")
-    p.add_argument("--depth-scale", type=number(0, open_lo=True), default=None,
+    p.add_argument("--depth-scale", type=number(0, MAX_DEPTH_SCALE, open_lo=True), default=None,
                    help="metres per stored depth unit, for integer depth (0.001: a uint16 PNG "
                         "in millimetres); default: the file must hold float metres")
     p.add_argument("--gripper", required=True, help="preset name or gripper .toml")

@@ -118,6 +118,9 @@ def named_objects(names=None) -> list[ObjectSpec]:
     return out
 
 
+OBJECT_FILE_TYPES = (".urdf", ".obj", ".stl")  # what an object set's files may be
+
+
 def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0.1
                    ) -> list[ObjectSpec]:
     """Every URDF / OBJ / STL file directly in ``folder`` (sorted by name)."""
@@ -135,7 +138,7 @@ def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0
             out.append(ObjectSpec(name=stem, path=path, kind="mesh", scale=mesh_scale,
                                   mass=mesh_mass, category=stem))
     if not out:
-        raise ValueError(f"no .urdf, .obj or .stl files in {folder}")
+        raise ValueError(f"no {', '.join(OBJECT_FILE_TYPES)} files in {folder}")
     return out
 
 
@@ -165,6 +168,9 @@ def object_set(name_or_dir: str, **folder_kwargs) -> list[ObjectSpec]:
     if os.path.isdir(name_or_dir):
         return folder_objects(name_or_dir, **folder_kwargs)
     if os.path.isfile(name_or_dir):
+        if os.path.splitext(name_or_dir)[1].lower() not in OBJECT_FILE_TYPES:
+            raise ValueError(f"{name_or_dir}: not an object file (objects are "
+                             f"{', '.join(OBJECT_FILE_TYPES)} files, or a folder of them)")
         folder = os.path.dirname(os.path.abspath(name_or_dir))
         return [o for o in folder_objects(folder, **folder_kwargs)
                 if os.path.abspath(o.path) == os.path.abspath(name_or_dir)]
