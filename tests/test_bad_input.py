@@ -432,6 +432,30 @@ def test_score_refuses_masks_it_cannot_judge(capsys, tmp_path, side, needle):
     assert needle in err and len(err.strip().splitlines()) == 1, err
 
 
+def test_score_warns_when_openings_outgrow_the_mask():
+    """A 40 px mask and the 2f's 49 px widest opening: the widest poses put both fingers
+    outside the mask, on unseen pixels taken as free (it was silent). 64 px, the patch, is
+    quiet."""
+    import warnings
+
+    import numpy as np
+
+    from hybgrax.commands.score import score_mask
+    from hybgrax.grippers import get_gripper
+
+    for side, warns in ((40, True), (64, False)):
+        m = np.zeros((side, side), bool)
+        m[side // 2 - 5:side // 2 + 5, side // 2 - 10:side // 2 + 10] = True
+        with warnings.catch_warnings(record=True) as got:
+            warnings.simplefilter("always")
+            score_mask(m, get_gripper("2f"), top=1)
+        said = [str(w.message) for w in got if "mask is" in str(w.message)]
+        assert len(said) == int(warns), (side, said)
+        if warns:
+            assert ("mask is 40×40 px, narrower than the 2f gripper's widest opening (49 px): "
+                    "openings from 40 px on put its fingers outside the mask") in said[0]
+
+
 def _bad_sample(root, case):
     import cv2
     import numpy as np
@@ -616,7 +640,7 @@ def test_weights_with_nan_are_refused_at_load(tmp_path):
     shutil.rmtree(tmp_path / "nan")
 
 
-def test_files_of_the_wrong_kind_are_named_for_what_they_are(tmp_path):
+def test_files_of_the_wrong_kind_are_named_for_what_they_are(tmp_path, monkeypatch, capfd):
     """A float depth TIFF given as ``--rgb``, a truncated TIFF, an image given as an object
     and a float mask with NaN: one line each, naming the file and what it holds, and none of
     OpenCV's or libtiff's log lines before it (they were "not an image", two ``TIFF_Error``
@@ -646,10 +670,14 @@ def test_files_of_the_wrong_kind_are_named_for_what_they_are(tmp_path):
          "mask holds NaN or inf (a float mask must be 0 = free, non-zero = object): "
          "nanmask.tiff"),
     ]
-    for argv, needle in cases:
-        r = _cli(*argv, cwd=tmp_path)
-        assert r.returncode == 2, (argv, r.stderr)
-        assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (argv, r.stderr)
+    from hybgrax.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    for argv, needle in cases:  # capfd: OpenCV's log lines are C writes to descriptor 2
+        code = main(argv)
+        err = capfd.readouterr().err
+        assert code == 2, (argv, err)
+        assert needle in err and len(err.strip().splitlines()) == 1, (argv, err)
 
 
 def test_a_target_pushed_off_by_clutter_is_said_to_be(tmp_path):

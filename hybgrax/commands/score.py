@@ -38,6 +38,13 @@ def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None)
         raise ValueError(f"mask is {side}×{side} px; score takes at most {MAX_MASK_PX} px at the "
                          f"gripper's scale (the patch is 64 px): crop it around the grasp point")
 
+    if float(spec.width_max) >= side:  # fingers wholly outside the mask: free by construction
+        import warnings
+
+        warnings.warn(f"mask is {side}×{side} px, narrower than the {spec.name} gripper's widest "
+                      f"opening ({float(spec.width_max):g} px): openings from {side} px on put "
+                      f"its fingers outside the mask, where nothing is seen and all counts as "
+                      f"free", stacklevel=2)
     grid = named_grid(grid_name, spec)
     params = params or LABEL_Q
     bank = make_candidate_bank(spec, grid, mask.shape[0], params.margin)
