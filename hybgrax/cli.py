@@ -11,7 +11,7 @@ Errors a user can fix (bad file, unknown gripper, bad value) are raised as ``CLI
 from __future__ import annotations
 
 import argparse
-import importlib
+import importlib.util
 import io
 import os
 import pkgutil
@@ -124,10 +124,43 @@ def quiet_opencv() -> None:
         cvlog.setLogLevel(cvlog.LOG_LEVEL_SILENT)
 
 
+COMPILE_CACHE_BYTES = 1 << 30  # the on-disk compilation cache's bound (jax evicts the oldest)
+
+
+def compile_cache() -> None:
+    """A persistent XLA compilation cache for the command, so that a second ``hybgrax
+    predict`` (or demo, eval) loads its programs instead of compiling them: the first
+    prediction of a fresh process spends ~12 s compiling, a cached one ~3 s.
+
+    ``$XDG_CACHE_HOME/hybgrax/jax`` (``~/.cache/hybgrax/jax``), at most ``COMPILE_CACHE_BYTES``.
+    A cache already chosen (``JAX_COMPILATION_CACHE_DIR``, or ``jax_compilation_cache_dir`` set
+    by a program that calls ``main``) is used as it is; ``HYBGRAX_NO_COMPILE_CACHE=1`` turns
+    it off. jax keys entries by the program, its version and flags, so a cached program is
+    the one that would have been compiled."""
+    import jax  # already imported with the package
+
+    if (os.environ.get("HYBGRAX_NO_COMPILE_CACHE") or os.environ.get("JAX_COMPILATION_CACHE_DIR")
+            or jax.config.jax_compilation_cache_dir):
+        return
+    if importlib.util.find_spec("filelock") is None:  # jax's bounded cache locks with it; a
+        return  # dependency, and without it the bound would make every compile fail
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    path = os.path.join(base, "hybgrax", "jax")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return  # a read-only home: no cache (only speed is lost), rather than a warning a compile
+    if not os.access(path, os.W_OK | os.X_OK):
+        return
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_BYTES)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     keep_stdout_ours()
     quiet_opencv()
+    compile_cache()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -98,3 +98,58 @@ def test_console_script_entry_point():
     r = subprocess.run([sys.executable, "-m", "hybgrax.cli", "score", "--gripper", "bad"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "unknown gripper 'bad'" in r.stderr, r.stderr
+
+
+def test_compile_cache_goes_to_the_user_cache_unless_told_otherwise(monkeypatch, tmp_path):
+    """``compile_cache``: ``$XDG_CACHE_HOME/hybgrax/jax`` by default, bounded; a cache already
+    chosen (the environment's or jax's config) is kept; ``HYBGRAX_NO_COMPILE_CACHE`` turns it
+    off."""
+    import jax
+
+    from hybgrax.cli import COMPILE_CACHE_BYTES, compile_cache
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    before = (jax.config.jax_compilation_cache_dir, jax.config.jax_compilation_cache_max_size)
+    try:
+        monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/the/users/own")
+        compile_cache()
+        assert jax.config.jax_compilation_cache_dir == before[0]
+        monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
+        monkeypatch.setenv("HYBGRAX_NO_COMPILE_CACHE", "1")
+        compile_cache()
+        assert jax.config.jax_compilation_cache_dir == before[0]
+        monkeypatch.delenv("HYBGRAX_NO_COMPILE_CACHE")
+        jax.config.update("jax_compilation_cache_dir", None)
+        compile_cache()
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "hybgrax" / "jax")
+        assert jax.config.jax_compilation_cache_max_size == COMPILE_CACHE_BYTES
+        jax.config.update("jax_compilation_cache_dir", None)
+        monkeypatch.setenv("XDG_CACHE_HOME", "/proc/no-such-home")  # unwritable: no cache,
+        compile_cache()  # rather than a warning at every compile
+        assert jax.config.jax_compilation_cache_dir is None
+        jax.config.update("jax_compilation_cache_dir", "/a/program/s/own")
+        compile_cache()
+        assert jax.config.jax_compilation_cache_dir == "/a/program/s/own"
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before[0])
+        jax.config.update("jax_compilation_cache_max_size", before[1])
+
+
+@pytest.mark.slow  # two predictions in fresh processes, ~40 s; CI runs it
+def test_a_second_prediction_loads_its_programs_from_the_cache(tmp_path):
+    """The first ``hybgrax predict`` writes its compiled programs under XDG_CACHE_HOME; the
+    second, in a new process, prints the same grasp, reading them (fewer files written)."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(XDG_CACHE_HOME=str(tmp_path), JAX_PLATFORMS="cpu")
+    argv = [sys.executable, "-m", "hybgrax.cli", "predict", "--gripper", "2f", "--json"]
+    cache = tmp_path / "hybgrax" / "jax"
+    first = subprocess.run(argv, capture_output=True, text=True, env=env)
+    assert first.returncode == 0, first.stderr
+    entries = sorted(p.name for p in cache.iterdir())
+    assert entries, "nothing cached"
+    second = subprocess.run(argv, capture_output=True, text=True, env=env)
+    assert second.returncode == 0, second.stderr
+    assert second.stdout == first.stdout
+    assert sorted(p.name for p in cache.iterdir()) == entries  # all read, none new
