@@ -10,7 +10,7 @@ from hybgrax.models.gadanext import (GAdaNext, GAdaNextConfig, config_from_param
                                      count_params, gripper_mask_channel)
 from hybgrax.models.grconvnet import (WIDTH_SCALE, GRConvNet, GRConvNetConfig, grasp_targets,
                                       postprocess, rect_mask)
-from hybgrax.models.grconvnet import blocked_conv
+from hybgrax.models.grconvnet import blocked_conv, subpixel_conv_transpose
 from hybgrax.models.grconvnet import config_from_params as gr_config
 from hybgrax.render import render_pose
 from hybgrax.train.grconvnet import augment_maps
@@ -297,8 +297,35 @@ def test_blocked_conv_matches_a_numpy_correlation(k, b, ci, co):
     np.testing.assert_allclose(got, _correlate_np(x, kern), rtol=0, atol=2e-4)
 
 
+@pytest.mark.parametrize("k,ci,co", [(4, 3, 2), (2, 2, 3), (3, 1, 2), (5, 2, 2)])
+def test_subpixel_conv_transpose_is_flaxs_transposed_convolution(k, ci, co):
+    """Against nn.ConvTranspose(strides 2, 'SAME') itself and against a NumPy scatter: input
+    pixel i adds x[i]·kernel[j] to output 2i + p − j, p = lax's 'SAME' front padding."""
+    import flax.linen as nn
+
+    rng = np.random.default_rng(k)
+    x = rng.standard_normal((2, 5, 6, ci)).astype(np.float32)
+    kern = rng.standard_normal((k, k, ci, co)).astype(np.float32)
+    got = np.asarray(jax.jit(subpixel_conv_transpose)(x, kern))
+    mod = nn.ConvTranspose(co, (k, k), strides=(2, 2), padding="SAME", use_bias=False)
+    ref = np.asarray(mod.apply({"params": {"kernel": kern}}, x))
+    assert got.shape == ref.shape == (2, 10, 12, co)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-5)
+    p = k - 1 if 2 > k - 1 else -(-k // 2)  # lax: pad_len = k + s − 2 = k, front ⌈k/2⌉
+    out = np.zeros((2, 10, 12, co))
+    for i in range(5):
+        for j in range(k):
+            for a in range(6):
+                for b in range(k):
+                    r, c = 2 * i + p - j, 2 * a + p - b
+                    if 0 <= r < 10 and 0 <= c < 12:
+                        out[:, r, c] += x[:, i, a] @ kern[j, b].astype(np.float64)
+    np.testing.assert_allclose(got, out, rtol=0, atol=1e-4)
+
+
 def test_grconvnet_blocked_layers_are_the_plain_network():
-    """The 9×9 layers by ``blocked_conv`` (default) and by nn.Conv / nn.ConvTranspose: the same
+    """The 9×9 layers by ``blocked_conv`` and the up-sampling ones by
+    ``subpixel_conv_transpose`` (default) against nn.Conv / nn.ConvTranspose: the same
     parameter tree and initial weights, the same maps up to float32 rounding."""
     rng = np.random.default_rng(3)
     rgb = rng.integers(0, 255, (2, 32, 40, 3)).astype(np.uint8)

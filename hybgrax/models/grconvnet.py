@@ -12,8 +12,11 @@ H and W must be multiples of 4. Parameters: 1 900 964 with C = 32 (the original'
 the target is ≤ 50 ms. Train wider (``--channels 32``) where latency does not matter. Those two
 9×9 layers (4 → C and C → C channels) are computed on 2×2 pixel blocks (``blocked_conv``: the
 same sums, as a 5×5 convolution on 4× the channels, where XLA's CPU convolution is far more
-efficient): the forward pass is about 2× faster than with plain ``nn.Conv``, same parameters
-(``python experiments/bench_models.py`` prints the two side by side).
+efficient), and the two stride-2 transposed convolutions without the zeros they insert
+between input pixels (``subpixel_conv_transpose``: one 3×3 convolution to the four output
+phases): the forward pass is about 2× faster than with plain ``nn.Conv`` /
+``nn.ConvTranspose``, same parameters (``python experiments/bench_models.py`` prints the
+two side by side).
 
 Targets (``grasp_targets``): for every labelled rectangle (x, y, θ, w, h) — centre, closing-axis
 angle, opening width along that axis, jaw size across it, image pixels — the pixels of its
@@ -124,6 +127,59 @@ def blocked_conv(x, kernel, b: int = 2):
     return y.reshape(n, h // b, w // b, b, b, co).transpose(0, 1, 3, 2, 4, 5).reshape(n, h, w, co)
 
 
+def subpixel_conv_transpose(x, kernel, s: int = 2):
+    """``nn.ConvTranspose(strides=(s, s), padding="SAME")`` (kernel not flipped, as flax has
+    it) computed without the zeros it inserts between input pixels: each of the s² output
+    phases is a small correlation of the input, and one convolution computes all of them as
+    s²·Co channels, which are then interleaved (depth to space).
+
+    The transposed form correlates the s-fold dilated input, so (s² − 1)/s² of its
+    multiply-adds are with inserted zeros; here only the taps that meet input pixels remain
+    (plus zeros where the phases' windows differ in length). Same sums, float32 rounding
+    apart: GR-ConvNet's two stride-2 up-sampling layers take about half the time.
+
+    Args:
+      x: (B, H, W, Ci) float32. kernel: (k, k, Ci, Co).
+
+    Returns:
+      (B, s·H, s·W, Co) float32.
+    """
+    k = kernel.shape[0]
+    pad_len = k + s - 2  # lax.conv_transpose's 'SAME' padding of the dilated input
+    pad_a = k - 1 if s > k - 1 else -(-pad_len // 2)
+    # output s·q + r takes input q + d through tap j, for j ≡ pad_a − r (mod s), d = (r+j−pad_a)/s
+    offs = [(r, j, (r + j - pad_a) // s) for r in range(s) for j in range(k)
+            if (r + j - pad_a) % s == 0]
+    lo, hi = min(d for *_, d in offs), max(d for *_, d in offs)
+    u = hi - lo + 1
+    ci, co = kernel.shape[2:]
+    big = jnp.zeros((u, u, ci, s, s, co), kernel.dtype)
+    for ry, jy, dy in offs:
+        for rx, jx, dx in offs:
+            big = big.at[dy - lo, dx - lo, :, ry, rx, :].set(kernel[jy, jx])
+    n, h, w, _ = x.shape
+    xp = jnp.pad(x, ((0, 0), (-lo, hi), (-lo, hi), (0, 0)))
+    y = jax.lax.conv_general_dilated(xp, big.reshape(u, u, ci, s * s * co), (1, 1), "VALID",
+                                     dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    y = y.reshape(n, h, w, s, s, co).transpose(0, 1, 3, 2, 4, 5)
+    return y.reshape(n, s * h, s * w, co)
+
+
+class _SubpixelConvT(nn.Module):
+    """``nn.ConvTranspose`` with stride 2 and 'SAME' padding computed by
+    ``subpixel_conv_transpose``: the same parameters, names and initialisers."""
+
+    features: int
+    kernel: int
+
+    @nn.compact
+    def __call__(self, x):
+        k = self.param("kernel", nn.initializers.lecun_normal(),
+                       (self.kernel, self.kernel, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return subpixel_conv_transpose(x.astype(jnp.float32), k) + bias
+
+
 class _BlockedConv(nn.Module):
     """``nn.Conv`` / stride-1 ``nn.ConvTranspose`` with 'SAME' padding (for stride 1 the two
     are the same map) computed by ``blocked_conv``: the same parameters, names and
@@ -153,6 +209,8 @@ class _ConvBN(nn.Module):
         k, s = (self.kernel, self.kernel), (self.stride, self.stride)
         if self.blocked and self.stride == 1 and self.kernel >= 7:  # the full-resolution 9×9s
             x = _BlockedConv(self.features, self.kernel, name="conv")(x)
+        elif self.blocked and self.transpose and self.stride == 2:  # the up-sampling layers
+            x = _SubpixelConvT(self.features, self.kernel, name="conv")(x)
         elif self.transpose:
             x = nn.ConvTranspose(self.features, k, strides=s, padding="SAME", name="conv")(x)
         else:
@@ -180,7 +238,8 @@ class GRConvNet(nn.Module):
     """
 
     config: GRConvNetConfig = GRConvNetConfig()
-    blocked: bool = True  # the 9×9 layers by ``blocked_conv`` (False: plain nn.Conv, to compare)
+    blocked: bool = True  # 9×9s by ``blocked_conv``, stride-2 transposed convs by
+    #                       ``subpixel_conv_transpose`` (False: plain flax layers, to compare)
 
     @nn.compact
     def __call__(self, rgb, depth, train: bool = False):
