@@ -45,6 +45,7 @@ depth in metres minus its image mean, clipped to ±1 (the original's normalisati
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable
 
 import flax.linen as nn
 import jax
@@ -165,35 +166,23 @@ def subpixel_conv_transpose(x, kernel, s: int = 2):
     return y.reshape(n, s * h, s * w, co)
 
 
-class _SubpixelConvT(nn.Module):
-    """``nn.ConvTranspose`` with stride 2 and 'SAME' padding computed by
-    ``subpixel_conv_transpose``: the same parameters, names and initialisers."""
+class _SameParamsConv(nn.Module):
+    """A convolution layer with ``nn.Conv`` / ``nn.ConvTranspose``'s parameters, names and
+    initialisers (so checkpoints and initial weights are unchanged), computed by ``fn(x,
+    kernel)``: ``blocked_conv`` for a stride-1 'SAME' layer (for stride 1 ``nn.Conv`` and
+    ``nn.ConvTranspose`` are the same map), ``subpixel_conv_transpose`` for a stride-2
+    transposed one."""
 
     features: int
     kernel: int
+    fn: Callable
 
     @nn.compact
     def __call__(self, x):
         k = self.param("kernel", nn.initializers.lecun_normal(),
                        (self.kernel, self.kernel, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
-        return subpixel_conv_transpose(x.astype(jnp.float32), k) + bias
-
-
-class _BlockedConv(nn.Module):
-    """``nn.Conv`` / stride-1 ``nn.ConvTranspose`` with 'SAME' padding (for stride 1 the two
-    are the same map) computed by ``blocked_conv``: the same parameters, names and
-    initialisers, so checkpoints and initial weights are unchanged."""
-
-    features: int
-    kernel: int
-
-    @nn.compact
-    def __call__(self, x):
-        k = self.param("kernel", nn.initializers.lecun_normal(),
-                       (self.kernel, self.kernel, x.shape[-1], self.features))
-        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
-        return blocked_conv(x.astype(jnp.float32), k) + bias
+        return self.fn(x.astype(jnp.float32), k) + bias
 
 
 class _ConvBN(nn.Module):
@@ -208,9 +197,10 @@ class _ConvBN(nn.Module):
     def __call__(self, x, train: bool):
         k, s = (self.kernel, self.kernel), (self.stride, self.stride)
         if self.blocked and self.stride == 1 and self.kernel >= 7:  # the full-resolution 9×9s
-            x = _BlockedConv(self.features, self.kernel, name="conv")(x)
+            x = _SameParamsConv(self.features, self.kernel, blocked_conv, name="conv")(x)
         elif self.blocked and self.transpose and self.stride == 2:  # the up-sampling layers
-            x = _SubpixelConvT(self.features, self.kernel, name="conv")(x)
+            x = _SameParamsConv(self.features, self.kernel, subpixel_conv_transpose,
+                                name="conv")(x)
         elif self.transpose:
             x = nn.ConvTranspose(self.features, k, strides=s, padding="SAME", name="conv")(x)
         else:
