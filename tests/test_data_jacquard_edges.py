@@ -50,6 +50,12 @@ def test_images_of_different_sizes_name_the_file_and_both_sizes(tmp_path):
     with pytest.raises(jq.DatasetFormatError,
                        match=r"0_obj000_mask\.png: mask is 40×24 px but RGB\.png is 32×32"):
         jq.read_sample(tmp_path, ("obj000", 0))
+    cv2.imwrite(str(jq.sample_path(tmp_path, "obj000", 0, "RGB.png")),
+                np.zeros((32, 48, 3), np.uint8))  # the first image not square: width × height
+    with pytest.raises(jq.DatasetFormatError, match=r"0_obj000_perfect_depth\.tiff: "
+                                                    r"perfect_depth is 32×32 px but RGB\.png "
+                                                    r"is 48×32$"):
+        jq.read_sample(tmp_path, ("obj000", 0))
 
 
 def test_no_grasps_and_no_images_is_an_empty_sample_not_an_error(tmp_path):
