@@ -8,8 +8,9 @@
   beside the default.
 * GR-ConvNet per 224×224 image (``hybgrax.models.inference.localize``: network + post-processing) at
   the default width C = 8, at C = 16 and at the original's C = 32; and its forward pass with
-  the two full-resolution 9×9 layers computed on 2×2 pixel blocks (``blocked_conv``, the
-  default) beside plain ``nn.Conv``, interleaved in one run.
+  the two full-resolution 9×9 layers computed on 2×2 pixel blocks (``blocked_conv``) and the
+  two stride-2 transposed convolutions by phases (``subpixel_conv_transpose``), the default,
+  beside plain ``nn.Conv`` / ``nn.ConvTranspose``, interleaved in one run.
 
 Weights are random: latency does not depend on them. Every figure is the median of ``--reps``
 timed calls after a warm-up call (compilation excluded). Targets (issue 5): GAdaNext ≤ 20 ms
@@ -99,7 +100,7 @@ def main():
         res[f"grconvnet_c{c}_ms_per_image"] = _median_ms(
             lambda: localize(gv, img, dimg, n=1).x, args.reps)
         res[f"grconvnet_c{c}_params"] = count_params(gv["params"])
-    plain = GRConvNet(GRConvNetConfig(channels=8), blocked=False)  # the 9×9s by nn.Conv
+    plain = GRConvNet(GRConvNetConfig(channels=8), blocked=False)  # plain flax layers
     gv = jax.jit(plain.init)(jax.random.key(0, impl="rbg"), jnp.zeros((1, 224, 224, 3)),
                              jnp.zeros((1, 224, 224)))
     fwd = {name: jax.jit(lambda v, r, d, net=net: net.apply(v, r, d, train=False))
