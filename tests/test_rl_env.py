@@ -127,3 +127,39 @@ def test_gymnax_api_and_spaces():
     assert env.num_actions == 4 and env.action_space(params).n == 4
     out = env.step(jax.random.key(1), state, 2, params)
     assert len(out) == 6 and {"q", "feasible", "final_observation"} <= set(out[5])
+
+
+def test_pose_frame_is_uint8_object_plus_twice_the_footprint(masks):
+    """Mutation run (issue 15): the frame's dtype was unchecked (``pose_frame`` is the
+    observation's definition, and the observation space is uint8 in {0, 1, 2, 3})."""
+    from hybgrax.render import render_open
+
+    spec = get_gripper("3f-v1")
+    f = jax.jit(pose_frame)(masks[3], spec, 0.7, 25.0)
+    assert f.dtype == jnp.uint8 and set(np.unique(np.asarray(f))) <= {0, 1, 2, 3}
+    grip = np.asarray(render_open(spec, 0.7, 25.0, masks.shape[-1]))
+    np.testing.assert_array_equal(np.asarray(f), np.asarray(masks[3], np.uint8) + 2 * grip)
+
+
+def test_resets_draw_every_mask_and_envs_compare_by_size(masks):
+    """Mutation run: a reset that always took mask 0 (``u / n`` for ``u · n``) and an
+    equality that ignored the type went unnoticed. 200 resets over 24 masks draw each one
+    (the chance that a uniform draw misses one is 24 · (23/24)^200 ≈ 5e-3, seeded here);
+    envs are equal (and hash equal, for jit) exactly when of the same type and size."""
+    spec = get_gripper("2f")
+    params = make_env_params(masks, spec, max_steps_in_episode=MAX_STEPS)
+    env = RefineEnv()
+    _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(
+        jax.random.split(jax.random.key(5), 200), params)
+    counts = np.bincount(np.asarray(states.mask_idx), minlength=len(masks))
+    assert len(counts) == len(masks) and counts.min() >= 1, counts
+    assert RefineEnv(64) == RefineEnv(64) and hash(RefineEnv(64)) == hash(RefineEnv(64))
+    assert RefineEnv(64) != RefineEnv(32) and RefineEnv(64) != "RefineEnv"
+
+
+def test_initial_poses_of_the_wrong_shape_are_named(masks):
+    spec = get_gripper("2f")
+    n = len(masks)
+    with pytest.raises(ValueError, match=rf"initial poses must be \(N, K\) with N = {n}, got "
+                                         rf"\(3, 2\), \(3, 2\), \(3, 2\)"):
+        make_env_params(masks, spec, init_thetas=np.zeros((3, 2)), init_widths=np.zeros((3, 2)))
