@@ -48,7 +48,7 @@ _TOP_KEYS = {"name", "width_min", "width_max", "close_distance", "px_per_m", "fi
 _FINGER_KEYS = {"angle_deg", "offset", "length", "thickness"}
 
 
-FLOAT32_TINY, FLOAT32_MAX = 1.1754944e-38, 3.4028235e38  # normal float32 magnitudes
+FLOAT32_TINY, FLOAT32_MAX = float(np.finfo(np.float32).tiny), float(np.finfo(np.float32).max)
 MAX_WIDTH_PX = 1000.0  # 2 m at the paper's 500 px/m: a larger opening is a units mistake
 
 

@@ -200,21 +200,24 @@ def integer_depth_hint(d: np.ndarray, how: str = "give --depth-scale {unit}") ->
         unit=f"{unit:g}")
 
 
-def output_problem(path, *, image: bool = True) -> str | None:
-    """Why a file cannot be written at ``path`` (its folder missing or not writable, the path a
-    folder, with ``image`` an extension OpenCV cannot write), or None. Commands check their
-    outputs with it before the work, not after."""
+def check_output(path, *, image: bool = True, flag: str | None = None) -> None:
+    """A ValueError when a file cannot be written at ``path``: its folder missing or not
+    writable, the path a folder, or (``image``) an extension OpenCV cannot write. ``flag``
+    (e.g. ``"--records"``) starts the message. Commands check their outputs with it before
+    the work, not after."""
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(d):
-        return f"output directory does not exist: {d} (for {path})"
-    if os.path.isdir(path):
-        return f"output is a directory, not {'an image ' if image else 'a '}file: {path}"
-    if not os.access(d, os.W_OK):
-        return f"output directory is not writable: {d} (for {path})"
-    if image and not cv2.haveImageWriter(path):
-        return f"could not write image {path} (unsupported extension?)"
-    return None
+        why = f"output directory does not exist: {d} (for {path})"
+    elif os.path.isdir(path):
+        why = f"output is a directory, not {'an image ' if image else 'a '}file: {path}"
+    elif not os.access(d, os.W_OK):
+        why = f"output directory is not writable: {d} (for {path})"
+    elif image and not cv2.haveImageWriter(path):
+        why = f"could not write image {path} (unsupported extension?)"
+    else:
+        return
+    raise ValueError(why if flag is None else f"{flag}: {why}")
 
 
 def write_image(path: str | os.PathLike, img: np.ndarray) -> None:
@@ -224,8 +227,7 @@ def write_image(path: str | os.PathLike, img: np.ndarray) -> None:
     path = os.fspath(path)
     root, ext = os.path.splitext(path)
     tmp = f"{root}.tmp{ext or '.png'}"
-    if (why := output_problem(path)) is not None:
-        raise ValueError(why)
+    check_output(path)
     try:
         ok = cv2.imwrite(tmp, img)
     except cv2.error:

@@ -79,8 +79,8 @@ def _predict(args) -> int:
 
     from hybgrax.cli import CLIError
     from hybgrax.grippers import resolve_gripper
-    from hybgrax.images import (MIN_IMAGE_SIDE, read_depth, read_image, sample_scene_paths,
-                                write_image)
+    from hybgrax.images import (MIN_IMAGE_SIDE, check_output, read_depth, read_image,
+                                sample_scene_paths, write_image)
     from hybgrax.models.inference import DEFAULT_CLEARANCE
     from hybgrax.pipeline import HybGrasp
 
@@ -89,10 +89,8 @@ def _predict(args) -> int:
     if args.rgb is None:
         args.rgb, args.depth, _ = sample_scene_paths()
     spec = resolve_gripper(args.gripper)
-    from hybgrax.images import output_problem
-
-    if args.out and (why := output_problem(args.out)) is not None:
-        raise ValueError(why)
+    if args.out:
+        check_output(args.out)
     rgb = cv2.cvtColor(read_image(args.rgb, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     depth = read_depth(args.depth, scale=args.depth_scale)
     if depth.shape != rgb.shape[:2]:

@@ -62,15 +62,13 @@ def score_mask(mask, spec, grid_name: str = "train", top: int = 10, params=None)
 
 def _score(args) -> int:
     from hybgrax.grippers import resolve_gripper
-    from hybgrax.images import read_mask, sample_mask_path
+    from hybgrax.images import check_output, read_mask, sample_mask_path
 
     if args.top < 1:
         raise ValueError(f"--top must be at least 1, got {args.top}")
     spec = resolve_gripper(args.gripper)
-    from hybgrax.images import output_problem
-
-    if args.out and (why := output_problem(args.out)) is not None:
-        raise ValueError(why)
+    if args.out:
+        check_output(args.out)
     path = args.mask or sample_mask_path()
     mask = read_mask(path)
     if not mask.any():

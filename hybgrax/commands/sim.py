@@ -28,10 +28,10 @@ def _trial(args) -> int:
     from hybgrax.sim.trials import Grasp, Scene
 
     spec = resolve_gripper(args.gripper)
-    from hybgrax.images import output_problem
+    if args.out:
+        from hybgrax.images import check_output
 
-    if args.out and (why := output_problem(args.out)) is not None:
-        raise ValueError(why)
+        check_output(args.out)
     lo_m, hi_m = (float(v) / float(spec.px_per_m) for v in (spec.width_min, spec.width_max))
     if not lo_m - 1e-9 <= args.width <= hi_m + 1e-9:
         raise ValueError(f"--width {args.width:g} m is outside {spec.name}'s range "
@@ -102,10 +102,10 @@ def _eval_sim(args) -> int:
     from hybgrax.eval.runner import evaluate
 
     spec = resolve_gripper(args.gripper)
-    from hybgrax.images import output_problem
+    if args.records:
+        from hybgrax.images import check_output
 
-    if args.records and (why := output_problem(args.records, image=False)) is not None:
-        raise ValueError(f"--records: {why}")
+        check_output(args.records, image=False, flag="--records")
     objs = _objects(args)
     if args.mask is not None and args.method not in ("rule-oracle", "pm-oracle"):
         raise ValueError(f"--mask applies to rule-oracle and pm-oracle only, not "

@@ -212,10 +212,9 @@ def write_records(path: str, report: EvalReport) -> None:
     import json
     import os
 
-    from hybgrax.images import output_problem
+    from hybgrax.images import check_output
 
-    if (why := output_problem(path, image=False)) is not None:
-        raise ValueError(why)
+    check_output(path, image=False)
     tmp = f"{path}.tmp"
     with open(tmp, "w") as fh:
         for r in report.records:

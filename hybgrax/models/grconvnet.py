@@ -145,25 +145,39 @@ def subpixel_conv_transpose(x, kernel, s: int = 2):
     Returns:
       (B, s·H, s·W, Co) float32.
     """
-    k = kernel.shape[0]
-    pad_len = k + s - 2  # lax.conv_transpose's 'SAME' padding of the dilated input
-    pad_a = k - 1 if s > k - 1 else -(-pad_len // 2)
-    # output s·q + r takes input q + d through tap j, for j ≡ pad_a − r (mod s), d = (r+j−pad_a)/s
-    offs = [(r, j, (r + j - pad_a) // s) for r in range(s) for j in range(k)
-            if (r + j - pad_a) % s == 0]
-    lo, hi = min(d for *_, d in offs), max(d for *_, d in offs)
-    u = hi - lo + 1
-    ci, co = kernel.shape[2:]
-    big = jnp.zeros((u, u, ci, s, s, co), kernel.dtype)
-    for ry, jy, dy in offs:
-        for rx, jx, dx in offs:
-            big = big.at[dy - lo, dx - lo, :, ry, rx, :].set(kernel[jy, jx])
+    big, lo = _subpixel_kernel(kernel, s)
+    u = big.shape[0]
     n, h, w, _ = x.shape
-    xp = jnp.pad(x, ((0, 0), (-lo, hi), (-lo, hi), (0, 0)))
-    y = jax.lax.conv_general_dilated(xp, big.reshape(u, u, ci, s * s * co), (1, 1), "VALID",
+    co = kernel.shape[-1]
+    xp = jnp.pad(x, ((0, 0), (-lo, u - 1 + lo), (-lo, u - 1 + lo), (0, 0)))
+    y = jax.lax.conv_general_dilated(xp, big, (1, 1), "VALID",
                                      dimension_numbers=("NHWC", "HWIO", "NHWC"))
     y = y.reshape(n, h, w, s, s, co).transpose(0, 1, 3, 2, 4, 5)
     return y.reshape(n, s * h, s * w, co)
+
+
+def _subpixel_kernel(kernel, s: int):
+    """(k, k, Ci, Co) kernel of a stride-s 'SAME' transposed convolution → the (U, U, Ci,
+    s²·Co) kernel of ``subpixel_conv_transpose`` (one gather through a NumPy tap table, as
+    ``_blocked_kernel``), and ``lo``, the input offset of its first row / column.
+
+    Output s·q + r takes input q + d through tap j when j ≡ pad − r (mod s), d = (r + j −
+    pad) / s, ``pad`` being lax.conv_transpose's 'SAME' front padding of the dilated input."""
+    k = kernel.shape[0]
+    pad = k - 1 if s > k - 1 else -(-(k + s - 2) // 2)
+    offs = [(r, j, (r + j - pad) // s) for r in range(s) for j in range(k)
+            if (r + j - pad) % s == 0]
+    lo = min(d for *_, d in offs)
+    u = max(d for *_, d in offs) - lo + 1
+    taps = np.zeros((u, s), np.int64)  # [window offset, output phase] → tap
+    inside = np.zeros((u, s), bool)
+    for r, j, d in offs:
+        taps[d - lo, r], inside[d - lo, r] = j, True
+    big = kernel[taps[:, None, :, None], taps[None, :, None, :]]  # (U, U, s, s, Ci, Co)
+    big = jnp.where((inside[:, None, :, None] & inside[None, :, None, :])[..., None, None],
+                    big, 0)
+    ci, co = kernel.shape[2:]
+    return big.transpose(0, 1, 4, 2, 3, 5).reshape(u, u, ci, s * s * co), lo
 
 
 class _SameParamsConv(nn.Module):

@@ -270,9 +270,11 @@ class Scene:
         for b, spec in zip(self.objects, self.specs):
             pos = p.getBasePositionAndOrientation(b, physicsClientId=c)[0]
             if abs(pos[0]) > 0.15 or abs(pos[1]) > 0.15 or pos[2] < -0.01:
-                why = ("it fell through the table" if pos[2] < -0.01 else "it left the camera's "
-                       "view, |x|, |y| ≤ 0.15 m" + f", pushed by the {len(self.objects) - 1} other "
-                       "objects (fewer: --clutter)" * (len(self.objects) > 1))
+                others = len(self.objects) - 1
+                why = ("it fell through the table" if pos[2] < -0.01 else
+                       "it left the camera's view, |x|, |y| ≤ 0.15 m" if not others else
+                       f"it left the camera's view, |x|, |y| ≤ 0.15 m, pushed by the {others} "
+                       f"other objects (fewer: --clutter)")
                 err = SettleError(f"{spec.path}: object does not settle on the table "
                                   f"(ended at {np.round(pos, 3).tolist()}: {why})")
                 err.object_name = spec.name
