@@ -10,17 +10,18 @@ import hybgrax
 
 
 def test_public_api_is_exported_documented_and_the_pipeline_is_lazy():
-    heavy = ("('hybgrax.pipeline', 'hybgrax.models.grconvnet', 'gymnax', 'optax', "
-             "'orbax.checkpoint')")
+    heavy = ("hybgrax.pipeline", "hybgrax.models.grconvnet", "gymnax", "optax",
+             "orbax.checkpoint", "hybgrax.rl.ppo")
+    seen = f"print(','.join(m for m in {heavy} if m in sys.modules) or '-')"
     r = subprocess.run([sys.executable, "-c",
-                        f"import sys, hybgrax; print(sum(m in sys.modules for m in {heavy})); "
-                        f"hybgrax.HybGrasp; print(sum(m in sys.modules for m in {heavy})); "
-                        f"'orbax.checkpoint' in sys.modules and print('orbax early'); "
-                        f"hybgrax.HybGrasp.shipped('2f'); "
-                        f"print(sum(m in sys.modules for m in {heavy}))"],
+                        f"import sys, hybgrax; {seen}; hybgrax.HybGrasp; {seen}; "
+                        f"hybgrax.HybGrasp.shipped('2f'); {seen}"],
                        capture_output=True, text=True, check=True)
-    # the pipeline and what it pulls in: on first use; orbax only when a checkpoint is read
-    assert r.stdout.split() == ["0", "4", "5"], r
+    # the pipeline and what it pulls in: on first use; orbax (and optax) only when a checkpoint
+    # is read; gymnax and PPO (training) never, on the way to a prediction
+    assert r.stdout.split() == [
+        "-", "hybgrax.pipeline,hybgrax.models.grconvnet",
+        "hybgrax.pipeline,hybgrax.models.grconvnet,optax,orbax.checkpoint"], r
     from hybgrax import pipeline
 
     assert hybgrax.HybGrasp is pipeline.HybGrasp and hybgrax.VARIANTS == pipeline.VARIANTS

@@ -33,7 +33,7 @@ from flax import struct
 
 from hybgrax.grippers import GripperSpec
 from hybgrax.quality import QParams, score_pose
-from hybgrax.rl.env import EnvParams, apply_action, pose_frame_and_terms, sample_initial_pose
+from hybgrax.rl.mdp import EnvParams, apply_action, pose_frame_and_terms, sample_initial_pose
 
 __all__ = ["RefineResult", "refine", "refine_policy", "evaluate_refinement", "MAX_PERIOD"]
 
