@@ -324,6 +324,25 @@ def test_nonsense_arguments_are_refused_in_one_line(capsys, tmp_path, monkeypatc
     assert not list(tmp_path.iterdir())  # nothing written
 
 
+@pytest.mark.parametrize("out,needle", [("nodir/x.png", "output directory does not exist"),
+                                         ("x.xyz", "could not write image x.xyz"),
+                                         (".", "output is a directory")])
+def test_demo_checks_its_picture_path_before_the_physics(capsys, tmp_path, monkeypatch, out,
+                                                         needle):
+    import hybgrax.eval.demo
+    from hybgrax.cli import main
+
+    def ran(**kwargs):
+        raise AssertionError("the demo ran before its output path was checked")
+
+    monkeypatch.setattr(hybgrax.eval.demo, "run_demo", ran)
+    monkeypatch.chdir(tmp_path)
+    assert main(["demo", "--quick", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.iterdir())
+
+
 def test_workers_die_with_their_parent(tmp_path):
     """A grandchild that called die_with_parent() is gone soon after its parent is SIGKILLed
     (what synth, label and eval sim workers do in their initializers)."""

@@ -35,8 +35,9 @@ def register(subparsers) -> None:
 def _demo(args) -> int:
     from hybgrax.eval.demo import run_demo
     from hybgrax.grippers import PAPER_GRIPPERS
-    from hybgrax.images import write_image
+    from hybgrax.images import check_output, write_image
 
+    check_output(args.out)  # before a minute of physics, not after
     grippers = args.gripper or (("2f", "4f-v2") if args.quick else PAPER_GRIPPERS)
     scenes = 1 if args.quick else args.scenes
     t0 = time.perf_counter()
