@@ -112,6 +112,78 @@ def test_stack_hparams_outer_product():
         stack_hparams(learning_rate=[1.0])
 
 
+def test_stack_hparams_defaults_dtypes_and_error():
+    hp, shape = stack_hparams()  # no grid: one setting, the defaults
+    assert shape == () and hp.lr.shape == (1,)
+    base = PPOHParams()
+    for f in dataclasses.fields(base):
+        np.testing.assert_allclose(np.asarray(getattr(hp, f.name)), [getattr(base, f.name)],
+                                   rtol=1e-7)
+    hp, shape = stack_hparams(max_grad_norm=[1, 2])  # integers in: float32 out, like the rest
+    assert shape == (2,) and hp.max_grad_norm.dtype == jnp.float32
+    assert {getattr(hp, f.name).dtype for f in dataclasses.fields(hp)} == {jnp.dtype("float32")}
+    names = ", ".join(f.name for f in dataclasses.fields(PPOHParams))
+    with pytest.raises(ValueError) as e:
+        stack_hparams(lr=[1e-3], learning_rate=[1.0])
+    assert str(e.value) == f"unknown hyperparameter 'learning_rate'; choose from {names}"
+
+
+def test_optimizer_is_clipped_adam_on_a_linear_schedule():
+    """Six steps of ``_optimizer`` against Adam written out in NumPy: global-norm clipping
+    (gradients above and below the limit), ε = 1e-5, and a learning rate falling linearly
+    from lr to lr·lr_end_frac over num_updates·update_epochs·num_minibatches steps, then flat."""
+    from hybgrax.rl.ppo import _optimizer
+
+    hp = PPOHParams(lr=0.1, lr_end_frac=0.2, max_grad_norm=0.5)
+    cfg = PPOConfig(num_envs=2, num_steps=2, num_updates=2, update_epochs=1, num_minibatches=2)
+    rng = np.random.default_rng(0)
+    scales = [20.0, 0.01, 3.0, 0.001, 0.2, 5.0]  # norms far above and below 0.5
+    grads = [s * rng.standard_normal(3).astype(np.float32) for s in scales]
+    tx = _optimizer(hp, cfg)
+    params = jnp.zeros(3, jnp.float32)
+    state = tx.init(params)
+    p, m, v = np.zeros(3), np.zeros(3), np.zeros(3)
+    for t, g in enumerate(grads):
+        upd, state = tx.update(jnp.asarray(g), state, params)
+        params = params + upd
+        g = g.astype(np.float64)
+        g = g * min(1.0, 0.5 / np.linalg.norm(g))
+        m, v = 0.9 * m + 0.1 * g, 0.999 * v + 0.001 * g * g
+        lr = 0.1 * (1.0 - 0.8 * min(t / 4, 1.0))  # 4 = 2 updates · 1 epoch · 2 minibatches
+        # optax's bias corrections 1 − β^t are float32 (β2 = 0.999 rounds to 0.99900001)
+        bc1, bc2 = (1 - np.float32(b) ** np.float32(t + 1) for b in (0.9, 0.999))
+        p = p - lr * (m / bc1) / (np.sqrt(v / bc2) + 1e-5)
+        np.testing.assert_allclose(np.asarray(params), p, rtol=2e-6, atol=1e-9)
+
+
+COUNTS = ("num_envs", "num_steps", "num_updates", "update_epochs", "num_minibatches")
+
+
+@pytest.mark.parametrize("field", COUNTS)
+def test_ppo_config_refuses_a_count_below_one_naming_it(field):
+    ones = {f: 1 for f in COUNTS}
+    assert PPOConfig(**ones).steps_per_update == 1  # 1 is allowed everywhere
+    with pytest.raises(ValueError) as e:
+        PPOConfig(**{**ones, field: 0})
+    assert str(e.value) == f"PPOConfig.{field} must be ≥ 1, got 0"
+
+
+def test_ppo_config_refuses_minibatches_that_do_not_divide_the_batch():
+    assert PPOConfig(num_envs=3, num_steps=4, num_minibatches=4).steps_per_update == 12
+    with pytest.raises(ValueError) as e:
+        PPOConfig(num_envs=3, num_steps=5, num_minibatches=4)
+    assert str(e.value) == "num_envs*num_steps = 15 is not divisible by num_minibatches = 4"
+
+
+def test_ppo_config_builds_the_network_it_names_with_its_settings():
+    from hybgrax.rl.networks import ConvActorCritic, PatchActorCritic
+
+    net = PPOConfig(network="conv", net_kwargs=(("hidden", 32),)).make_network()
+    assert isinstance(net, ConvActorCritic) and net.hidden == 32
+    net = PPOConfig(net_kwargs=(("strip", 4), ("embed", 16))).make_network()
+    assert isinstance(net, PatchActorCritic) and (net.strip, net.embed) == (4, 16)
+
+
 @pytest.mark.slow  # 12-13 s; CI runs it (the fast suite's 10-minute budget)
 def test_vmap_over_hyperparameters_changes_the_result(disc):
     cfg, params, _, vtrain, _ = disc
