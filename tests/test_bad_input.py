@@ -7,6 +7,9 @@ import sys
 
 from hybgrax.sim.objects import write_box_urdf
 
+import strict_json
+from strict_json import last_json
+
 
 def _cli(*argv, cwd=None):
     env = dict(os.environ, JAX_PLATFORMS="cpu")
@@ -28,7 +31,7 @@ def test_eval_sim_json_stays_json_when_pybullet_complains(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     lines = r.stdout.strip().splitlines()
     assert len(lines) == 1, r.stdout  # nothing of pybullet's
-    res = json.loads(lines[0])
+    res = strict_json.loads(lines[0])
     assert res["trials"] == 1 and "broken.urdf" in json.dumps(res["broken"])
     assert "XML_ERROR" in r.stderr  # pybullet's message is moved to stderr, not swallowed
 
@@ -77,10 +80,9 @@ def test_cli_warnings_are_one_line():
     saved = warnings.formatwarning
     try:
         assert main(["gripper", "list"]) == 0
-        assert warnings.formatwarning("a/b/9: damaged checkpoint (x); trying the previous one",
+        assert warnings.formatwarning("a/b/9: damaged checkpoint (x); trying step 6",
                                       UserWarning, "common.py", 206) == (
-            "hybgrax gripper: warning: a/b/9: damaged checkpoint (x); trying the previous "
-            "one\n")
+            "hybgrax gripper: warning: a/b/9: damaged checkpoint (x); trying step 6\n")
     finally:
         warnings.formatwarning = saved
 
@@ -398,8 +400,6 @@ def test_label_refuses_a_folder_with_nothing_to_label(capsys, tmp_path):
 def test_predict_depth_scale_reads_millimetres_as_the_same_scene(capsys, tmp_path):
     """A uint16 millimetre PNG with ``--depth-scale 0.001`` gives the grasp of the same scene in
     float metres; without it the file is refused (never read as metres)."""
-    import json
-
     import cv2
     import numpy as np
 
@@ -415,7 +415,7 @@ def test_predict_depth_scale_reads_millimetres_as_the_same_scene(capsys, tmp_pat
     for f, extra in (("m.npy", []), ("mm.png", ["--depth-scale", "0.001"])):
         assert main(["predict", "--gripper", "2f", "--json", "--rgb", rgb,
                      "--depth", str(tmp_path / f)] + extra) == 0
-        outs.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1]))
+        outs.append(last_json(capsys.readouterr().out))
     a, b = outs[0]["grasps"], outs[1]["grasps"]  # the same pose; scores to float rounding
     pose = ("x", "y", "theta_deg", "width", "width_px", "feasible")
     assert [[g[k] for k in pose] for g in a] == [[g[k] for k in pose] for g in b]
@@ -588,7 +588,6 @@ def test_training_on_nothing_names_the_data(capsys, tmp_path, monkeypatch):
 def test_label_skips_and_names_a_too_small_image(capsys, tmp_path):
     """A 12×12 image is not labelled (its patches would be all padding): skipped, and named with
     the reason in the summary, also under --json."""
-    import json
 
     from data_fixtures import make_sample
     from hybgrax.cli import main
@@ -598,7 +597,7 @@ def test_label_skips_and_names_a_too_small_image(capsys, tmp_path):
     write_sample(tmp_path / "ds", make_sample("dot", 0, seed=2, size=12))
     code = main(["label", "--dataset", str(tmp_path / "ds"), "--gripper", "2f", "--out",
                  str(tmp_path / "p"), "--no-progress", "--json"])
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    out = last_json(capsys.readouterr().out)
     assert code == 0 and out["images_skipped"] == 1 and out["images_labelled"] == 1
     (skip,) = out["skipped"]
     assert "dot" in skip["image"] and skip["why"].startswith("image too small: 12×12 px"), skip

@@ -1,4 +1,3 @@
-import json
 import subprocess
 import sys
 
@@ -8,6 +7,8 @@ import pytest
 
 from hybgrax.cli import main
 from hybgrax.grippers import get_gripper, save_gripper
+
+import strict_json
 
 
 def run(capsys, *argv):
@@ -19,7 +20,7 @@ def run(capsys, *argv):
 def test_score_json_sample_mask_matches_library(capsys):
     code, out, _ = run(capsys, "score", "--gripper", "2f", "--json", "--top", "5")
     assert code == 0
-    d = json.loads(out)
+    d = strict_json.loads(out)
     cands = d["candidates"]
     assert 1 <= len(cands) <= 5 and set(cands[0]) == {"theta_deg", "width_px", "q"}
     qs = [c["q"] for c in cands]
@@ -37,7 +38,7 @@ def test_score_empty_result_and_text(capsys, tmp_path):
     full = tmp_path / "full.png"
     cv2.imwrite(str(full), np.full((64, 64), 255, np.uint8))
     code, out, _ = run(capsys, "score", "--gripper", "4f-v2", "--mask", str(full), "--json")
-    assert code == 0 and json.loads(out)["candidates"] == []
+    assert code == 0 and strict_json.loads(out)["candidates"] == []
     code, out, _ = run(capsys, "score", "--gripper", "4f-v2", "--mask", str(full))
     assert code == 0 and "no feasible candidate" in out
 
@@ -48,7 +49,7 @@ def test_score_toml_gripper_and_exhaustive(capsys, tmp_path):
     code, out, _ = run(capsys, "score", "--gripper", str(path), "--grid", "exhaustive", "--top",
                        "3", "--json")
     assert code == 0
-    widths = {c["width_px"] for c in json.loads(out)["candidates"]}
+    widths = {c["width_px"] for c in strict_json.loads(out)["candidates"]}
     assert widths <= {9.0, 29.0, 49.0}
 
 
@@ -153,3 +154,45 @@ def test_a_second_prediction_loads_its_programs_from_the_cache(tmp_path):
     assert second.returncode == 0, second.stderr
     assert second.stdout == first.stdout
     assert sorted(p.name for p in cache.iterdir()) == entries  # all read, none new
+
+
+def test_json_line_is_strict_json_and_names_what_was_not_finite():
+    import warnings
+
+    import numpy as np
+
+    from hybgrax.cli import json_line
+
+    obj = {"sr": float("nan"), "n": np.int64(3), "q": np.float32(0.5),
+           "per": [{"cfr": float("inf")}, {"cfr": 0.25}], "arr": np.array([1.0, -np.inf])}
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        line = json_line(obj, sort_keys=True)
+    assert strict_json.loads(line) == {"arr": [1.0, None], "n": 3, "per": [{"cfr": None},
+                                       {"cfr": 0.25}], "q": 0.5, "sr": None}
+    assert "\n" not in line and line.startswith('{"arr"')  # one line; kwargs reach json.dumps
+    assert [str(x.message) for x in w] == [
+        "not a finite number, written as null: sr (nan), per[0].cfr (inf), arr[1] (-inf)"]
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        assert json_line({"a": [1, 2.5, "x", None, True]}) == '{"a": [1, 2.5, "x", null, true]}'
+    assert not w
+    with pytest.raises(ValueError, match="not strict JSON: NaN"):
+        strict_json.loads('{"a": NaN}')  # the tests' reader refuses what json.loads accepts
+
+
+def test_every_command_prints_its_json_through_json_line():
+    """The strict-JSON contract has one implementation: no command calls json.dumps itself."""
+    import pathlib
+    import re
+
+    import hybgrax.commands
+
+    folder = pathlib.Path(hybgrax.commands.__file__).parent
+    users = {p.name: len(re.findall(r"\bjson_line\(", p.read_text()))
+             for p in sorted(folder.glob("*.py"))}
+    direct = [p.name for p in folder.glob("*.py") if "json.dump" in p.read_text()]
+    assert not direct
+    assert {n for n, k in users.items() if k} >= {
+        "data.py", "demo.py", "predict.py", "score.py", "sim.py", "synth.py", "train_drlr.py",
+        "train_gadanext.py", "train_grconvnet.py"}

@@ -9,6 +9,9 @@ import pytest
 from hybgrax.data import cornell
 from hybgrax.data.jacquard import DatasetFormatError
 
+from strict_json import last_json
+
+
 H, W = 48, 64
 
 
@@ -94,7 +97,6 @@ def test_label_format_cornell_end_to_end(tmp_path, capsys):
     """``hybgrax label --format cornell`` on a folder in Cornell's layout: a 6 cm box on a
     plane 1 m away (tiff depth), one rectangle across it; the patch set holds one patch at
     the rectangle's centre, its depth-derived mask has the box there, and it has labels."""
-    import json
 
     from hybgrax.cli import main
     from hybgrax.data.shards import load_patch_set
@@ -109,7 +111,7 @@ def test_label_format_cornell_end_to_end(tmp_path, capsys):
     out = tmp_path / "patches"
     code = main(["label", "--dataset", str(tmp_path / "ds"), "--format", "cornell",
                  "--gripper", "2f", "--out", str(out), "--json", "--no-progress"])
-    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    summary = last_json(capsys.readouterr().out)
     assert code == 0 and summary["images_labelled"] == 1 and summary["patches"] == 1
     ps = load_patch_set(out)
     p = ps.get([0])

@@ -1,6 +1,5 @@
 """End to end: fixture dataset → ``hybgrax label`` → shards, manifest, loader; resume; problems."""
 
-import json
 import shutil
 
 import numpy as np
@@ -10,6 +9,9 @@ from data_fixtures import write_dataset
 from hybgrax.cli import main
 from hybgrax.data import jacquard as jq
 from hybgrax.data.shards import load_patch_set
+
+import strict_json
+from strict_json import last_json
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +28,7 @@ def _label(dataset, out, *extra):
 
 def test_label_end_to_end(dataset, tmp_path, capsys):
     assert _label(dataset, tmp_path / "a", "--json") == 0
-    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    summary = last_json(capsys.readouterr().out)
     assert summary["images_labelled"] == 6 and summary["patches"] == 18
     assert summary["scale"]["kind"] == "metric"  # the fixture writes per-sample intrinsics
     ps = load_patch_set(tmp_path / "a")
@@ -51,11 +53,11 @@ def test_label_end_to_end(dataset, tmp_path, capsys):
 
     # Same data, same config: same content hash in a fresh folder; resume skips done shards.
     assert _label(dataset, tmp_path / "b", "--json") == 0
-    s2 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    s2 = last_json(capsys.readouterr().out)
     assert s2["content_hash"] == summary["content_hash"]
     shutil.rmtree(tmp_path / "b" / "shard-00001")
     assert _label(dataset, tmp_path / "b", "--json") == 0
-    s3 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    s3 = last_json(capsys.readouterr().out)
     assert s3["new_shards"] == 1 and s3["content_hash"] == summary["content_hash"]
     # A truncated shard file is noticed on resume and relabelled (it used to be trusted: same
     # content hash, and training failed later naming no file); the loader names the file.
@@ -66,7 +68,7 @@ def test_label_end_to_end(dataset, tmp_path, capsys):
     capsys.readouterr()
     assert _label(dataset, tmp_path / "b", "--json") == 0
     out, err = capsys.readouterr()
-    s3 = json.loads(out.strip().splitlines()[-1])
+    s3 = strict_json.loads(out.strip().splitlines()[-1])
     assert s3["new_shards"] == 1 and s3["content_hash"] == summary["content_hash"]
     assert "relabelling shard 2" in err and "depth.npy is truncated" in err
     # Another config in the same folder is refused.
@@ -74,7 +76,7 @@ def test_label_end_to_end(dataset, tmp_path, capsys):
     assert "another config" in capsys.readouterr().err
     # ... and gives another hash elsewhere.
     assert _label(dataset, tmp_path / "c", "--label-mask", "gt", "--json") == 0
-    s4 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    s4 = last_json(capsys.readouterr().out)
     assert s4["content_hash"] != summary["content_hash"]
 
 
@@ -98,7 +100,7 @@ def test_span_rule_without_camera(tmp_path, capsys):
     root = tmp_path / "ds"
     write_dataset(root, n_objects=1, n_images=1, size=128, camera=False)
     assert _label(root, tmp_path / "o", "--span", "100", "--json") == 0
-    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    s = last_json(capsys.readouterr().out)
     assert s["scale"] == {"kind": "span", "span": 100.0, "px_per_m": None}
     np.testing.assert_allclose(load_patch_set(tmp_path / "o").get([0])["scale"], 100 / 64)
     assert _label(root, tmp_path / "p", "--scale", "metric") == 3  # every image skipped
@@ -112,9 +114,9 @@ def test_span_rule_without_camera(tmp_path, capsys):
 @pytest.mark.slow
 def test_two_workers_same_hash(dataset, tmp_path, capsys):
     assert _label(dataset, tmp_path / "one", "--json") == 0
-    h1 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["content_hash"]
+    h1 = last_json(capsys.readouterr().out)["content_hash"]
     assert _label(dataset, tmp_path / "two", "--json", "--workers", "2") == 0
-    h2 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["content_hash"]
+    h2 = last_json(capsys.readouterr().out)["content_hash"]
     assert h1 == h2
 
 

@@ -12,6 +12,9 @@ from hybgrax.data.synth import FULL_SIZE_M, SynthConfig, full_size, split_object
 from hybgrax.sim.meshes import obj_vertices, urdf_mesh
 from hybgrax.sim.objects import ObjectSpec, random_objects, write_box_urdf
 
+import strict_json
+
+
 TINY = dict(candidates=8, image_size=160, named=False)
 
 
@@ -112,7 +115,7 @@ def test_a_folder_from_before_the_look_field_resumes_as_plain(tmp_path):
     cfg = SynthConfig(split="val", seed=1, **TINY)
     synthesize(tmp_path, 1, cfg)
     path = tmp_path / "synth.json"
-    old = json.loads(path.read_text())
+    old = strict_json.loads(path.read_text())
     del old["look"]
     path.write_text(json.dumps(old))
     assert synthesize(tmp_path, 1, cfg)["skipped"] == 1

@@ -1,6 +1,5 @@
 """The pipeline in physics from RGB-D alone: household objects, the eval CLI, the demo."""
 
-import json
 import pickle
 
 import numpy as np
@@ -12,6 +11,8 @@ from hybgrax.eval.runner import evaluate
 from hybgrax.grippers import get_gripper
 from hybgrax.sim.household import FAMILIES, household_objects, household_urdf
 from hybgrax.sim.trials import Scene
+
+from strict_json import last_json
 
 
 def test_household_set_is_split_and_deterministic():
@@ -89,7 +90,7 @@ def test_eval_cli_pipeline_methods_and_oracles(capsys):
 
     assert main(["eval", "sim", "--objects", "household-test", "--gripper", "2f", "--method",
                  "pm", "--trials", "2", "--json", "--no-progress"]) == 0
-    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    d = last_json(capsys.readouterr().out)
     assert d["method"] == "pm" and d["trials"] == 2
     assert set(d["by_category"]) <= {f"household-{c}" for c in FAMILIES.values()}
     assert main(["eval", "sim", "--objects", "household-test", "--gripper", "2f", "--method",
@@ -105,7 +106,7 @@ def test_demo_quick_runs_and_draws(tmp_path, capsys):
 
     out = tmp_path / "demo.png"
     assert main(["demo", "--quick", "--out", str(out), "--json", "--no-progress"]) == 0
-    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    d = last_json(capsys.readouterr().out)
     assert set(d["results"]) == {"2f", "4f-v2"}
     for r in d["results"].values():
         assert r["trials"] == 1 and 0.0 <= r["sr"] <= 1.0 and r["ms_per_grasp"] > 0

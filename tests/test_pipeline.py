@@ -1,7 +1,5 @@
 """The HybGrasp pipeline: stages chained on RGB-D, variants, batching, scale, bad input."""
 
-import json
-
 import cv2
 import jax
 import numpy as np
@@ -14,6 +12,8 @@ from hybgrax.images import read_image, read_mask, sample_scene_paths
 from hybgrax.models.grconvnet import postprocess
 from hybgrax.pipeline import VARIANTS, HybGrasp, crop_patch_jax
 from hybgrax.points import centroid_point, object_points
+
+from strict_json import last_json
 
 
 @pytest.fixture(scope="module")
@@ -281,7 +281,7 @@ def test_cli_predict_runs_the_pipeline(capsys, tmp_path):
     out = tmp_path / "ov.png"
     assert main(["predict", "--gripper", "2f", "--variant", "rule", "--k", "2", "--json",
                  "--out", str(out)]) == 0
-    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    res = last_json(capsys.readouterr().out)
     assert res["variant"] == "rule" and res["gripper"] == "2f" and 1 <= len(res["grasps"]) <= 2
     assert res["grasps"][0]["x"] == res["x"] and out.is_file()
     cv2.imwrite(str(tmp_path / "flat.png"), np.full((224, 224, 3), 128, np.uint8))
@@ -289,7 +289,7 @@ def test_cli_predict_runs_the_pipeline(capsys, tmp_path):
     np.save(tmp_path / "mm.npy", np.full((224, 224), 800, np.uint16))
     rc = main(["predict", "--gripper", "2f", "--variant", "rule", "--k", "2", "--rgb",
                str(tmp_path / "flat.png"), "--depth", str(tmp_path / "flat.npy"), "--json"])
-    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    res = last_json(capsys.readouterr().out)
     assert rc == 3 and res["grasps"] == []  # an empty table: "no grasp found", exit code 3
     assert main(["predict", "--gripper", "2f", "--rgb", str(tmp_path / "flat.png"), "--depth",
                  str(tmp_path / "mm.npy")]) == 2
@@ -309,7 +309,7 @@ def test_predicts_printed_pose_is_the_best_q_on_the_mask_at_its_point(capsys):
     from hybgrax.quality import score_bank, score_pose
 
     assert main(["predict", "--gripper", "2f", "--variant", "rule", "--k", "2", "--json"]) == 0
-    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    res = last_json(capsys.readouterr().out)
     r, d, _ = sample_scene_paths()
     rgb = cv2.cvtColor(read_image(r, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     depth = read_image(d).astype(np.float32)

@@ -2,7 +2,6 @@
 the dataset's own layout (object folders of ``<i>_<id>_*`` files), on the official samples in
 ``../shared`` (skipped when they are absent: they are the dataset's, not ours to ship)."""
 
-import json
 from pathlib import Path
 
 import jax
@@ -10,6 +9,9 @@ import numpy as np
 import pytest
 
 from hybgrax.cli import main
+
+from strict_json import last_json
+
 
 JACQUARD = Path(__file__).resolve().parents[2] / "shared" / "data" / "jacquard-samples"
 SHIPPED = Path(__file__).resolve().parents[1] / "hybgrax" / "checkpoints" / "grconvnet"
@@ -22,7 +24,7 @@ needs_samples = pytest.mark.skipif(
 def test_label_reads_the_real_layout(tmp_path, capsys):
     assert main(["label", "--dataset", str(JACQUARD), "--gripper", "3f-v1", "--out",
                  str(tmp_path), "--json", "--no-progress"]) == 0
-    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    s = last_json(capsys.readouterr().out)
     assert s["images_found"] == s["images_labelled"] == 8 and s["images_skipped"] == 0
     assert s["patches"] >= 8 * 10 and s["valid_labels"] > s["patches"]
     # no camera.json: Jacquard's own 1024 → 224 rule (the 64 px patch spans 292.6 px of 1024)
@@ -37,7 +39,7 @@ def test_train_grconvnet_fine_tunes_the_shipped_model_on_the_real_layout(tmp_pat
                  "--size", "96", "--steps", "2", "--batch-size", "2", "--val-fraction", "0.25",
                  "--eval-every", "2", "--ckpt-every", "2", "--log-every", "1",
                  "--init", str(SHIPPED), "--no-progress"]) == 0
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    out = last_json(capsys.readouterr().out)
     assert out["steps"] == 2 and 0.0 <= out["val"]["rect_accuracy"] <= 1.0
     from hybgrax.train import common
     from hybgrax.train.grconvnet import load_grconvnet

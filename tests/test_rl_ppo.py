@@ -84,6 +84,26 @@ def test_train_compiles_once_and_learns_trivial_variant(disc, single_runs):
         assert np.asarray(metrics["feasible"])[-3:].mean() > 0.6
 
 
+METRICS = {"reward", "q", "feasible", "episodes", "episode_return", "final_feasible",
+           "initial_feasible", "pg_loss", "v_loss", "entropy", "approx_kl", "clip_frac"}
+
+
+def test_a_run_counts_its_updates_carries_its_observation_and_names_its_metrics(disc,
+                                                                                single_runs):
+    cfg = disc[0]
+    for runner, m in single_runs:
+        assert int(runner.update) == cfg.num_updates
+        # the next rollout starts from the observation of the state the last one ended in
+        np.testing.assert_array_equal(np.asarray(runner.obs), np.asarray(runner.env_state.frames))
+        assert set(m) == METRICS
+        assert all(np.shape(v) == (cfg.num_updates,) for v in m.values())
+        ent, kl = np.asarray(m["entropy"]), np.asarray(m["approx_kl"])
+        assert 1.2 < ent[0] <= np.log(4) + 1e-6  # four actions, a near-uniform initial policy
+        assert np.all(kl > -1e-6) and kl[0] < 0.05  # KL ≥ 0; small steps at the start
+        fin, init = np.asarray(m["final_feasible"]), np.asarray(m["initial_feasible"])
+        assert np.all(init == 0.0) and fin[-3:].mean() > 0.6  # every start collides (w = 9)
+
+
 @pytest.mark.slow  # 22 s; CI runs it (.ci/run)
 def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc, single_runs):
     cfg, params, single, vtrain, traces = disc
@@ -135,7 +155,7 @@ def test_optimizer_is_clipped_adam_on_a_linear_schedule():
     from hybgrax.rl.ppo import _optimizer
 
     hp = PPOHParams(lr=0.1, lr_end_frac=0.2, max_grad_norm=0.5)
-    cfg = PPOConfig(num_envs=2, num_steps=2, num_updates=2, update_epochs=1, num_minibatches=2)
+    cfg = PPOConfig(num_envs=2, num_steps=2, num_updates=1, update_epochs=2, num_minibatches=2)
     rng = np.random.default_rng(0)
     scales = [20.0, 0.01, 3.0, 0.001, 0.2, 5.0]  # norms far above and below 0.5
     grads = [s * rng.standard_normal(3).astype(np.float32) for s in scales]
@@ -149,7 +169,7 @@ def test_optimizer_is_clipped_adam_on_a_linear_schedule():
         g = g.astype(np.float64)
         g = g * min(1.0, 0.5 / np.linalg.norm(g))
         m, v = 0.9 * m + 0.1 * g, 0.999 * v + 0.001 * g * g
-        lr = 0.1 * (1.0 - 0.8 * min(t / 4, 1.0))  # 4 = 2 updates · 1 epoch · 2 minibatches
+        lr = 0.1 * (1.0 - 0.8 * min(t / 4, 1.0))  # 4 = 1 update · 2 epochs · 2 minibatches
         # optax's bias corrections 1 − β^t are float32 (β2 = 0.999 rounds to 0.99900001)
         bc1, bc2 = (1 - np.float32(b) ** np.float32(t + 1) for b in (0.9, 0.999))
         p = p - lr * (m / bc1) / (np.sqrt(v / bc2) + 1e-5)

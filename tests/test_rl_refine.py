@@ -1,6 +1,5 @@
 """DRLR masks (generator, loader), refine, policy save/load, CLI wiring."""
 
-import json
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +12,8 @@ from hybgrax.rl.env import apply_action, pose_frame_and_terms
 from hybgrax.rl.masks import shape_bank, split_indices
 from hybgrax.rl.networks import make_network
 from hybgrax.rl.refine import refine
+
+import strict_json
 
 
 def test_shape_bank_is_deterministic_and_varied():
@@ -144,7 +145,7 @@ def test_cli_train_drlr_tiny_run(tmp_path, capsys):
     capsys.readouterr()
     assert main(argv + ["--json"]) == 0  # resumes: nothing left to train, evaluates again
     out = capsys.readouterr().out.strip().splitlines()
-    d = json.loads(out[-1])  # one strict-JSON object and no text before it
+    d = strict_json.loads(out[-1])  # one strict-JSON object and no text before it
     assert len(out) == 1 and d["eval"]["weak_labels"]["n"] == 4 and d["gripper"] == "2f"
     assert main(["train", "drlr", "--data", str(tmp_path / "none"), "--gripper", "2f",
                  "--workdir", str(wd)]) == 2

@@ -9,7 +9,6 @@ the model trained on the paper's labels scored 0.94 / 0.82); random DRLR policie
 """
 
 import glob
-import json
 import os
 from importlib import resources
 
@@ -20,6 +19,10 @@ from hybgrax import get_gripper
 from hybgrax.cli import main
 from hybgrax.images import read_mask, sample_scene_paths
 
+import strict_json
+from strict_json import last_json
+
+
 CKPT = resources.files("hybgrax") / "checkpoints"
 
 
@@ -29,7 +32,7 @@ def test_predict_on_sample_scene_with_shipped_models(gripper, capsys, tmp_path):
     assert os.path.isdir(CKPT / "gadanext" / "checkpoints")
     out = tmp_path / "overlay.png"
     assert main(["predict", "--gripper", gripper, "--json", "--out", str(out)]) == 0
-    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    res = last_json(capsys.readouterr().out)
     assert out.is_file()
     mask = read_mask(sample_scene_paths()[2])
     ys, xs = np.nonzero(mask)
@@ -42,7 +45,7 @@ def test_predict_on_sample_scene_with_shipped_models(gripper, capsys, tmp_path):
 def test_predict_clearance_option(capsys):
     """--clearance 0 is the paper's argmax; a bad value is a one-line error, exit code 2."""
     assert main(["predict", "--gripper", "2f", "--json", "--clearance", "0"]) == 0
-    assert set(json.loads(capsys.readouterr().out.strip().splitlines()[-1])) == {
+    assert set(last_json(capsys.readouterr().out)) == {
         "gripper", "variant", "x", "y", "theta_deg", "width", "width_px", "quality", "score",
         "feasible", "grasps"}
     assert main(["predict", "--gripper", "2f", "--clearance", "-1"]) == 2
@@ -86,7 +89,6 @@ def _card_commands(card: str) -> list[str]:
 def test_shipped_model_cards_match_their_checkpoints_and_sizes():
     """Each card's training command is one our CLI accepts, its steps are the checkpoint's,
     and GR-ConvNet's card reports the validation accuracies its own log holds."""
-    import json
     import re
     import shlex
 
@@ -102,10 +104,10 @@ def test_shipped_model_cards_match_their_checkpoints_and_sizes():
         args = build_parser().parse_args(argv[:argv.index("--workdir") + 2] + ["--steps", "1"])
         assert args.model == name
         steps = sorted(int(d) for d in os.listdir(CKPT / name / "checkpoints") if d.isdigit())
-        log = [json.loads(ln) for ln in (CKPT / name / "metrics.jsonl").read_text().splitlines()]
+        log = [strict_json.loads(ln) for ln in (CKPT / name / "metrics.jsonl").read_text().splitlines()]
         assert steps[-1] == max(r["step"] for r in log)
         assert f"--steps {steps[-1]}" in card
-    log = [json.loads(ln) for ln in (CKPT / "grconvnet" / "metrics.jsonl").read_text().splitlines()]
+    log = [strict_json.loads(ln) for ln in (CKPT / "grconvnet" / "metrics.jsonl").read_text().splitlines()]
     val = [f"{100 * r['rect_accuracy']:.1f}" for r in log if r["split"] == "val"]
     card = (CKPT / "grconvnet" / "MODEL_CARD.md").read_text()
     assert re.search(r"\| ([\d. /]+) % \| logged in `metrics.jsonl`", card).group(1).split(

@@ -12,6 +12,10 @@ from hybgrax.data.synth import (SynthConfig, antipodal_candidates, split_objects
                                 synthesize)
 from hybgrax.sim.objects import NAMED_OBJECTS
 
+import strict_json
+from strict_json import last_json
+
+
 TINY = dict(candidates=8, image_size=160)
 
 
@@ -108,7 +112,7 @@ def test_synth_sample_contents_and_label_end_to_end(tmp_path):
                               images_per_shard=32, strict=False, json=True, no_progress=True,
                               q="labels", margin=None)
     assert run_label(args) == 0
-    manifest = json.loads((tmp_path / "patches" / "manifest.json").read_text())
+    manifest = strict_json.loads((tmp_path / "patches" / "manifest.json").read_text())
     assert manifest["counts"]["patches"] > 0
     assert "metric" in json.dumps(manifest["config"]["scale"])
 
@@ -117,7 +121,7 @@ def test_cli_synth(tmp_path, capsys):
     from hybgrax.cli import main
     assert main(["synth", "--out", str(tmp_path), "--scenes", "1", "--split", "val",
                  "--candidates", "4", "--size", "128", "--no-named", "--json"]) == 0
-    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    d = last_json(capsys.readouterr().out)
     assert d["scenes"] == 1 and d["split"] == "val"
     assert main(["synth", "--out", str(tmp_path), "--scenes", "1", "--shard", "x"]) == 2
     assert math.isfinite(d["wall_s"])

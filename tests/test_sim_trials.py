@@ -1,6 +1,5 @@
 """Grasp trials, methods, the runner and the CLI of hybgrax.sim."""
 
-import json
 import math
 import os
 
@@ -13,6 +12,9 @@ from hybgrax.eval.methods import ParallelModel, RuleBased, get_method, register_
 from hybgrax.sim.objects import ObjectSpec, named_objects, write_box_urdf
 from hybgrax.eval.runner import evaluate
 from hybgrax.sim.trials import Grasp, Scene, SimParams
+
+from strict_json import last_json
+
 
 BOX = (0.08, 0.035, 0.04)  # the calibration box of trials.py, 0.1 kg
 
@@ -183,11 +185,11 @@ def test_cli_trial_and_eval(tmp_path, capsys):
     out = tmp_path / "frames.png"
     assert main(["sim", "trial", "--gripper", "2f", "--object", "cube_small", "--width", "0.07",
                  "--theta", "30", "--json", "--out", str(out)]) == 0
-    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    d = last_json(capsys.readouterr().out)
     assert d["success"] and d["cause"] == "ok" and os.path.getsize(out) > 1000
     assert main(["eval", "sim", "--objects", "named", "--gripper", "4f-v2", "--method", "pm-oracle",
                  "--trials", "3", "--json", "--no-progress"]) == 0
-    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    last = last_json(capsys.readouterr().out)
     assert {"sr", "cfr", "trials", "by_category"} <= set(last) and last["trials"] == 3
     assert main(["sim", "trial", "--gripper", "nope", "--object", "cube_small",
                  "--width", "0.05"]) == 2

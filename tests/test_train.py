@@ -1,7 +1,6 @@
 """Training: Eq. 7, negative sampling, loss goes down, resume after a kill, data parallel."""
 
 import dataclasses
-import json
 import os
 import subprocess
 import sys
@@ -20,6 +19,9 @@ from hybgrax.train import common
 from hybgrax.train import gadanext as tg
 from hybgrax.train import grconvnet as tr
 from hybgrax.train.toy_data import synthetic_grasp_images, synthetic_patches
+
+import strict_json
+
 
 TINY = GAdaNextConfig(dim=8, depths=(1, 1), head_hidden=(16, 8))
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -198,7 +200,7 @@ def _parallel(which):
     r = subprocess.run([sys.executable, "-c", _PARALLEL.format(root=ROOT), which],
                        capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
-    out = json.loads(r.stdout.strip().splitlines()[-1])
+    out = strict_json.loads(r.stdout.strip().splitlines()[-1])
     assert out["8"]["sharded_over"] == 8 and out["1"]["sharded_over"] == 1
     for k in which.split(","):
         np.testing.assert_allclose(out["8"][k], out["1"][k], rtol=1e-4, err_msg=k)
@@ -241,6 +243,52 @@ def test_a_damaged_latest_checkpoint_falls_back_to_the_previous_one(tmp_path, pa
         assert ck.latest_step() == 6
     finally:
         ck.close()
+
+
+def test_checkpoint_fallback_names_the_step_it_tries_and_says_why_in_a_few_words(tmp_path):
+    """A deleted ``state/`` of the newest step: one warning naming it and the step tried next;
+    every step damaged: no "trying" on the last, one error naming every step and the last
+    reason; orbax's multi-KB messages cut at a word boundary."""
+    import shutil
+    import warnings
+
+    like = {"w": np.arange(3, dtype=np.float32)}
+    ck = common.Checkpointer(tmp_path)
+    try:
+        for step in (1, 2):
+            ck.save({"w": like["w"] * step}, {"step": step}, step=step)
+        ck.wait()
+    finally:
+        ck.close()
+    shutil.rmtree(tmp_path / "checkpoints" / "2" / "state")
+    ck = common.Checkpointer(tmp_path)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            state, config = ck.restore(like)
+        assert config == {"step": 1} and np.array_equal(state["w"], like["w"])
+        said = [str(w.message) for w in caught if "damaged" in str(w.message)]
+        assert len(said) == 1 and said[0].startswith(f"{tmp_path / 'checkpoints' / '2'}: "
+                                                     "damaged checkpoint (")
+        assert said[0].endswith("); trying step 1") and len(said[0]) < 300 + len(str(tmp_path))
+        shutil.rmtree(tmp_path / "checkpoints" / "1" / "state")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with pytest.raises(ValueError) as e:
+                ck.restore(like)
+        assert [str(w.message) for w in caught if "damaged" in str(w.message)] == [
+            said[0]]  # the last step gets no "trying"
+        msg = str(e.value)
+        assert msg.startswith(f"{tmp_path / 'checkpoints'}: no intact checkpoint (steps 2, 1 "
+                              "are all damaged; step 1: ") and "\n" not in msg
+    finally:
+        ck.close()
+    assert common._first_words("short\nsecond line") == "short"
+    long = "word " * 100
+    cut = common._first_words(long)
+    assert cut.endswith("word …") and len(cut) <= 162 and "  " not in cut
+    assert common._first_words("x" * 500) == "x" * 160 + " …"  # no space: cut at the limit
+    assert common._first_words("") == ""
 
 
 def test_patch_success_fails_on_a_single_pixel_of_overlap():

@@ -1,12 +1,13 @@
 """End to end through the CLI: train both models on generated data, resume, predict (slow)."""
 
-import json
-
 import cv2
 import numpy as np
 import pytest
 
 from hybgrax.cli import main
+
+import strict_json
+from strict_json import last_json
 
 
 @pytest.mark.slow
@@ -22,8 +23,8 @@ def test_train_resume_and_predict_via_cli(tmp_path, capsys):
     assert main(["train", "gadanext", "--synthetic", "16", "--gripper", "2f", "--gripper",
                  "4f-v2", "--workdir", str(ga), "--steps", "6", "--batch-size", "8", "--dim",
                  "8"] + common) == 0
-    steps = [json.loads(ln)["step"] for ln in (ga / "metrics.jsonl").read_text().splitlines()
-             if json.loads(ln)["split"] == "train"]
+    steps = [strict_json.loads(ln)["step"] for ln in (ga / "metrics.jsonl").read_text().splitlines()
+             if strict_json.loads(ln)["split"] == "train"]
     assert steps == [1, 2, 3, 4, 5, 6]
     capsys.readouterr()
     from hybgrax.train.toy_data import synthetic_grasp_images
@@ -34,7 +35,7 @@ def test_train_resume_and_predict_via_cli(tmp_path, capsys):
                  str(tmp_path / "depth.npy"), "--gripper", "3f-v1", "--json", "--out",
                  str(tmp_path / "ov.png"), "--grconvnet-ckpt", str(gr), "--gadanext-ckpt",
                  str(ga)]) == 0
-    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    res = last_json(capsys.readouterr().out)
     assert {"x", "y", "theta_deg", "width_px", "score", "grasps"} <= set(res)
     assert 0 <= res["x"] < 80 and 9 <= res["width_px"] <= 49
     assert cv2.imread(str(tmp_path / "ov.png")).shape == (80, 80, 3)

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from hybgrax.cli import add_q_arguments, number, q_from_args
+from hybgrax.cli import add_q_arguments, json_line, number, q_from_args
 
 __all__ = ["register", "run_label"]
 
@@ -77,7 +76,7 @@ def run_label(args: argparse.Namespace) -> int:
                "content_hash": m["content_hash"], "scale": m["config"]["scale"],
                "skipped": [{"image": k, "why": why} for k, why in m["problems"]]}
     if args.json:
-        print(json.dumps(summary, sort_keys=True))
+        print(json_line(summary, sort_keys=True))
     else:
         for key, why in m["problems"][:5]:
             print(f"skipped {key}: {why}")

@@ -3,8 +3,9 @@ pybullet with every paper gripper; a picture and a small SR / latency table."""
 
 from __future__ import annotations
 
-import json
 import time
+
+from hybgrax.cli import json_line
 
 
 def register(subparsers) -> None:
@@ -46,7 +47,7 @@ def _demo(args) -> int:
     write_image(args.out, img[..., ::-1])
     total = time.perf_counter() - t0
     if args.json:
-        print(json.dumps(dict(results=res, seconds=round(total, 1), picture=args.out)))
+        print(json_line(dict(results=res, seconds=round(total, 1), picture=args.out)))
         return 0
     print(f"{args.variant} from RGB-D, household test objects, {scenes} scene(s) per gripper:")
     print(f"  {'gripper':<8} {'SR':>6} {'CFR':>6} {'ms/grasp':>9}  trials")

@@ -6,11 +6,10 @@ Exit codes: 0 with a grasp; 3 when GR-ConvNet finds no graspable point above its
 
 from __future__ import annotations
 
-import json
 import os
 from importlib import resources
 
-from hybgrax.cli import number
+from hybgrax.cli import json_line, number
 
 NO_GRASP = 3
 
@@ -106,7 +105,7 @@ def _predict(args) -> int:
                           input_px_per_m=args.px_per_m, **ckpts)
     grasps = model(rgb, depth).to_list()
     if not grasps:
-        print(json.dumps({"gripper": spec.name, "variant": args.variant, "grasps": []})
+        print(json_line({"gripper": spec.name, "variant": args.variant, "grasps": []})
               if args.json else f"{spec.name}: no grasp found (no GR-ConvNet peak above "
                                 f"{model.threshold})")
         return NO_GRASP
@@ -114,8 +113,8 @@ def _predict(args) -> int:
     if args.out:
         write_image(args.out, _draw(rgb, spec, best))
     if args.json:
-        print(json.dumps({"gripper": spec.name, "variant": args.variant, **best,
-                          "grasps": grasps}, allow_nan=False))  # never NaN in JSON
+        print(json_line({"gripper": spec.name, "variant": args.variant, **best,
+                         "grasps": grasps}))
     else:
         print(f"{spec.name} ({args.variant}): grasp at (x={best['x']:.0f}, y={best['y']:.0f}) "
               f"px, θ = {best['theta_deg']:.1f}°, w = {best['width']:.1f} px "

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
 import math
 
-from hybgrax.cli import add_q_arguments, number, q_from_args
+from hybgrax.cli import add_q_arguments, json_line, number, q_from_args
 
 
 MAX_MASK_PX = 256  # Q renders every candidate at the mask's size: 4000 px would need ~100 GB
@@ -81,8 +80,8 @@ def _score(args) -> int:
         poses = [(math.radians(c["theta_deg"]), c["width_px"]) for c in cands]
         write_image(args.out, draw_candidates(mask, spec, poses, [c["q"] for c in cands]))
     if args.json:
-        print(json.dumps({"gripper": spec.name, "mask": path, "grid": args.grid,
-                          "candidates": cands}))
+        print(json_line({"gripper": spec.name, "mask": path, "grid": args.grid,
+                         "candidates": cands}))
         return 0
     print(f"{spec.name} on {path} ({mask.shape[0]}x{mask.shape[1]}, {int(mask.sum())} object px),"
           f" grid {args.grid}: {len(cands)} feasible candidate(s) shown")

@@ -3,11 +3,10 @@ URDF) and ``hybgrax eval sim`` (SR / CFR runs)."""
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 
-from hybgrax.cli import number
+from hybgrax.cli import json_line, number
 
 # half the trial camera's field on the table, metres: ``sim.camera.Camera()``'s 160 px at
 # 500 px/m (not imported here: it loads pybullet); a grasp outside it meets nothing
@@ -63,7 +62,7 @@ def _trial(args) -> int:
                rise=round(r.rise, 4), steps=r.steps,
                timings_ms={k: round(1000 * v, 2) for k, v in r.timings.items()})
     if args.json:
-        print(json.dumps(out))
+        print(json_line(out))
     else:
         what = "success" if r.success else f"failure ({r.cause}{': ' + r.hit if r.hit else ''})"
         print(f"{spec.name} on {objs[0].name} (seed {args.seed}): {what}; fingertips at "
@@ -151,7 +150,7 @@ def _eval_sim(args) -> int:
         d = rep.to_json()
         d.update(method=method.name, gripper=spec.name, objects=args.objects, seed=args.seed,
                  clutter=args.clutter)
-        print(json.dumps(d))
+        print(json_line(d))
     return 0
 
 

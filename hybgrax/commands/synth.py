@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import json
 
-from hybgrax.cli import number
+from hybgrax.cli import json_line, number
 
 
 def _shard(text: str) -> tuple[int, int]:
@@ -23,8 +22,8 @@ def _synth(args) -> int:
     s = synthesize(args.out, args.scenes, cfg, workers=args.workers, shard=_shard(args.shard),
                    progress=not (args.no_progress or args.json))
     if args.json:
-        print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
-                          for k, v in s.items()}, sort_keys=True))
+        print(json_line({k: (round(v, 3) if isinstance(v, float) else v)
+                         for k, v in s.items()}, sort_keys=True))
         return 0
     for name, why in sorted(s["failures"].items()):
         print(f"failed {name}: {why}")

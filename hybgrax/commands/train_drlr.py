@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import json
 import shlex
 import sys
 
-from hybgrax.cli import add_q_arguments, number, q_from_args
+from hybgrax.cli import add_q_arguments, json_line, number, q_from_args
 
 
 def register_train(sub) -> None:
@@ -74,8 +73,8 @@ def run(args) -> int:
                       command="hybgrax " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     w, u = card["eval"]["weak_labels"], card["eval"]["uniform"]
     if args.json:
-        print(json.dumps({"policy": f"{args.workdir}/policy", "gripper": spec.name,
-                          "eval": card["eval"], "wall_s": card["total_s"]}, allow_nan=False))
+        print(json_line({"policy": f"{args.workdir}/policy", "gripper": spec.name,
+                         "eval": card["eval"], "wall_s": card["total_s"]}))
         return 0
     print(f"held-out patch success ({w['n']} starts): weak labels {100 * w['success_before']:.1f}%"
           f" → {100 * w['success_after']:.1f}% refined; uniform {100 * u['success_before']:.1f}%"

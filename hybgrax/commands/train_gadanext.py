@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import json
-
+from hybgrax.cli import json_line
 from hybgrax.commands.train import add_schedule_arguments, schedule_kwargs
 
 
@@ -63,10 +62,12 @@ def _run(args) -> int:
         **schedule_kwargs(args))
     out = tg.train_gadanext(cfg, data, args.workdir, progress=not args.no_progress)
     last = [r for r in out["log"].read() if r["split"] == "val"][-1:]
+    tests = []
     for d in args.test_data:
         res = tg.evaluate_patch_set(out["state"].params, cfg.model, d)
         out["log"].write({"step": cfg.num_steps, "split": "test", "data": d, **res})
-        print(json.dumps({"test": d, **res}))
-    print(json.dumps({"workdir": args.workdir, "steps": cfg.num_steps,
-                      "val": last[0] if last else None}))
+        tests.append({"data": d, **res})
+    # one JSON object on the last line, the --test-data results in it (one per set)
+    print(json_line({"workdir": args.workdir, "steps": cfg.num_steps,
+                     "val": last[0] if last else None, "test": tests}))
     return 0

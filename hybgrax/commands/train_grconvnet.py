@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import json
-
+from hybgrax.cli import json_line
 from hybgrax.commands.train import add_schedule_arguments, schedule_kwargs
 
 
@@ -77,6 +76,6 @@ def _run(args) -> int:
     except ValueError as e:
         raise CLIError(str(e)) from None
     last = [r for r in out["log"].read() if r["split"] == "val"][-1:]
-    print(json.dumps({"workdir": args.workdir, "steps": cfg.num_steps,
-                      "val": last[0] if last else None}))
+    print(json_line({"workdir": args.workdir, "steps": cfg.num_steps,
+                     "val": last[0] if last else None}))
     return 0

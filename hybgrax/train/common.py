@@ -201,19 +201,21 @@ class Checkpointer:
         steps = sorted(self.manager.all_steps(), reverse=True) if step is None else [step]
         if not steps:
             raise FileNotFoundError(f"no checkpoint in {self.directory}")
-        for s in steps:
+        why = ""
+        for i, s in enumerate(steps):
             try:
                 return read(s)
             except Exception as e:  # orbax raises many kinds for a damaged step
-                why = f"{type(e).__name__}: {str(e).splitlines()[0][:160] if str(e) else ''}"
+                why = f"{type(e).__name__}: {_first_words(str(e))}".rstrip(": ")
                 if step is not None:
                     raise ValueError(f"{self.directory / str(s)}: damaged checkpoint "
                                      f"({why})") from None
-                if warn:
+                if warn and i + 1 < len(steps):
                     warnings.warn(f"{self.directory / str(s)}: damaged checkpoint ({why}); "
-                                  f"trying the previous one", stacklevel=3)
+                                  f"trying step {steps[i + 1]}", stacklevel=3)
         raise ValueError(f"{self.directory}: no intact checkpoint (steps "
-                         f"{', '.join(map(str, steps))} are all damaged)")
+                         f"{', '.join(map(str, steps))} are all damaged; step {steps[-1]}: "
+                         f"{why})")
 
     def wait(self) -> None:
         """Block until asynchronous saves have finished."""
@@ -223,6 +225,16 @@ class Checkpointer:
         """Finish pending saves and release the checkpoint manager."""
         self.manager.wait_until_finished()
         self.manager.close()
+
+
+def _first_words(text: str, limit: int = 160) -> str:
+    """The first line of an error's text, cut at a word boundary near ``limit`` characters
+    (orbax's and TensorStore's messages run to several KB)."""
+    line = text.strip().splitlines()[0] if text.strip() else ""
+    if len(line) <= limit:
+        return line
+    cut = line.rfind(" ", 0, limit)
+    return line[:cut if cut > limit // 2 else limit].rstrip(" ,;:") + " …"
 
 
 def load_trained(path, kind: str, name: str, abstract_state: Callable[[dict], Any]):
