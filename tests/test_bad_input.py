@@ -70,6 +70,42 @@ def test_out_that_is_a_file_and_unreadable_mask_files_get_one_line(tmp_path, mon
         assert needle in err and len(err.strip().splitlines()) == 1, (argv, err)
 
 
+def test_label_out_that_is_a_file_is_one_line(tmp_path, monkeypatch, capsys):
+    from data_fixtures import write_dataset
+
+    from hybgrax.cli import main
+
+    write_dataset(tmp_path / "ds", n_objects=1, n_images=1, size=128)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    assert main(["label", "--dataset", "ds", "--gripper", "2f", "--out", "afile"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == ("hybgrax label: error: File exists: afile (expected a folder that "
+                           "does not exist yet or an existing folder)")
+    assert (tmp_path / "afile").read_text() == "x"
+
+
+def test_synth_rerun_with_other_settings_is_refused_and_leaves_the_set_alone(tmp_path, capsys):
+    from hybgrax.cli import main
+
+    out = tmp_path / "sy"
+
+    def synth(seed, size):
+        return main(["synth", "--out", str(out), "--scenes", "1", "--size", size, "--seed", seed,
+                     "--no-progress"])
+
+    assert synth("1", "64") == 0
+    capsys.readouterr()
+    before = {p.name: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+    for seed, size, said in (("2", "64", "seed 1 (now 2)"), ("1", "96", "image_size 64 (now 96)")):
+        assert synth(seed, size) == 2
+        err = capsys.readouterr().err
+        assert err.strip() == (f"hybgrax synth: error: {out} holds scenes made with other "
+                               f"settings: {said}; use another --out or the same settings")
+    after = {p.name: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+    assert after == before  # camera.json and the scenes untouched
+
+
 def test_cli_warnings_are_one_line():
     """A warning under the CLI (a damaged checkpoint skipped) is one line naming the command,
     not Python's two lines with the warning's source line."""
@@ -115,6 +151,31 @@ def test_flat_and_tiny_meshes_are_refused_before_vhacd(tmp_path, monkeypatch):
     assert len(called) == 1
 
 
+def test_vhacd_past_its_time_limit_falls_back_to_the_hull_with_a_warning(tmp_path,
+                                                                         monkeypatch):
+    """V-HACD runs in a child process with a time limit (``VHACD_TIMEOUT``); past it the child
+    is killed, the mesh's convex hull is used, a warning names the file, and the cache
+    remembers it (the next load does not wait again)."""
+    import time
+    import warnings
+
+    from hybgrax.sim import meshes
+
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(meshes, "VHACD_TIMEOUT", 0.05)  # less than a Python start
+    tet = tmp_path / "tet.obj"
+    tet.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    for attempt in range(2):
+        t0 = time.perf_counter()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            visual, collision = meshes.convex_decomposition(str(tet), client=None)
+        assert (visual, collision) == (str(tet), None)  # None: the hull
+        assert time.perf_counter() - t0 < 5
+        said = [str(w.message) for w in caught]
+        assert said == ([f"{tet}: V-HACD took over 0.05 s"] if attempt == 0 else [])
+
+
 def _files(tmp_path):
     import cv2
     import numpy as np
@@ -128,6 +189,10 @@ def _files(tmp_path):
     np.save(tmp_path / "rgbd.npy", np.full((64, 64, 3), 0.7, np.float32))
     np.save(tmp_path / "small.npy", np.full((32, 32), 0.7, np.float32))
     np.save(tmp_path / "mmf.npy", np.full((64, 64), 700.0, np.float32))
+    np.save(tmp_path / "posinf.npy", np.full((64, 64), np.inf, np.float32))
+    np.save(tmp_path / "neginf.npy", np.full((64, 64), -np.inf, np.float32))
+    np.save(tmp_path / "zero.npy", np.zeros((64, 64), np.float32))
+    np.save(tmp_path / "u8.npy", np.full((64, 64), 70, np.uint8))
     (tmp_path / "empty.npy").write_bytes(b"")
     (tmp_path / "text.npy").write_text("abcd")
     (tmp_path / "outdir").mkdir()
@@ -144,6 +209,11 @@ PREDICT_CASES = [
     ("small.npy", [], "sizes differ"),
     ("mmf.npy", [], "median reading is 700 m, not a camera's distance to a table (0.05–20 m; "
                     "median reading 700: in millimetres that is 0.7 m; give --depth-scale 0.001"),
+    ("posinf.npy", [], "no valid reading (all NaN, ±inf or ≤ 0)"),
+    ("neginf.npy", [], "no valid reading (all NaN, ±inf or ≤ 0)"),
+    ("zero.npy", [], "no valid reading (all NaN, ±inf or ≤ 0)"),
+    ("u8.npy", [], "got uint8 (median reading 70: in centimetres that is 0.7 m; give "
+                   "--depth-scale 0.01)"),
     ("empty.npy", [], "empty file"),
     ("text.npy", [], "no .npy header"),
     ("missing.npy", [], "file not found"),
@@ -237,6 +307,11 @@ def test_a_good_gripper_toml_still_loads(tmp_path):
     (tmp_path / "ok.TOML").write_text("width_min = 9\nwidth_max = 49\n" + GOOD_FINGERS)
     spec = load_gripper(tmp_path / "ok.TOML")
     assert float(spec.width_max) == 49.0 and spec.finger_angle.shape == (2,)
+    from hybgrax.cli import main  # an upper-case .TOML is a file to the CLI too, not a preset
+
+    assert main(["gripper", "show", str(tmp_path / "ok.TOML"), "--out",
+                 str(tmp_path / "ok.png")]) == 0
+    assert (tmp_path / "ok.png").stat().st_size > 0
     # a UTF-8 byte-order mark (Windows editors write one) is read past, not "Invalid statement"
     (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "ok.TOML").read_bytes())
     bom = load_gripper(tmp_path / "bom.toml")
@@ -449,6 +524,7 @@ def test_score_refuses_masks_it_cannot_judge(capsys, tmp_path, side, needle):
     assert main(["score", "--gripper", "2f", "--mask", str(tmp_path / "m.png"), "--json"]) == 2
     err = capsys.readouterr().err
     assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert f"error: {tmp_path / 'm.png'}: " in err  # names the file
 
 
 def test_score_warns_when_openings_outgrow_the_mask():

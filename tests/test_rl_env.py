@@ -127,6 +127,14 @@ def test_gymnax_api_and_spaces():
     assert env.num_actions == 4 and env.action_space(params).n == 4
     out = env.step(jax.random.key(1), state, 2, params)
     assert len(out) == 6 and {"q", "feasible", "final_observation"} <= set(out[5])
+    # never terminated (episodes end by truncation only), even at the step limit
+    late = state.replace(time=jnp.int32(params.max_steps_in_episode))
+    assert env.is_terminated(late, params).dtype == jnp.bool_
+    assert not bool(env.is_terminated(state, params)) and not bool(env.is_terminated(late, params))
+    assert env.name == "DRLR-Refine"
+    space = env.observation_space(params)
+    assert space.shape == (64, 64, 3) and space.dtype == jnp.uint8
+    assert (space.low, space.high) == (0, 3)
 
 
 def test_pose_frame_is_uint8_object_plus_twice_the_footprint(masks):

@@ -72,7 +72,10 @@ def _score(args) -> int:
     mask = read_mask(path)
     if not mask.any():
         raise ValueError(f"{path}: the mask has no object pixel (object = non-zero)")
-    cands = score_mask(mask, spec, args.grid, args.top, q_from_args(args))
+    try:
+        cands = score_mask(mask, spec, args.grid, args.top, q_from_args(args))
+    except ValueError as e:  # a mask it cannot judge: say which file
+        raise ValueError(f"{path}: {e}") from None
     if args.out:
         from hybgrax.images import write_image
         from hybgrax.viz.gripper import draw_candidates
