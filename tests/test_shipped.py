@@ -104,10 +104,12 @@ def test_shipped_model_cards_match_their_checkpoints_and_sizes():
         args = build_parser().parse_args(argv[:argv.index("--workdir") + 2] + ["--steps", "1"])
         assert args.model == name
         steps = sorted(int(d) for d in os.listdir(CKPT / name / "checkpoints") if d.isdigit())
-        log = [strict_json.loads(ln) for ln in (CKPT / name / "metrics.jsonl").read_text().splitlines()]
+        log = [strict_json.loads(ln)
+               for ln in (CKPT / name / "metrics.jsonl").read_text().splitlines()]
         assert steps[-1] == max(r["step"] for r in log)
         assert f"--steps {steps[-1]}" in card
-    log = [strict_json.loads(ln) for ln in (CKPT / "grconvnet" / "metrics.jsonl").read_text().splitlines()]
+    log = [strict_json.loads(ln)
+           for ln in (CKPT / "grconvnet" / "metrics.jsonl").read_text().splitlines()]
     val = [f"{100 * r['rect_accuracy']:.1f}" for r in log if r["split"] == "val"]
     card = (CKPT / "grconvnet" / "MODEL_CARD.md").read_text()
     assert re.search(r"\| ([\d. /]+) % \| logged in `metrics.jsonl`", card).group(1).split(
