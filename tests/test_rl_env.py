@@ -171,3 +171,71 @@ def test_initial_poses_of_the_wrong_shape_are_named(masks):
     with pytest.raises(ValueError, match=rf"initial poses must be \(N, K\) with N = {n}, got "
                                          rf"\(3, 2\), \(3, 2\), \(3, 2\)"):
         make_env_params(masks, spec, init_thetas=np.zeros((3, 2)), init_widths=np.zeros((3, 2)))
+
+
+def test_widths_stay_in_range_at_both_ends(masks):
+    """Mutation run: the upper clip of a width step (``apply_action`` and the env's step)
+    could be removed unnoticed. +dw at w_max and −dw at w_min stay put; θ wraps."""
+    from hybgrax.rl.mdp import apply_action
+
+    th, w = apply_action(jnp.float32(6.2), jnp.float32(49.0), jnp.int32(2), 0.2, 2.0, 9.0, 49.0)
+    assert float(w) == 49.0 and float(th) == pytest.approx(6.2)
+    _, w = apply_action(0.0, 9.0, 3, 0.2, 2.0, 9.0, 49.0)
+    assert float(w) == 9.0
+    th, _ = apply_action(6.2, 20.0, 0, 0.2, 2.0, 9.0, 49.0)
+    assert float(th) == pytest.approx(6.4 - 2 * math.pi, abs=1e-5)
+    params = make_env_params(masks[:2], get_gripper("2f"), dw=4.0)
+    env = RefineEnv()
+    _, state = env.reset_to(params, 0, 1.0, 47.0)
+    _, state, *_ = env.step_env(jax.random.key(0), state, 2, params)
+    assert float(state.width) == 49.0
+    _, state = env.reset_to(params, 0, 1.0, 11)  # a Python int: the state is float32 anyway
+    assert state.width.dtype == jnp.float32 and state.theta.dtype == jnp.float32
+    _, state, *_ = env.step_env(jax.random.key(0), state, 3, params)
+    assert float(state.width) == 9.0
+
+
+def test_step_info_reports_the_new_and_the_initial_pose(masks):
+    spec = get_gripper("2f")
+    params = make_env_params(masks[:2], spec)
+    env = RefineEnv()
+    _, s0 = env.reset_to(params, 1, 0.5, 20.0)
+    _, s1, reward, term, info = env.step_env(jax.random.key(0), s0, 2, params)
+    assert set(info) == {"q", "feasible", "q0", "feasible0"}
+    q1 = score_pose(masks[1], spec, s1.theta, s1.width, params.q_params)
+    assert float(info["q"]) == pytest.approx(float(q1.q), abs=1e-6)
+    assert bool(info["feasible"]) == bool(q1.feasible)
+    assert float(info["q0"]) == float(s0.q) and bool(info["feasible0"]) == bool(s0.feasible0)
+    assert float(reward) == pytest.approx(params.reward_scale * (float(q1.q) - float(s0.q)),
+                                          abs=1e-7)
+
+
+def test_label_starts_carry_their_noise_and_a_single_label_is_used(masks):
+    """Mutation run: σ_w · noise → σ_w / noise, and "uniform when exactly one label is valid"
+    for "when none is", went unnoticed (the distribution test ran without noise)."""
+    spec = get_gripper("2f")
+    n = 2000
+    thetas = np.full((1, 3), 1.0, np.float32)
+    widths = np.full((1, 3), 29.0, np.float32)
+    one = np.array([[False, True, False]])  # exactly one valid label
+    params = make_env_params(masks[:1], spec, init_thetas=thetas, init_widths=widths,
+                             init_valid=one, sigma_theta=0.1, sigma_w=3.0, uniform_prob=0.0)
+    draw = jax.jit(jax.vmap(sample_initial_pose, in_axes=(0, None, None)))
+    th, w = (np.asarray(v) for v in draw(jax.random.split(jax.random.key(2), n), params, 0))
+    assert abs(w.mean() - 29.0) < 0.3 and 2.7 < w.std() < 3.3  # N(29, 3²), far from the clips
+    assert abs(th.mean() - 1.0) < 0.02 and 0.09 < th.std() < 0.11
+    ints = make_env_params(masks[:1], spec, init_thetas=thetas, init_widths=widths,
+                           init_valid=np.array([[0, 1, 0]]))
+    assert ints.init_valid.dtype == jnp.bool_
+
+
+def test_pose_frame_at_another_patch_size():
+    from hybgrax.render import render_open
+
+    spec = get_gripper("2f")
+    mask = np.zeros((48, 48), bool)
+    mask[20:28, 18:30] = True
+    f = np.asarray(pose_frame(jnp.asarray(mask), spec, 0.3, 21.0))
+    grip = np.asarray(render_open(spec, 0.3, 21.0, 48))
+    assert f.shape == (48, 48)
+    np.testing.assert_array_equal(f, mask.astype(np.uint8) + 2 * grip)
