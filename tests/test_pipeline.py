@@ -120,6 +120,12 @@ def test_an_image_at_another_resolution_is_brought_to_the_training_scale(scene, 
     cam = hybgrasp.configured(input_px_per_m=1000.0)
     assert cam.image_scale(big.shape) == hybgrasp.image_scale(big.shape) == 0.5
     assert cam.working_shape(big.shape) == hybgrasp.working_shape(big.shape) == (224, 224)
+    # and a small one (60 px, brought up to 224): the same place, inside the image
+    small = cv2.resize(rgb, (60, 60), interpolation=cv2.INTER_AREA)
+    smalld = cv2.resize(depth, (60, 60), interpolation=cv2.INTER_NEAREST)
+    c = hybgrasp(small, smalld).to_list()[0]
+    assert 0 <= c["x"] < 60 and 0 <= c["y"] < 60
+    assert abs(c["x"] - a["x"] * 60 / 224) <= 3 and abs(c["y"] - a["y"] * 60 / 224) <= 3
 
 
 def test_two_pixels_of_clearance_from_q_or_from_the_mask_never_both():
