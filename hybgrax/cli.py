@@ -133,7 +133,8 @@ def compile_cache() -> None:
     predict`` (or demo, eval) loads its programs instead of compiling them: the first
     prediction of a fresh process spends ~12 s compiling, a cached one ~3 s.
 
-    ``$XDG_CACHE_HOME/hybgrax/jax`` (``~/.cache/hybgrax/jax``), at most ``COMPILE_CACHE_BYTES``.
+    ``hybgrax.cache.cache_dir("jax")`` (``~/.cache/hybgrax/jax``), at most
+    ``COMPILE_CACHE_BYTES``.
     A cache already chosen (``JAX_COMPILATION_CACHE_DIR``, or ``jax_compilation_cache_dir`` set
     by a program that calls ``main``) is used as it is; ``HYBGRAX_NO_COMPILE_CACHE=1`` turns
     it off. jax keys entries by the program, its version and flags, so a cached program is
@@ -145,8 +146,9 @@ def compile_cache() -> None:
         return
     if importlib.util.find_spec("filelock") is None:  # jax's bounded cache locks with it; a
         return  # dependency, and without it the bound would make every compile fail
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    path = os.path.join(base, "hybgrax", "jax")
+    from hybgrax.cache import cache_dir
+
+    path = cache_dir("jax")
     try:
         os.makedirs(path, exist_ok=True)
     except OSError:

@@ -102,7 +102,8 @@ def test_console_script_entry_point():
 
 
 def test_compile_cache_goes_to_the_user_cache_unless_told_otherwise(monkeypatch, tmp_path):
-    """``compile_cache``: ``$XDG_CACHE_HOME/hybgrax/jax`` by default, bounded; a cache already
+    """``compile_cache``: ``$XDG_CACHE_HOME/hybgrax/jax`` by default (``$HYBGRAX_CACHE/jax``
+    when that is set), bounded; a cache already
     chosen (the environment's or jax's config) is kept; ``HYBGRAX_NO_COMPILE_CACHE`` turns it
     off."""
     import jax
@@ -110,6 +111,7 @@ def test_compile_cache_goes_to_the_user_cache_unless_told_otherwise(monkeypatch,
     from hybgrax.cli import COMPILE_CACHE_BYTES, compile_cache
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("HYBGRAX_CACHE", raising=False)
     before = (jax.config.jax_compilation_cache_dir, jax.config.jax_compilation_cache_max_size)
     try:
         monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/the/users/own")
@@ -124,6 +126,11 @@ def test_compile_cache_goes_to_the_user_cache_unless_told_otherwise(monkeypatch,
         compile_cache()
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "hybgrax" / "jax")
         assert jax.config.jax_compilation_cache_max_size == COMPILE_CACHE_BYTES
+        jax.config.update("jax_compilation_cache_dir", None)
+        monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "mine"))  # hybgrax's one cache root
+        compile_cache()
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "mine" / "jax")
+        monkeypatch.delenv("HYBGRAX_CACHE")
         jax.config.update("jax_compilation_cache_dir", None)
         monkeypatch.setenv("XDG_CACHE_HOME", "/proc/no-such-home")  # unwritable: no cache,
         compile_cache()  # rather than a warning at every compile
@@ -196,3 +203,16 @@ def test_every_command_prints_its_json_through_json_line():
     assert {n for n, k in users.items() if k} >= {
         "data.py", "demo.py", "predict.py", "score.py", "sim.py", "synth.py", "train_drlr.py",
         "train_gadanext.py", "train_grconvnet.py"}
+
+
+def test_every_cache_lives_under_one_root(monkeypatch, tmp_path):
+    from hybgrax.cache import cache_dir
+
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.delenv("HYBGRAX_CACHE", raising=False)
+    assert cache_dir("vhacd") == str(tmp_path / "home" / ".cache" / "hybgrax" / "vhacd")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir("jax") == str(tmp_path / "xdg" / "hybgrax" / "jax")
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "mine"))
+    assert cache_dir("household") == str(tmp_path / "mine" / "household")

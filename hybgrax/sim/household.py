@@ -1,7 +1,7 @@
 """A household object set built from primitives: full-size shapes that are hard for grippers.
 
 ``household_objects(split)`` returns ``ObjectSpec``s of procedurally generated URDFs (written
-once into the cache, ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``, named by a hash of their text),
+once into the cache (``hybgrax.cache``: ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``), named by a hash of their text),
 each one rigid link made of boxes, cylinders and spheres, so that pybullet collides exactly
 the geometry the camera sees (a compound of convex primitives: no hull fills a concavity).
 Sizes are those of real objects; the paper grippers open 9.8 cm at most.
@@ -48,6 +48,7 @@ import zlib
 
 import numpy as np
 
+from hybgrax.cache import cache_dir
 from hybgrax.sim.objects import ObjectSpec
 
 __all__ = ["FAMILIES", "household_objects", "household_urdf", "ROLLING"]
@@ -183,9 +184,7 @@ def household_urdf(family: str, instance: int, mass: float = 0.15) -> tuple[str,
 
 
 def _cache_dir() -> str:
-    root = os.environ.get("HYBGRAX_CACHE") or os.path.join(os.path.expanduser("~"), ".cache",
-                                                           "hybgrax")
-    return os.path.join(root, "household")
+    return cache_dir("household")
 
 
 def household_objects(split: str | None = None, families=None) -> list[ObjectSpec]:

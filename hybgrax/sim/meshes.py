@@ -17,6 +17,7 @@ import sys
 import warnings
 
 import numpy as np
+from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p
 
 __all__ = ["ObjectLoadError", "stl_to_obj", "convex_decomposition", "obj_vertices",
@@ -66,9 +67,7 @@ def stl_to_obj(stl_path: str, obj_path: str) -> None:
 
 
 def _cache_dir() -> str:
-    d = os.environ.get("HYBGRAX_CACHE") or os.path.join(os.path.expanduser("~"), ".cache",
-                                                        "hybgrax")
-    d = os.path.join(d, "vhacd")
+    d = cache_dir("vhacd")
     os.makedirs(d, exist_ok=True)
     return d
 

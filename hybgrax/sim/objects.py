@@ -19,8 +19,8 @@
 * ``household-dev`` / ``household-test`` / ``household``: full-size kitchen and workshop shapes
   built from primitives (``hybgrax.sim.household``); category = ``household-<family kind>``.
 * a folder: every ``*.urdf``, ``*.obj`` and ``*.stl`` in it (not recursive), category = file stem.
-  Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``HYBGRAX_CACHE`` or
-  ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded with
+  Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``hybgrax.cache``:
+  ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded with
   ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg. V-HACD runs
   in a subprocess because pybullet 3.2.7's ``p.vhacd`` segfaults on some meshes (e.g.
   ``random_urdfs/009``); when it fails the mesh is used hull-consistent, with a warning naming
