@@ -456,6 +456,58 @@ def test_workers_die_with_their_parent(tmp_path):
         raise AssertionError("the worker outlived its parent")
 
 
+def _children(pid):
+    kids = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = open(f"/proc/{d}/stat").read()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid and fields[0] != "Z":
+                kids.append(int(d))
+    return kids
+
+
+def test_synth_workers_stop_writing_when_synth_is_killed(tmp_path):
+    """The real pool: SIGKILL ``synth --workers 2`` once its workers are writing scenes; the
+    workers are gone within seconds and nothing more is written."""
+    import signal
+    import time
+
+    out = tmp_path / "sy"
+    proc = subprocess.Popen([sys.executable, "-m", "hybgrax.cli", "synth", "--out", str(out),
+                             "--scenes", "400", "--size", "64", "--workers", "2",
+                             "--no-progress"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    try:
+        for _ in range(600):  # until both workers exist and scenes are being written
+            workers = _children(proc.pid)
+            if len(workers) >= 2 and len(list(out.rglob("*_RGB.png"))) >= 2:
+                break
+            time.sleep(0.1)
+        else:
+            raise AssertionError("synth's workers never started writing")
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    t0, alive = time.perf_counter(), workers
+    while alive and time.perf_counter() - t0 < 10:
+        alive = [w for w in alive if os.path.exists(f"/proc/{w}") and
+                 open(f"/proc/{w}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"]
+        time.sleep(0.01)
+    gone = time.perf_counter() - t0
+    for w in alive:
+        os.kill(w, signal.SIGKILL)
+    # killed with it (≈ 0.05 s here), not after finishing their scenes (≈ 1.3 s without
+    # die_with_parent, the pool noticing its pipe closed)
+    assert not alive and gone < 0.5, f"synth's workers outlived it by {gone:.2f} s"
+    written = len(list(out.rglob("*")))
+    time.sleep(1.0)
+    assert len(list(out.rglob("*"))) == written  # nothing written after
+
+
 def test_label_refuses_a_folder_with_nothing_to_label(capsys, tmp_path):
     """An empty folder, a patch set and the wrong --format used to label 0 images, exit 0."""
     from hybgrax.cli import main
