@@ -521,6 +521,16 @@ def test_label_refuses_a_folder_with_nothing_to_label(capsys, tmp_path):
         err = capsys.readouterr().err
         assert code == 2 and needle in err and data in err, err
         assert len(err.strip().splitlines()) == 1
+    from data_fixtures import write_dataset  # a real Jacquard-format set, read as Cornell
+
+    write_dataset(tmp_path / "jq", n_objects=1, n_images=1, size=64)
+    code = main(["label", "--dataset", str(tmp_path / "jq"), "--format", "cornell", "--out",
+                 str(tmp_path / "o"), "--gripper", "2f"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.strip() == (
+        f"hybgrax label: error: {tmp_path / 'jq'}: no complete cornell images to label (wrong "
+        f"--format? this is cornell, the other is jacquard)"), err
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.slow  # 22 s (two predictions); CI runs it
@@ -700,6 +710,8 @@ def test_training_on_nothing_names_the_data(capsys, tmp_path, monkeypatch):
               "p0: the patch set holds no patches (its 1 labelled image(s) have no grasp"),
              (["train", "grconvnet", "--data", "afile", "--workdir", "w", "--steps", "1"],
               "dataset folder afile is a file, not a folder"),
+             (["train", "gadanext", "--data", "afile", "--workdir", "w", "--steps", "1"],
+              "patch set folder afile is a file, not a folder"),
              (["label", "--dataset", "afile", "--gripper", "2f", "--out", "o"],
               "dataset folder afile is a file, not a folder"),
              (["train", "drlr", "--gripper", "2f", "--data", "one.npy", "--workdir", "w",
@@ -711,6 +723,27 @@ def test_training_on_nothing_names_the_data(capsys, tmp_path, monkeypatch):
         err = capsys.readouterr().err
         assert needle in err and len(err.strip().splitlines()) == 1, (argv, err)
         assert not (tmp_path / "w").exists() and not (tmp_path / "o").exists(), argv
+
+
+@pytest.mark.slow  # ≈ 20 s; CI runs it
+def test_predict_on_a_4000_px_image_is_brought_down_not_an_abort(capsys, tmp_path):
+    """A 4000×4000 image (``std::bad_alloc``, exit 134, once): resized to the working scale
+    before any array of its size reaches the networks; one strict-JSON grasp on the object."""
+    import cv2
+    import numpy as np
+
+    from hybgrax.cli import main
+
+    rgb = np.full((4000, 4000, 3), 110, np.uint8)
+    depth = np.full((4000, 4000), 0.8, np.float32)
+    rgb[1700:2300, 1500:2500] = (40, 160, 200)
+    depth[1700:2300, 1500:2500] = 0.75  # a 5 cm box, 1000 × 600 px
+    cv2.imwrite(str(tmp_path / "rgb.png"), rgb)
+    np.save(tmp_path / "depth.npy", depth)
+    assert main(["predict", "--gripper", "2f", "--rgb", str(tmp_path / "rgb.png"), "--depth",
+                 str(tmp_path / "depth.npy"), "--json"]) == 0
+    g = last_json(capsys.readouterr().out)
+    assert 1500 <= g["x"] < 2500 and 1700 <= g["y"] < 2300, g
 
 
 def test_label_skips_and_names_a_too_small_image(capsys, tmp_path):

@@ -175,6 +175,9 @@ class PatchSet:
     def __init__(self, root):
         self.root = Path(root)
         path = self.root / MANIFEST
+        if self.root.is_file():
+            raise FileNotFoundError(f"patch set folder {root} is a file, not a folder (hybgrax "
+                                    f"label --out writes one)")
         if not path.is_file():
             raise FileNotFoundError(f"{path} not found (is {root} a finished patch set?)")
         self.manifest = json.loads(path.read_text())
