@@ -132,5 +132,17 @@ def test_cli_predict_names_the_missing_checkpoint(tmp_path, capsys):
     (tmp_path / "gr" / "checkpoints").mkdir(parents=True)
     assert main(args + ["--grconvnet-ckpt", str(tmp_path / "gr"), "--gadanext-ckpt",
                         str(tmp_path / "ga")]) == 2
-    err = capsys.readouterr().err
-    assert "checkpoint" in err
+    err = capsys.readouterr().err.strip()
+    assert err == f"hybgrax predict: error: GAdaNext checkpoint missing: {tmp_path / 'ga'}"
+    # a checkpoint of one stage given for another: said so, with the flag it belongs to
+    from importlib import resources
+
+    root = resources.files("hybgrax") / "checkpoints"
+    assert main(args + ["--gadanext-ckpt", str(root / "drlr" / "2f")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("drlr/2f (it is a DRLR policy folder: give it as --drlr-ckpt)"), err
+    assert main(args + ["--drlr-ckpt", str(root / "gadanext")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("hybgrax predict: error: DRLR checkpoint missing: ") and \
+        err.endswith("gadanext (it is a training workdir: a DRLR policy folder holds "
+                     "policy.json, in `hybgrax train drlr`'s WORKDIR/policy)"), err

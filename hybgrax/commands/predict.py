@@ -68,6 +68,11 @@ def _ckpt(kind: str, path: str | None, gripper: str) -> str:
     if not ok:
         hint = (f"; train one with `hybgrax train {kind}` and pass --{kind}-ckpt "
                 f"{'DIR' if kind == 'drlr' else 'WORKDIR'}" if shipped else "")
+        if not shipped and kind != "drlr" and os.path.isfile(os.path.join(path, "policy.json")):
+            hint = " (it is a DRLR policy folder: give it as --drlr-ckpt)"
+        elif not shipped and kind == "drlr" and os.path.isdir(os.path.join(path, "checkpoints")):
+            hint = (" (it is a training workdir: a DRLR policy folder holds policy.json, "
+                    "in `hybgrax train drlr`'s WORKDIR/policy)")
         raise CLIError(f"{'shipped ' if shipped else ''}{names[kind]} checkpoint missing: "
                        f"{path}{hint}")
     return path
