@@ -239,3 +239,15 @@ def test_pose_frame_at_another_patch_size():
     grip = np.asarray(render_open(spec, 0.3, 21.0, 48))
     assert f.shape == (48, 48)
     np.testing.assert_array_equal(f, mask.astype(np.uint8) + 2 * grip)
+
+
+def test_default_params_are_64_shapes_at_the_envs_size():
+    """Mutation run: the built-in bank's size argument dropped (every env got 64 px masks)
+    and its count went unchecked."""
+    env = RefineEnv(32)
+    params = env.default_params
+    assert params.masks.shape == (64, 32, 32) and params.masks.dtype == jnp.bool_
+    assert float(params.width_max) == float(get_gripper("2f").width_max)
+    assert env.default_params is params  # cached per size
+    obs, _ = env.reset(jax.random.key(0), params)
+    assert obs.shape == (32, 32, 3)
