@@ -251,3 +251,37 @@ def test_default_params_are_64_shapes_at_the_envs_size():
     assert env.default_params is params  # cached per size
     obs, _ = env.reset(jax.random.key(0), params)
     assert obs.shape == (32, 32, 3)
+
+
+def test_initial_pose_draws_cover_every_valid_label_and_are_independent(masks):
+    """Mutation run (the full one): which label is drawn (``u · n`` → ``u / n``, the last one
+    never, an invalid one for ``>=``), independence of the draws (θ and w sharing one random
+    number), the uniform law's mean, the uniform share and "no valid label → uniform" were
+    not pinned. 4000 draws per law, seeded."""
+    spec = get_gripper("2f")
+    n = 4000
+    keys = jax.random.split(jax.random.key(7), n)
+    draw = jax.jit(jax.vmap(sample_initial_pose, in_axes=(0, None, None)))
+
+    def law(valid, **kw):
+        p = make_env_params(masks[:1], spec, init_thetas=np.array([[0.5, 5.0, 1.5, 2.5]]),
+                            init_widths=np.array([[15.0, 40.0, 25.0, 35.0]]),
+                            init_valid=np.array([valid]), **kw)
+        return (np.asarray(v) for v in draw(keys, p, 0))
+
+    th, w = law([True, False, True, True], sigma_theta=0.0, sigma_w=0.0)
+    slot = np.array([{0.5: 0, 5.0: 1, 1.5: 2, 2.5: 3}[round(float(t), 4)] for t in th])
+    np.testing.assert_allclose(w, np.array([15.0, 40.0, 25.0, 35.0])[slot])  # one slot's pair
+    share = np.bincount(slot, minlength=4) / n
+    assert share[1] == 0 and np.all(np.abs(share[[0, 2, 3]] - 1 / 3) < 0.04), share
+    th, w = law([True] * 4, uniform_prob=1.0)
+    assert abs(th.mean() - math.pi) < 0.1 and abs(w.mean() - 29.0) < 0.8  # U[0, 2π) × U[9, 49]
+    assert abs(np.corrcoef(th, w)[0, 1]) < 0.06
+    th, w = law([False, True, False, False], sigma_theta=0.1, sigma_w=3.0)
+    assert abs(np.corrcoef(th - 5.0, w - 40.0)[0, 1]) < 0.06  # independent noises
+    th, w = law([False, True, False, False], sigma_theta=0.0, sigma_w=0.0, uniform_prob=0.5)
+    at_label = np.isclose(th, 5.0) & np.isclose(w, 40.0)
+    assert abs(at_label.mean() - 0.5) < 0.04
+    assert w[~at_label].min() < 11 and w[~at_label].max() > 47  # the whole width range
+    th, w = law([False] * 4, sigma_theta=0.0, sigma_w=0.0)  # no valid label: uniform
+    assert abs(th.mean() - math.pi) < 0.1 and th.std() > 1.7 and w.std() > 10
