@@ -285,3 +285,20 @@ def test_initial_pose_draws_cover_every_valid_label_and_are_independent(masks):
     assert w[~at_label].min() < 11 and w[~at_label].max() > 47  # the whole width range
     th, w = law([False] * 4, sigma_theta=0.0, sigma_w=0.0)  # no valid label: uniform
     assert abs(th.mean() - math.pi) < 0.1 and th.std() > 1.7 and w.std() > 10
+
+
+def test_reset_to_records_the_initial_poses_q_and_feasibility():
+    """Mutation run: ``feasible0`` left unset (None) at reset went unnoticed."""
+    spec = get_gripper("2f")
+    yy, xx = np.mgrid[:64, :64]
+    disc = ((xx - 31.5) ** 2 + (yy - 31.5) ** 2 <= 8 ** 2)[None]
+    params = make_env_params(disc, spec, init_thetas=np.zeros((1, 1)),
+                             init_widths=np.full((1, 1), 30.0))
+    env = RefineEnv()
+    for width, feasible in ((40.0, True), (9.0, False)):  # open around it; closed inside it
+        _, s = env.reset_to(params, 0, 0.0, width)
+        ref = score_pose(jnp.asarray(disc[0]), spec, 0.0, width, params.q_params)
+        assert bool(ref.feasible) is feasible
+        assert s.feasible0.dtype == jnp.bool_ and bool(s.feasible0) is feasible
+        assert float(s.q0) == float(s.q) == pytest.approx(float(ref.q), abs=1e-6)
+        assert int(s.time) == 0 and s.mask_idx.dtype == jnp.int32
