@@ -302,3 +302,27 @@ def test_reset_to_records_the_initial_poses_q_and_feasibility():
         assert s.feasible0.dtype == jnp.bool_ and bool(s.feasible0) is feasible
         assert float(s.q0) == float(s.q) == pytest.approx(float(ref.q), abs=1e-6)
         assert int(s.time) == 0 and s.mask_idx.dtype == jnp.int32
+
+
+def test_compute_weak_labels_gives_ten_per_mask_whatever_the_mask_encoding(masks):
+    """Mutation run: the default N_l = 10 (the paper's) and the bool conversion of 0/255
+    masks were unchecked. The labels are those of ``weak_labels`` on each mask alone."""
+    from hybgrax.grids import training_grid
+    from hybgrax.quality import score_candidates, weak_labels
+    from hybgrax.rl.mdp import compute_weak_labels
+
+    spec = get_gripper("3f-v1")
+    m = np.asarray(masks[:3])
+    th, w, ok = compute_weak_labels(m, spec, batch=2)  # 2 batches, the second padded
+    assert th.shape == w.shape == ok.shape == (3, 10) and ok.dtype == bool
+    th8, w8, ok8 = compute_weak_labels(m.astype(np.uint8) * 255, spec, batch=2)
+    np.testing.assert_array_equal(ok8, ok)
+    np.testing.assert_array_equal(th8, th)
+    np.testing.assert_array_equal(w8, w)
+    grid = training_grid((float(spec.width_min), float(spec.width_max)))
+    for i in range(3):
+        q, feas = score_candidates(jnp.asarray(m[i]), spec, grid, QParams())
+        lb = weak_labels(q, feas, grid, 10)
+        np.testing.assert_array_equal(ok[i], np.asarray(lb.valid))
+        np.testing.assert_allclose(th[i][ok[i]], np.asarray(lb.thetas)[ok[i]], atol=1e-6)
+        np.testing.assert_allclose(w[i][ok[i]], np.asarray(lb.widths)[ok[i]], atol=1e-5)
