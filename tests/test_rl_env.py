@@ -326,3 +326,27 @@ def test_compute_weak_labels_gives_ten_per_mask_whatever_the_mask_encoding(masks
         np.testing.assert_array_equal(ok[i], np.asarray(lb.valid))
         np.testing.assert_allclose(th[i][ok[i]], np.asarray(lb.thetas)[ok[i]], atol=1e-6)
         np.testing.assert_allclose(w[i][ok[i]], np.asarray(lb.widths)[ok[i]], atol=1e-5)
+
+
+def test_make_env_params_checks_its_masks_and_keeps_its_q(masks):
+    """Mutation run: the mask-bank shape check's parts and message, the bool conversion, and
+    the Q settings (for the labels it computes and the env's reward) were unpinned."""
+    from hybgrax.quality import LABEL_Q
+    from hybgrax.rl.mdp import compute_weak_labels
+
+    spec = get_gripper("2f")
+    for bad in (np.zeros((0, 16, 16), bool), np.zeros((2, 16, 12), bool),
+                np.zeros((16, 16), bool)):
+        with pytest.raises(ValueError) as e:
+            make_env_params(bad, spec)
+        assert str(e.value) == f"masks must be (N, S, S) with N ≥ 1, got {bad.shape}"
+    m = np.asarray(masks[:2]).astype(np.uint8) * 255
+    params = make_env_params(m, spec, q_params=LABEL_Q)
+    assert params.masks.dtype == jnp.bool_ and params.q_params == LABEL_Q
+    np.testing.assert_array_equal(np.asarray(params.masks), m > 0)
+    th, w, ok = compute_weak_labels(m > 0, spec, LABEL_Q)
+    np.testing.assert_array_equal(np.asarray(params.init_valid), ok)
+    np.testing.assert_array_equal(np.asarray(params.init_thetas), th)
+    np.testing.assert_array_equal(np.asarray(params.init_widths), w)
+    dflt = compute_weak_labels(m > 0, spec)  # the default Q labels these masks otherwise,
+    assert not all(np.array_equal(a, b) for a, b in zip(dflt, (th, w, ok)))  # so it shows
