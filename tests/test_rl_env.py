@@ -350,3 +350,22 @@ def test_make_env_params_checks_its_masks_and_keeps_its_q(masks):
     np.testing.assert_array_equal(np.asarray(params.init_widths), w)
     dflt = compute_weak_labels(m > 0, spec)  # the default Q labels these masks otherwise,
     assert not all(np.array_equal(a, b) for a, b in zip(dflt, (th, w, ok)))  # so it shows
+
+
+@pytest.mark.parametrize("preset", ["labels", "authors"])
+def test_frame_and_q_match_score_pose_under_every_q_preset(preset):
+    """Mutation run: the collision margin and the through check (``ok``) were dropped from the
+    env's Q unnoticed, because the test above uses the paper's Q (no margin, no through)."""
+    from hybgrax.quality import Q_PRESETS
+
+    qp = Q_PRESETS[preset]
+    spec = get_gripper("3f-v2")
+    rng = np.random.default_rng(4)
+    for m in random_blob_masks(8, 64, seed=9):
+        th, w = float(rng.uniform(0, 2 * math.pi)), float(rng.uniform(9, 49))
+        _, terms = pose_frame_and_terms(jnp.asarray(m), spec, th, w, qp)
+        direct = score_pose(m, spec, th, w, qp)
+        for f in ("q", "r1", "r2", "r3", "r4"):
+            assert float(getattr(terms, f)) == pytest.approx(float(getattr(direct, f)),
+                                                             abs=1e-4), f
+        assert bool(terms.feasible) == bool(direct.feasible)
