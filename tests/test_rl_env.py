@@ -354,18 +354,33 @@ def test_make_env_params_checks_its_masks_and_keeps_its_q(masks):
 
 @pytest.mark.parametrize("preset", ["labels", "authors"])
 def test_frame_and_q_match_score_pose_under_every_q_preset(preset):
-    """Mutation run: the collision margin and the through check (``ok``) were dropped from the
-    env's Q unnoticed, because the test above uses the paper's Q (no margin, no through)."""
+    """Mutation run: the collision margin, the through check and the patch size were dropped
+    from the env's Q unnoticed, because the test above uses the paper's Q (no margin, no
+    through check) on poses that all touch the object. 64 poses on each of 8 blobs and on a
+    corner speck that most sweeps miss; the through check both passes and fails among them."""
     from hybgrax.quality import Q_PRESETS
 
     qp = Q_PRESETS[preset]
     spec = get_gripper("3f-v2")
     rng = np.random.default_rng(4)
-    for m in random_blob_masks(8, 64, seed=9):
-        th, w = float(rng.uniform(0, 2 * math.pi)), float(rng.uniform(9, 49))
-        _, terms = pose_frame_and_terms(jnp.asarray(m), spec, th, w, qp)
-        direct = score_pose(m, spec, th, w, qp)
+    speck = np.zeros((1, 64, 64), bool)
+    speck[0, 2:5, 58:62] = True
+    th = jnp.asarray(rng.uniform(0, 2 * math.pi, 64), jnp.float32)
+    w = jnp.asarray(rng.uniform(9, 49, 64), jnp.float32)
+    env_q = jax.jit(jax.vmap(lambda m, t, ww: pose_frame_and_terms(m, spec, t, ww, qp)[1],
+                             in_axes=(None, 0, 0)))
+    ref_q = jax.jit(jax.vmap(lambda m, t, ww: score_pose(m, spec, t, ww, qp),
+                             in_axes=(None, 0, 0)))
+    seen_through, seen_empty = set(), set()
+    for m in np.concatenate([random_blob_masks(8, 64, seed=9), speck]):
+        a, b = env_q(jnp.asarray(m), th, w), ref_q(jnp.asarray(m), th, w)
         for f in ("q", "r1", "r2", "r3", "r4"):
-            assert float(getattr(terms, f)) == pytest.approx(float(getattr(direct, f)),
-                                                             abs=1e-4), f
-        assert bool(terms.feasible) == bool(direct.feasible)
+            np.testing.assert_allclose(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)),
+                                       atol=1e-4, err_msg=f)
+        np.testing.assert_array_equal(np.asarray(a.feasible), np.asarray(b.feasible))
+        np.testing.assert_array_equal(np.asarray(a.through), np.asarray(b.through))
+        seen_through |= set(np.asarray(b.through).tolist())
+        seen_empty |= set((np.asarray(b.r2) == 0).tolist())
+    assert seen_empty == {True, False}
+    if qp.through:
+        assert seen_through == {True, False}
