@@ -444,11 +444,7 @@ def test_workers_die_with_their_parent(tmp_path):
     os.kill(parent.pid, signal.SIGKILL)
     parent.wait()
     for _ in range(50):
-        try:
-            os.kill(child, 0)
-        except ProcessLookupError:
-            break
-        if open(f"/proc/{child}/stat").read().split()[2] == "Z":  # reaped by init later
+        if not _running(child):
             break
         time.sleep(0.1)
     else:
@@ -456,17 +452,27 @@ def test_workers_die_with_their_parent(tmp_path):
         raise AssertionError("the worker outlived its parent")
 
 
+def _stat(pid):
+    """(state, parent pid) of a process from /proc, or None once it is gone."""
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return fields[0], int(fields[1])
+
+
+def _running(pid):
+    """Alive and not a zombie (a zombie has exited; init reaps it later)."""
+    st = _stat(pid)
+    return st is not None and st[0] != "Z"
+
+
 def _children(pid):
     kids = []
     for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                stat = open(f"/proc/{d}/stat").read()
-            except OSError:
-                continue
-            fields = stat.rsplit(")", 1)[1].split()
-            if int(fields[1]) == pid and fields[0] != "Z":
-                kids.append(int(d))
+        st = _stat(d) if d.isdigit() else None
+        if st is not None and st[0] != "Z" and st[1] == pid:
+            kids.append(int(d))
     return kids
 
 
@@ -494,8 +500,7 @@ def test_synth_workers_stop_writing_when_synth_is_killed(tmp_path):
         proc.wait()
     t0, alive = time.perf_counter(), workers
     while alive and time.perf_counter() - t0 < 10:
-        alive = [w for w in alive if os.path.exists(f"/proc/{w}") and
-                 open(f"/proc/{w}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"]
+        alive = [w for w in alive if _running(w)]
         time.sleep(0.01)
     gone = time.perf_counter() - t0
     for w in alive:

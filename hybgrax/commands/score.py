@@ -63,8 +63,6 @@ def _score(args) -> int:
     from hybgrax.grippers import resolve_gripper
     from hybgrax.images import check_output, read_mask, sample_mask_path
 
-    if args.top < 1:
-        raise ValueError(f"--top must be at least 1, got {args.top}")
     spec = resolve_gripper(args.gripper)
     if args.out:
         check_output(args.out)

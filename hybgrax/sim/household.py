@@ -1,9 +1,9 @@
 """A household object set built from primitives: full-size shapes that are hard for grippers.
 
-``household_objects(split)`` returns ``ObjectSpec``s of procedurally generated URDFs (written
-once into the cache (``hybgrax.cache``: ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``), named by a hash of their text),
-each one rigid link made of boxes, cylinders and spheres, so that pybullet collides exactly
-the geometry the camera sees (a compound of convex primitives: no hull fills a concavity).
+``household_objects(split)`` returns ``ObjectSpec``s of procedurally generated URDFs (written once
+into the cache, ``hybgrax.cache``: ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``; named by a hash of
+their text), each one rigid link made of boxes, cylinders and spheres, so that pybullet collides
+exactly the geometry the camera sees (a compound of convex primitives: no hull fills a concavity).
 Sizes are those of real objects; the paper grippers open 9.8 cm at most.
 
 Families (each a category of Table III, ``household-<category>``), six instances each with

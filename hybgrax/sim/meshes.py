@@ -17,6 +17,7 @@ import sys
 import warnings
 
 import numpy as np
+
 from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p
 

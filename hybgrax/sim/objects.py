@@ -20,11 +20,11 @@
   built from primitives (``hybgrax.sim.household``); category = ``household-<family kind>``.
 * a folder: every ``*.urdf``, ``*.obj`` and ``*.stl`` in it (not recursive), category = file stem.
   Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``hybgrax.cache``:
-  ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded with
-  ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg. V-HACD runs
-  in a subprocess because pybullet 3.2.7's ``p.vhacd`` segfaults on some meshes (e.g.
-  ``random_urdfs/009``); when it fails the mesh is used hull-consistent, with a warning naming
-  the file.
+  ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded
+  with ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg. V-HACD
+  runs in a subprocess because pybullet 3.2.7's ``p.vhacd`` segfaults on some meshes (e.g.
+  ``random_urdfs/009``); when it fails the mesh is used hull-consistent, with a warning naming the
+  file.
 
 Files that cannot be loaded or are degenerate (an extent under 3 mm or over 40 cm after scaling)
 raise ``ObjectLoadError``; the trial runner reports them by name and counts them, never silently.
