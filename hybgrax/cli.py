@@ -17,6 +17,8 @@ import os
 import pkgutil
 import sys
 
+from hybgrax.jsonio import json_line  # the commands' --json writer, re-exported
+
 __all__ = ["main", "CLIError", "build_parser", "number", "add_q_arguments", "q_from_args",
            "json_line"]
 
@@ -157,39 +159,6 @@ def compile_cache() -> None:
         return
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_BYTES)
-
-
-def json_line(obj, **kwargs) -> str:
-    """``obj`` as one line of strict JSON (RFC 8259: no NaN, no ±Infinity), which every
-    ``--json`` output goes through. A non-finite float becomes ``null`` and a warning names
-    where it was: ``json.dumps`` would write ``NaN``, which strict parsers refuse, and raising
-    instead would lose a long run's results for one undefined figure. NumPy scalars and arrays
-    become Python numbers and lists. ``kwargs`` go to ``json.dumps`` (e.g. ``sort_keys``)."""
-    import json
-    import math
-    import warnings
-
-    import numpy as np
-
-    where = []
-
-    def clean(x, path):
-        if isinstance(x, (np.generic, np.ndarray)):
-            x = x.tolist()
-        if isinstance(x, float) and not math.isfinite(x):
-            where.append(f"{path or 'the value'} ({x})")
-            return None
-        if isinstance(x, dict):
-            return {k: clean(v, f"{path}.{k}" if path else str(k)) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [clean(v, f"{path}[{i}]") for i, v in enumerate(x)]
-        return x
-
-    out = json.dumps(clean(obj, ""), allow_nan=False, **kwargs)
-    if where:
-        warnings.warn(f"not a finite number, written as null: {', '.join(where)}",
-                      stacklevel=2)
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -188,6 +188,41 @@ def test_json_line_is_strict_json_and_names_what_was_not_finite():
         strict_json.loads('{"a": NaN}')  # the tests' reader refuses what json.loads accepts
 
 
+def test_metrics_logs_and_trial_records_are_strict_json_too(tmp_path):
+    """A diverged loss in a training log and an undefined figure in a records file are written
+    as null with a warning naming them, not as the bare NaN / Infinity json.dumps writes."""
+    import warnings
+
+    import jax.numpy as jnp
+
+    from hybgrax.eval.runner import EvalReport, write_records
+    from hybgrax.train.common import MetricsLog
+
+    log = MetricsLog(tmp_path / "metrics.jsonl")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        log.write({"step": 1, "loss": jnp.float32(0.5)})
+        log.write({"step": 2, "loss": jnp.float32(jnp.nan), "lr": np.float64(np.inf)})
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    assert [strict_json.loads(ln) for ln in lines] == [{"step": 1, "loss": 0.5},
+                                                       {"step": 2, "loss": None, "lr": None}]
+    assert [str(x.message) for x in w] == ["not a finite number, written as null: loss (nan), "
+                                           "lr (inf)"]
+    assert [r["step"] for r in log.read()] == [1, 2]  # and it reads its own file back
+
+    recs = [{"index": 0, "rise": 0.2, "success": True},
+            {"index": 1, "rise": float("-inf"), "success": False}]
+    report = EvalReport(sr=0.5, cfr=0.0, trials=2, by_category={}, broken={}, unsettled={},
+                        records=recs, seconds=1.0)
+    out = tmp_path / "records.jsonl"
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        write_records(str(out), report)
+    assert [strict_json.loads(ln) for ln in out.read_text().splitlines()] == [
+        recs[0], {"index": 1, "rise": None, "success": False}]
+    assert [str(x.message) for x in w] == ["not a finite number, written as null: rise (-inf)"]
+
+
 def test_every_command_prints_its_json_through_json_line():
     """The strict-JSON contract has one implementation: no command calls json.dumps itself."""
     import pathlib

@@ -208,9 +208,10 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
 
 
 def write_records(path: str, report: EvalReport) -> None:
-    """Every trial record as one JSON line (atomic write)."""
-    import json
+    """Every trial record as one line of strict JSON (``hybgrax.jsonio``; atomic write)."""
     import os
+
+    from hybgrax.jsonio import json_line
 
     from hybgrax.images import check_output
 
@@ -218,5 +219,5 @@ def write_records(path: str, report: EvalReport) -> None:
     tmp = f"{path}.tmp"
     with open(tmp, "w") as fh:
         for r in report.records:
-            fh.write(json.dumps(r) + "\n")
+            fh.write(json_line(r) + "\n")
     os.replace(tmp, path)

@@ -35,6 +35,8 @@ from flax import struct
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from hybgrax.jsonio import json_line
+
 INIT_PRNG_NOTE = """Parameters are initialised from an ``rbg`` PRNG key made from the integer seed:
 on this CPU a jitted Flax init with the default threefry keys compiles for 10-20 s (threefry is
 unrolled per parameter), with ``rbg`` in 3-5 s. Training-step keys stay threefry
@@ -292,13 +294,14 @@ class MetricsLog:
         os.replace(tmp, self.path)
 
     def write(self, record: dict) -> None:
-        """Append one record (NumPy / JAX scalars as floats); a no-op off process 0."""
+        """Append one record (NumPy / JAX scalars as floats) as strict JSON, a non-finite value
+        (a diverged loss) as ``null`` with a warning (``hybgrax.jsonio``); a no-op off process 0."""
         if not self.enabled:
             return
         clean = {k: (float(v) if isinstance(v, (np.floating, np.integer, jax.Array)) else v)
                  for k, v in record.items()}
         with open(self.path, "a") as f:
-            f.write(json.dumps(clean) + "\n")
+            f.write(json_line(clean) + "\n")
 
     def read(self) -> list[dict]:
         """Every record, in file order ([] when there is no file)."""
