@@ -3,9 +3,12 @@ household-dev; never the test objects): SR, CFR and failure causes per setting, 
 grippers, from RGB-D alone.
 
 Each ``--set`` is ``name:key=value,key=value`` of ``HybGrasp`` fields (``min_height``,
-``margin_px``, ``k``, ``threshold``, ``steps``, …); ``base`` (the defaults) is run unless ``--no-base``.
+``margin_px``, ``k``, ``threshold``, ``steps``, …) and, prefixed ``sim.``, of the trial
+protocol's ``SimParams`` (``sim.grasp_depth``, ``sim.finger_force``, …); ``base`` (the
+defaults) is run unless ``--no-base``.
 
     python experiments/tune_pipeline_dev.py --trials 60 --set mh5:min_height=0.005
+    python experiments/tune_pipeline_dev.py --trials 100 --set gd4:grasp_depth=0.04,sim.grasp_depth=0.04
 
 Results: one line per (set, objects, gripper), then the mean SR / CFR per set; runs are cached
 in ``results/runs/`` like the tables'.
@@ -38,12 +41,14 @@ def main() -> None:
     for s in args.sets:
         name, _, kv = s.partition(":")
         sets[name] = {k: parse_value(v) for k, v in (p.split("=") for p in kv.split(",") if p)}
+    sim = {name: {k[4:]: opts.pop(k) for k in list(opts) if k.startswith("sim.")}
+           for name, opts in sets.items()}
     summary = collections.defaultdict(list)
     for name, opts in sets.items():
         for objs in args.objects:
             for g in args.grippers:
                 r = physics_run(objs, g, args.method, args.trials, 0, args.workers,
-                                records=True, **opts)
+                                records=True, sim=sim[name], **opts)
                 causes = collections.Counter(x.get("cause") for x in r["records"]
                                              if "error" not in x)
                 print(f"{name:10s} {objs:14s} {g:6s} SR {100 * r['sr']:5.1f} CFR "
