@@ -54,18 +54,36 @@ def apply_edit(src: str, name: str, old: str, new: str) -> str | None:
     return None
 
 
+def apply_lines(src: str, minus: list[str], plus: list[str]) -> str | None:
+    """Fallback when the function has since been refactored (its diff's context is gone, or
+    its lines moved to a helper at another indentation): a one-line mutant is applied to the
+    one source line that reads the same, stripped, keeping that line's indentation."""
+    if len(minus) != 1 or len(plus) != 1:
+        return None
+    lines = src.split("\n")
+    hits = [i for i, ln in enumerate(lines) if ln.strip() == minus[0].strip()]
+    if len(hits) != 1:
+        return None
+    i = hits[0]
+    lines[i] = lines[i][:len(lines[i]) - len(lines[i].lstrip())] + plus[0].strip()
+    return "\n".join(lines)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("names", help="file with one mutant name per line")
     ap.add_argument("--mutmut-dir", required=True, help="where mutmut ran (for mutmut show)")
     ap.add_argument("--checkout", required=True, help="a clean checkout to apply mutants in")
     ap.add_argument("--tests", required=True, help="test file to run, relative to --checkout")
+    ap.add_argument("--timeout", type=float, default=900.0,
+                    help="seconds one mutant's test run may take; longer is \"timeout\" (a hang "
+                         "the tests detect, which mutmut also counts as killed)")
     args = ap.parse_args()
     # stopped early (SIGTERM), the file being mutated is still restored by ``finally``
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     root = pathlib.Path(args.checkout)
     names = [ln.strip() for ln in open(args.names) if ln.strip()]
-    counts = {"killed": 0, "survived": 0, "not applied": 0}
+    counts = {"killed": 0, "timeout": 0, "survived": 0, "not applied": 0}
     for name in names:
         show = subprocess.run(["mutmut", "show", name], cwd=args.mutmut_dir,
                               capture_output=True, text=True).stdout
@@ -74,14 +92,21 @@ def main() -> int:
         src = f.read_text()
         mutated = apply_edit(src, name, old, new)
         if mutated is None:
+            lines = show.splitlines()
+            mutated = apply_lines(src, [ln[1:] for ln in lines if ln[:2] == "- "],
+                                  [ln[1:] for ln in lines if ln[:2] == "+ "])
+        if mutated is None:
             result = "not applied"
         else:
             f.write_text(mutated)
             try:
                 r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-n", "0", "-p",
                                     "no:cacheprovider", "-o", "addopts=", args.tests], cwd=root,
-                                   capture_output=True, text=True, env=dict(os.environ))
+                                   capture_output=True, text=True, env=dict(os.environ),
+                                   timeout=args.timeout)
                 result = "killed" if r.returncode else "survived"
+            except subprocess.TimeoutExpired:  # pytest is killed; the file is restored below
+                result = "timeout"
             finally:
                 f.write_text(src)
         counts[result] += 1

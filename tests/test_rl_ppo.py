@@ -264,7 +264,9 @@ def _ppo_loss_np(logits, value, action, old_logp, adv, target, eps, vf, ent):
     pg = -np.mean(np.minimum(ratio * a, np.clip(ratio, 1 - eps, 1 + eps) * a))
     v_loss = 0.5 * np.mean((value - target) ** 2)
     entropy = -np.mean(np.sum(np.exp(logp_all) * logp_all, 1))
-    return pg + vf * v_loss - ent * entropy, pg, ratio, a
+    kl = np.mean((ratio - 1) - np.log(ratio))  # the k3 estimator of KL(old ‖ new): ≥ 0
+    parts = dict(pg=pg, v_loss=v_loss, entropy=entropy, kl=kl)
+    return pg + vf * v_loss - ent * entropy, parts, ratio, a
 
 
 def test_ppo_loss_clips_the_ratio_and_stops_its_gradient():
@@ -288,12 +290,15 @@ def test_ppo_loss_clips_the_ratio_and_stops_its_gradient():
     batch = (jnp.zeros((4, 1)), jnp.asarray(action), jnp.asarray(old_logp), jnp.asarray(adv),
              jnp.asarray(target))
     total, (pg, v_loss, entropy, kl, clip_frac) = ppo_loss(params, hp, batch, apply)
-    want, want_pg, ratio, a = _ppo_loss_np(logits, value, action, old_logp, adv, target,
-                                           0.2, 0.5, 0.01)
+    want, parts, ratio, a = _ppo_loss_np(logits, value, action, old_logp, adv, target,
+                                         0.2, 0.5, 0.01)
     np.testing.assert_allclose(ratio, [1.5, 0.6, 1.0, 1.05], rtol=1e-5)
     assert a[0] > 0 and a[1] < 0  # so samples 0 and 1 are clipped
     np.testing.assert_allclose(float(total), want, rtol=1e-5)
-    np.testing.assert_allclose(float(pg), want_pg, rtol=1e-5)
+    got = dict(pg=pg, v_loss=v_loss, entropy=entropy, kl=kl)
+    for name, want_part in parts.items():  # each reported part, not only their weighted sum
+        np.testing.assert_allclose(float(got[name]), want_part, rtol=1e-5, err_msg=name)
+    assert float(kl) > 0.01  # the ratios 1.5 and 0.6 are far from 1
     assert float(clip_frac) == 0.5
     no_ent = PPOHParams(clip_eps=0.2, vf_coef=0.0, ent_coef=0.0)
     g = jax.grad(lambda p: ppo_loss(p, no_ent, batch, apply)[0])(params)["logits"]
@@ -312,3 +317,95 @@ def test_bootstrap_adds_the_cut_states_value_only_to_truncated_steps():
     np.testing.assert_allclose(np.asarray(bootstrap(r, term, trunc, v, 0.9)),
                                [1.0, 1.0, 10.0, 1.0])  # ongoing, ended, cut (1 + 0.9·10), ended
 
+
+
+def test_a_trainer_holds_its_config_network_env_and_steps():
+    """``make_trainer``'s pieces are the configured ones (an env at the config's size, not the
+    default 64) and ``train`` fills in default hyperparameters and env parameters."""
+    from hybgrax.rl.ppo import make_trainer
+
+    cfg = PPOConfig(size=48, num_envs=2, num_steps=2, num_updates=1, update_epochs=1,
+                    num_minibatches=1, net_kwargs=TINY)
+    tr = make_trainer(cfg)
+    assert tr.config is cfg and tr.env.size == 48 and tr.network == cfg.make_network()
+    key = jax.random.key(0)
+    runner, metrics = jax.eval_shape(tr.train, key)  # hparams and env_params left out
+    assert runner.obs.shape == (2, 48, 48, 3) and set(metrics) == METRICS
+    env_params = tr.env.default_params
+    start = jax.eval_shape(tr.init, key, PPOHParams(), env_params)
+    assert start.obs.shape == (2, 48, 48, 3)
+    after, _ = jax.eval_shape(lambda r: tr.run(r, PPOHParams(), env_params, 3), start)
+    _, per_update = jax.eval_shape(lambda r: tr.update(r, PPOHParams(), env_params), start)
+    assert set(per_update) == METRICS and after.obs.shape == start.obs.shape
+
+
+def test_rollouts_carry_the_episode_return_across_updates_and_reset_it_at_an_end():
+    """Episodes of 10 steps cut into rollouts of 5: the running return continues from one
+    rollout into the next and starts again from 0 after the episode ends."""
+    from hybgrax.rl.ppo import make_trainer
+
+    cfg = PPOConfig(num_envs=2, num_steps=5, num_updates=1, update_epochs=1,
+                    num_minibatches=1, net_kwargs=TINY)
+    tr = make_trainer(cfg)
+    params = _disc_params(episode=10)
+    rollout = jax.jit(tr.rollout)
+    runner = tr.init(jax.random.key(3), HP, params)
+    trajs = []
+    for k in range(3):
+        runner, traj = rollout(runner, jax.random.key(10 + k), HP, params)
+        trajs.append(jax.tree.map(np.asarray, traj))
+    t1, t2, t3 = trajs
+    done = np.stack([t.done for t in trajs])  # (3, 5, 2): only step 10 ends an episode
+    assert done[1, 4].all() and done.sum() == 2
+    np.testing.assert_allclose(t1.ep_return, np.cumsum(t1.reward, 0), rtol=1e-5, atol=1e-6)
+    carried = t1.reward.sum(0) + np.cumsum(t2.reward[:4], 0)  # step 10's reward is bootstrapped
+    np.testing.assert_allclose(t2.ep_return[:4], carried, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(t3.ep_return, np.cumsum(t3.reward, 0), rtol=1e-5, atol=1e-6)
+    assert np.abs(t1.reward).sum() > 0  # the rewards are not all zero
+
+
+def test_update_metrics_from_their_definitions():
+    from hybgrax.rl.ppo import Transition, update_metrics
+
+    z = np.zeros((3, 2), np.float32)
+    done = np.array([[False, False], [True, False], [False, False]])  # one episode ended
+    traj = Transition(obs=None, action=None, logp=None, value=None,
+                      reward=np.array([[1, 2], [3, 4], [5, 6]], np.float32), done=done,
+                      q=np.array([[0.5, 0], [1, 1], [0, 0]], np.float32),
+                      feasible=np.array([[True, False], [False, True], [True, True]]),
+                      ep_return=np.array([[1, 2], [7, 6], [5, 12]], np.float32),
+                      feasible0=np.array([[True, True], [True, False], [False, False]]))
+    aux = tuple(np.arange(4, dtype=np.float32).reshape(2, 2) + 10 * i for i in range(5))
+    m = {k: float(v) for k, v in update_metrics(traj, aux).items()}
+    assert m == {"reward": 3.5, "q": 2.5 / 6, "feasible": 4 / 6, "episodes": 1.0,
+                 "episode_return": 7.0, "final_feasible": 0.0, "initial_feasible": 1.0,
+                 "pg_loss": 1.5, "v_loss": 11.5, "entropy": 21.5, "approx_kl": 31.5,
+                 "clip_frac": 41.5} or m
+    two = traj._replace(done=done | np.array([[False, False], [False, False], [False, True]]))
+    m2 = {k: float(v) for k, v in update_metrics(two, aux).items()}
+    assert (m2["episodes"], m2["episode_return"], m2["final_feasible"]) == (2.0, 9.5, 0.5)
+    assert m2["initial_feasible"] == 0.5
+    none = {k: float(v) for k, v in update_metrics(traj._replace(done=z > 0), aux).items()}
+    assert (none["episodes"], none["episode_return"], none["final_feasible"],
+            none["initial_feasible"]) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_an_update_steps_the_optimizer_per_epoch_and_minibatch_and_moves_the_key_on():
+    """3 epochs × 2 minibatches: 6 optimizer steps, counted in the carried optimizer state;
+    the run's key and its update counter advance."""
+    from hybgrax.rl.ppo import make_trainer
+
+    cfg = PPOConfig(num_envs=2, num_steps=4, num_updates=1, update_epochs=3,
+                    num_minibatches=2, net_kwargs=TINY)
+    tr = make_trainer(cfg)
+    params = _disc_params()
+    start = tr.init(jax.random.key(0), HP, params)
+    after, _ = jax.jit(tr.update)(start, HP, params)
+    counts = [int(leaf) for path, leaf in jax.tree_util.tree_flatten_with_path(after.opt_state)[0]
+              if "count" in jax.tree_util.keystr(path)]
+    assert counts and all(c == 6 for c in counts), counts
+    assert int(after.update) == 1
+    assert not np.array_equal(np.asarray(after.key), np.asarray(start.key))
+    moved = [not np.allclose(a, b) for a, b in zip(jax.tree.leaves(after.params),
+                                                   jax.tree.leaves(start.params))]
+    assert any(moved)

@@ -36,8 +36,9 @@ from flax import struct
 from hybgrax.rl.env import EnvParams, RefineEnv
 from hybgrax.rl.networks import make_network
 
-__all__ = ["PPOConfig", "PPOHParams", "RunnerState", "Trainer", "make_trainer", "make_train",
-           "compute_gae", "bootstrap", "ppo_loss", "stack_hparams"]
+__all__ = ["PPOConfig", "PPOHParams", "RunnerState", "Trainer", "Transition", "make_trainer",
+           "make_train", "compute_gae", "bootstrap", "ppo_loss", "update_metrics",
+           "stack_hparams"]
 
 
 @struct.dataclass
@@ -207,8 +208,11 @@ class Trainer(NamedTuple):
 
     ``init(key, hparams, env_params) -> RunnerState``; ``run(runner, hparams, env_params,
     num_updates) -> (runner, metrics)``; ``train(key, hparams=None, env_params=None) ->
-    (runner, metrics)``; metrics a dict of (num_updates,) arrays. ``network`` is the flax
-    module, ``env`` the environment.
+    (runner, metrics)``; metrics a dict of (num_updates,) arrays (``update_metrics``).
+    ``network`` is the flax module, ``env`` the environment. The steps ``run`` is made of,
+    for whoever builds another loop (and for the tests): ``rollout(runner, key, hparams,
+    env_params) -> (runner, Transition of (num_steps, num_envs) arrays)`` and
+    ``update(runner, hparams, env_params) -> (runner, metrics of that update)``.
     """
 
     config: PPOConfig
@@ -217,6 +221,34 @@ class Trainer(NamedTuple):
     init: Any
     run: Any
     train: Any
+    rollout: Any
+    update: Any
+
+
+def update_metrics(traj: Transition, aux) -> dict:
+    """One update's metrics, each a () array, from its rollout ``traj`` ((T, B) fields) and
+    the ``ppo_loss`` aux outputs ``aux`` (5 arrays, one value per epoch and minibatch):
+
+    * ``reward``, ``q``, ``feasible``: means over every step of the rollout (the reward as
+      stored, i.e. bootstrapped at truncation);
+    * ``episodes``: the number of episodes that ended in it; ``episode_return`` their mean
+      undiscounted return, ``final_feasible`` / ``initial_feasible`` the share of them whose
+      last / first pose was collision-free (all three 0 when no episode ended);
+    * ``pg_loss``, ``v_loss``, ``entropy``, ``approx_kl``, ``clip_frac``: means of ``aux``.
+    """
+    n_done = jnp.sum(traj.done)
+    denom = jnp.maximum(n_done, 1)
+    return {
+        "reward": traj.reward.mean(),
+        "q": traj.q.mean(),
+        "feasible": traj.feasible.mean(),
+        "episodes": n_done,
+        "episode_return": jnp.sum(jnp.where(traj.done, traj.ep_return, 0.0)) / denom,
+        "final_feasible": jnp.sum(traj.done & traj.feasible) / denom,
+        "initial_feasible": jnp.sum(traj.done & traj.feasible0) / denom,
+        "pg_loss": aux[0].mean(), "v_loss": aux[1].mean(), "entropy": aux[2].mean(),
+        "approx_kl": aux[3].mean(), "clip_frac": aux[4].mean(),
+    }
 
 
 def make_trainer(config: PPOConfig, env: RefineEnv | None = None) -> Trainer:
@@ -289,19 +321,7 @@ def make_trainer(config: PPOConfig, env: RefineEnv | None = None) -> Trainer:
         (params, opt_state), aux = jax.lax.scan(
             epoch, (runner.params, runner.opt_state), jax.random.split(k_perm,
                                                                         config.update_epochs))
-        n_done = jnp.sum(traj.done)
-        denom = jnp.maximum(n_done, 1)
-        metrics = {
-            "reward": traj.reward.mean(),
-            "q": traj.q.mean(),
-            "feasible": traj.feasible.mean(),
-            "episodes": n_done,
-            "episode_return": jnp.sum(jnp.where(traj.done, traj.ep_return, 0.0)) / denom,
-            "final_feasible": jnp.sum(traj.done & traj.feasible) / denom,
-            "initial_feasible": jnp.sum(traj.done & traj.feasible0) / denom,
-            "pg_loss": aux[0].mean(), "v_loss": aux[1].mean(), "entropy": aux[2].mean(),
-            "approx_kl": aux[3].mean(), "clip_frac": aux[4].mean(),
-        }
+        metrics = update_metrics(traj, aux)
         runner = runner.replace(params=params, opt_state=opt_state,
                                 key=jax.random.key_data(key), update=runner.update + 1)
         return runner, metrics
@@ -313,11 +333,14 @@ def make_trainer(config: PPOConfig, env: RefineEnv | None = None) -> Trainer:
 
     def train(key, hparams: PPOHParams | None = None, env_params: EnvParams | None = None):
         hparams = PPOHParams() if hparams is None else hparams
-        env_params = env.default_params if env_params is None else env_params
+        if env_params is None:  # the default mask bank is built with NumPy: eagerly, even
+            with jax.ensure_compile_time_eval():  # when train is being traced by jit or vmap
+                env_params = env.default_params
         runner = init(key, hparams, env_params)
         return run(runner, hparams, env_params, config.num_updates)
 
-    return Trainer(config=config, network=net, env=env, init=init, run=run, train=train)
+    return Trainer(config=config, network=net, env=env, init=init, run=run, train=train,
+                   rollout=rollout, update=update)
 
 
 def make_train(config: PPOConfig, env: RefineEnv | None = None):
