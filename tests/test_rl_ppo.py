@@ -377,10 +377,11 @@ def test_update_metrics_from_their_definitions():
                       feasible0=np.array([[True, True], [True, False], [False, False]]))
     aux = tuple(np.arange(4, dtype=np.float32).reshape(2, 2) + 10 * i for i in range(5))
     m = {k: float(v) for k, v in update_metrics(traj, aux).items()}
-    assert m == {"reward": 3.5, "q": 2.5 / 6, "feasible": 4 / 6, "episodes": 1.0,
-                 "episode_return": 7.0, "final_feasible": 0.0, "initial_feasible": 1.0,
-                 "pg_loss": 1.5, "v_loss": 11.5, "entropy": 21.5, "approx_kl": 31.5,
-                 "clip_frac": 41.5} or m
+    assert m == pytest.approx({"reward": 3.5, "q": 2.5 / 6, "feasible": 4 / 6, "episodes": 1.0,
+                               "episode_return": 7.0, "final_feasible": 0.0,
+                               "initial_feasible": 1.0, "pg_loss": 1.5, "v_loss": 11.5,
+                               "entropy": 21.5, "approx_kl": 31.5, "clip_frac": 41.5},
+                              rel=1e-6), m
     two = traj._replace(done=done | np.array([[False, False], [False, False], [False, True]]))
     m2 = {k: float(v) for k, v in update_metrics(two, aux).items()}
     assert (m2["episodes"], m2["episode_return"], m2["final_feasible"]) == (2.0, 9.5, 0.5)
