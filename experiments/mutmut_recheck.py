@@ -13,8 +13,9 @@ in), runs ``pytest -x`` on ``--tests`` there and restores the file: "killed" if 
     python experiments/mutmut_recheck.py survivors.txt --mutmut-dir . \\
         --checkout /tmp/recheck --tests tests/test_rl_env.py
 
-Used for ``rl/env`` + ``rl/mdp`` (85 survivors: 30 killed) and ``rl/ppo`` (2 of 2) on
-2026-12-17; one mutant takes 10–60 s (a survivor runs the whole file).
+Used for ``rl/env`` + ``rl/mdp`` (85 survivors: 30 killed) and for ``rl/ppo``'s full run (72
+survivors and timeouts: 52 killed, 20 equivalent) on 2026-12-17; one mutant takes 10–90 s (a
+survivor runs the whole file).
 """
 
 from __future__ import annotations
@@ -28,14 +29,18 @@ import subprocess
 import sys
 
 
-def mutant_edit(show: str) -> tuple[str, str, str]:
-    """(path, old text, new text) from ``mutmut show``'s diff of one function."""
+def mutant_edit(show: str) -> tuple[str, str, str, list[str], list[str]]:
+    """(path, old text, new text, removed lines, added lines) from ``mutmut show``'s diff of
+    one function: the texts with their context, for ``apply_edit``; the changed lines alone,
+    for ``apply_lines``."""
     lines = show.splitlines()
     path = next(ln[4:].strip() for ln in lines if ln.startswith("--- "))
     body = [ln for ln in lines if ln[:1] in "-+ " and not ln.startswith(("---", "+++"))]
     old = "\n".join(ln[1:] for ln in body if ln[:1] in "- ")
     new = "\n".join(ln[1:] for ln in body if ln[:1] in "+ ")
-    return path, old, new
+    minus = [ln[1:] for ln in body if ln[:1] == "-"]
+    plus = [ln[1:] for ln in body if ln[:1] == "+"]
+    return path, old, new, minus, plus
 
 
 def apply_edit(src: str, name: str, old: str, new: str) -> str | None:
@@ -87,14 +92,12 @@ def main() -> int:
     for name in names:
         show = subprocess.run(["mutmut", "show", name], cwd=args.mutmut_dir,
                               capture_output=True, text=True).stdout
-        path, old, new = mutant_edit(show)
+        path, old, new, minus, plus = mutant_edit(show)
         f = root / path
         src = f.read_text()
         mutated = apply_edit(src, name, old, new)
         if mutated is None:
-            lines = show.splitlines()
-            mutated = apply_lines(src, [ln[1:] for ln in lines if ln[:2] == "- "],
-                                  [ln[1:] for ln in lines if ln[:2] == "+ "])
+            mutated = apply_lines(src, minus, plus)
         if mutated is None:
             result = "not applied"
         else:

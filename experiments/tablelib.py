@@ -57,11 +57,9 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
     import dataclasses
     import hashlib
 
-    from hybgrax.sim.trials import SimParams
-
     from hybgrax.eval.methods import get_method
-
     from hybgrax.sim.objects import object_set
+    from hybgrax.sim.trials import SimParams
 
     m = get_method(method, **options)
     conf = m.config() if hasattr(m, "config") else {}  # a default that changes, a new key

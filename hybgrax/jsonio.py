@@ -1,4 +1,4 @@
-"""Strict JSON lines: the one writer behind every ``--json`` output, metrics log and records file.
+"""Strict JSON lines: the one writer of every ``--json`` output, metrics log and records file.
 
 Python's ``json.dumps`` writes NaN and ±Infinity as bare words, which RFC 8259 forbids and
 strict readers (``jq``, JavaScript's ``JSON.parse``, Rust's serde) refuse. Here they become
@@ -11,10 +11,11 @@ from __future__ import annotations
 
 def json_line(obj, **kwargs) -> str:
     """``obj`` as one line of strict JSON (RFC 8259: no NaN, no ±Infinity), which every
-    ``--json`` output, training metrics log and trial-records file goes through. A non-finite float becomes ``null`` and a warning names
-    where it was: ``json.dumps`` would write ``NaN``, which strict parsers refuse, and raising
-    instead would lose a long run's results for one undefined figure. NumPy scalars and arrays
-    become Python numbers and lists. ``kwargs`` go to ``json.dumps`` (e.g. ``sort_keys``)."""
+    ``--json`` output, training metrics log and trial-records file goes through. A non-finite
+    float becomes ``null`` and a warning names where it was: ``json.dumps`` would write
+    ``NaN``, which strict parsers refuse, and raising instead would lose a long run's results
+    for one undefined figure. NumPy scalars and arrays become Python numbers and lists.
+    ``kwargs`` go to ``json.dumps`` (e.g. ``sort_keys``)."""
     import json
     import math
     import warnings

@@ -211,9 +211,8 @@ def write_records(path: str, report: EvalReport) -> None:
     """Every trial record as one line of strict JSON (``hybgrax.jsonio``; atomic write)."""
     import os
 
-    from hybgrax.jsonio import json_line
-
     from hybgrax.images import check_output
+    from hybgrax.jsonio import json_line
 
     check_output(path, image=False)
     tmp = f"{path}.tmp"
