@@ -245,6 +245,35 @@ def test_a_damaged_latest_checkpoint_falls_back_to_the_previous_one(tmp_path, pa
         ck.close()
 
 
+def test_resume_reads_a_saved_model_config_written_before_a_field_existed(tmp_path, patches):
+    """A workdir whose saved model config lacks a field added since (the shipped GAdaNext's
+    step-1000 config predates ``arch``) resumes with that field's default; a saved config of
+    another model (another width, or a field this code does not know) is still refused."""
+    import json
+
+    cfg = tg.GAdaNextTrainConfig(model=TINY, batch_size=8, num_steps=2, n_neg=8, ckpt_every=2,
+                                 log_every=1, eval_every=0, val_fraction=0.0, lr=3e-3)
+    tg.train_gadanext(cfg, patches, tmp_path, progress=False)
+    meta = tmp_path / "checkpoints" / "2" / "config" / "metadata"
+    saved = json.loads(meta.read_text())
+
+    def write(model):
+        meta.write_text(json.dumps({**saved, "model": model}))
+
+    old = {k: v for k, v in saved["model"].items() if k != "arch"}
+    assert len(old) == len(saved["model"]) - 1  # the field was there to drop
+    for bad in ({**old, "dim": TINY.dim + 8}, {**saved["model"], "colour": "red"}):
+        write(bad)
+        with pytest.raises(ValueError, match="different model"):
+            tg.train_gadanext(dataclasses.replace(cfg, num_steps=3), patches, tmp_path,
+                              progress=False)
+    write(old)
+    started = []
+    tg.train_gadanext(dataclasses.replace(cfg, num_steps=4), patches, tmp_path,
+                      progress=False, on_step=started.append)
+    assert started == [3, 4]  # resumed from step 2, not refused, not restarted
+
+
 def test_checkpoint_fallback_names_the_step_it_tries_and_says_why_in_a_few_words(tmp_path):
     """A deleted ``state/`` of the newest step: one warning naming it and the step tried next;
     every step damaged: no "trying" on the last, one error naming every step and the last

@@ -329,7 +329,8 @@ def batch_getter(mesh, data, train_idx: np.ndarray, batch_size: int, seed: int):
 
 
 def resume_run(ckpt: Checkpointer, log: MetricsLog, state, config: dict, *, resume: bool,
-               step_of: Callable[[Any], int], first_key: int) -> tuple[Any, int]:
+               step_of: Callable[[Any], int], first_key: int,
+               read_model: Callable[[dict], dict] | None = None) -> tuple[Any, int]:
     """The one resume step of every trainer (``run_loop``; DRLR's ``train_chunked``).
 
     With ``resume`` and a checkpoint in ``ckpt``: check that the checkpoint's config has this
@@ -340,15 +341,27 @@ def resume_run(ckpt: Checkpointer, log: MetricsLog, state, config: dict, *, resu
     twice: ``first_key`` is the log key of the first step's record (1 when records count
     steps done, as ``run_loop``'s do; 0 when they are 0-based update indices, as DRLR's are).
 
+    ``read_model`` reads the saved "model" entry as this code would (the model config's
+    ``from_dict`` then ``to_dict``) before the comparison: a field added to the config since
+    the checkpoint was written then takes its default, which is what the older code built. So
+    a GAdaNext workdir written before ``GAdaNextConfig.arch`` existed resumes as
+    ``arch="head"``, where a literal comparison refused it; an entry it cannot read (a field
+    this code does not know) is compared as saved, and refused.
+
     Returns:
       (state, steps done).
     """
     start = 0
     if resume and ckpt.latest_step() is not None:
-        saved = ckpt.read_config()
-        if saved.get("model") != config.get("model"):
+        saved = ckpt.read_config().get("model")
+        if read_model is not None and isinstance(saved, dict):
+            try:
+                saved = read_model(saved)
+            except (TypeError, ValueError):  # a field this code does not know: another model
+                pass
+        if saved != config.get("model"):
             raise ValueError(f"{ckpt.directory.parent} holds a checkpoint of a different model "
-                             f"({saved.get('model')} vs {config.get('model')}); use another "
+                             f"({saved} vs {config.get('model')}); use another "
                              f"--workdir")
         state, _ = ckpt.restore(state)
         start = step_of(state)
@@ -361,13 +374,15 @@ def run_loop(*, workdir, state: TrainState, config: dict, num_steps: int,
              ckpt_every: int, log_every: int, eval_every: int = 0,
              evaluate: Callable[[TrainState], dict] | None = None,
              on_step: Callable[[int], None] | None = None, progress: bool = True,
-             resume: bool = True) -> tuple[TrainState, MetricsLog]:
+             resume: bool = True,
+             read_model: Callable[[dict], dict] | None = None) -> tuple[TrainState, MetricsLog]:
     """Resume if a checkpoint exists, then run ``train_step`` until ``num_steps``.
 
     Args:
       state: a freshly initialised (replicated) state; its structure is the restore target.
       config: JSON-serialisable run config (saved with every checkpoint; a resumed run must
-        have the same "model" entry).
+        have the same "model" entry, the saved one read through ``read_model``: see
+        ``resume_run``).
       train_step: (state, batch, key) -> (state, metrics dict of scalars), jitted.
       get_batch: step -> dict of global arrays (already sharded).
       on_step: called with the finished step number after it is logged/checkpointed (tests use
@@ -383,7 +398,8 @@ def run_loop(*, workdir, state: TrainState, config: dict, num_steps: int,
     ckpt = Checkpointer(workdir)
     log = MetricsLog(workdir / "metrics.jsonl")
     state, start = resume_run(ckpt, log, state, config, resume=resume,
-                              step_of=lambda s: int(jax.device_get(s.step)), first_key=1)
+                              step_of=lambda s: int(jax.device_get(s.step)), first_key=1,
+                              read_model=read_model)
     bar = tqdm(total=num_steps, initial=start, disable=not progress or jax.process_index() != 0,
                desc="train", dynamic_ncols=True)
     t0 = time.perf_counter()  # "time_s" in the log: seconds since this (re)start
