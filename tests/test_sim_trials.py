@@ -179,6 +179,48 @@ def test_method_registry_is_extensible():
         get_method("nope")
 
 
+def test_jacquard_look_changes_only_what_the_method_sees():
+    """``look="jacquard"``: the frame the method is given is re-rendered (floor and object
+    colours differ from the simulator's), deterministically for the trial's seed; its depth
+    and mask, the grasp proposed from them and the physics outcome are the plain run's."""
+    from hybgrax.eval.methods import Proposal
+
+    class Seen:
+        name = "seen"
+
+        def __init__(self):
+            self.frames = []
+
+        def extra_grippers(self, spec):
+            return ()
+
+        def propose(self, obs, spec, verify):
+            self.frames.append(obs.frame)
+            x, y = obs.target_centroid()
+            return Proposal(Grasp(x, y, math.pi / 2, 0.09), {})
+
+    objs, spec = named_objects(["cube_small"]), get_gripper("2f")
+    runs = {}
+    for look in ("plain", "jacquard", "jacquard"):
+        m = Seen()
+        rep = evaluate(objs, spec, m, trials=2, seed=3, look=look)
+        runs.setdefault(look, []).append((m.frames, rep.records))
+    (plain_f, plain_r), = runs["plain"]
+    (jac_f, jac_r), (again_f, _) = runs["jacquard"]
+    for a, b, c in zip(plain_f, jac_f, again_f):
+        np.testing.assert_array_equal(a.depth, b.depth)
+        np.testing.assert_array_equal(a.seg, b.seg)
+        np.testing.assert_array_equal(b.rgb, c.rgb)  # drawn from the trial's seed
+        assert b.rgb.shape == a.rgb.shape and b.rgb.dtype == np.uint8
+        floor = a.seg != a.seg[a.seg >= 0].max()  # not the cube: the table
+        assert np.abs(a.rgb[floor].astype(int) - b.rgb[floor]).mean() > 10
+    assert not np.array_equal(jac_f[0].rgb, jac_f[1].rgb)  # each trial its own look
+    assert [(r["grasp"], r["cause"]) for r in plain_r] == [(r["grasp"], r["cause"])
+                                                           for r in jac_r]
+    with pytest.raises(ValueError, match="look must be one of"):
+        evaluate(objs, spec, Seen(), trials=1, look="cornell")
+
+
 def test_cli_trial_and_eval(tmp_path, capsys):
     from hybgrax.cli import main
 

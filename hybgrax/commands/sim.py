@@ -118,7 +118,7 @@ def _eval_sim(args) -> int:
         opts["abstain"] = False
     method = get_method(args.method, **opts)
     rep = evaluate(objs, spec, method, trials=args.trials, seed=args.seed, workers=args.workers,
-                   clutter=args.clutter, progress=not args.no_progress)
+                   clutter=args.clutter, progress=not args.no_progress, look=args.look)
     for name, msg in sorted(rep.broken.items()):
         print(f"skipped {name}: {msg}", file=sys.stderr)
     for name, msg in sorted(rep.unsettled.items()):
@@ -149,7 +149,7 @@ def _eval_sim(args) -> int:
     if args.json:
         d = rep.to_json()
         d.update(method=method.name, gripper=spec.name, objects=args.objects, seed=args.seed,
-                 clutter=args.clutter)
+                 clutter=args.clutter, look=args.look)
         print(json_line(d))
     return 0
 
@@ -209,6 +209,10 @@ def register(sub) -> None:
     e.add_argument("--seed", type=number(0, integer=True), default=0)
     e.add_argument("--clutter", type=number(1, 16, integer=True), default=1,
                    help="objects per scene (the first is the target; any lifted one counts)")
+    e.add_argument("--look", choices=("plain", "jacquard"), default="plain",
+                   help="how the frame the method sees looks: the simulator's render, or "
+                        "re-rendered Jacquard-like per trial (hybgrax.data.looks; depth and "
+                        "physics unchanged)")
     e.add_argument("--mask", choices=("seg", "depth"),
                    help="object mask the rule-oracle/pm-oracle methods score on: rendered "
                         "segmentation (default) or depth heights > 5 mm")

@@ -22,6 +22,12 @@ the methods grasp at) and K − 1 others drawn from the set with the scene's see
 ±(4 + 2(K − 1)) cm; a trial succeeds when *any* object is lifted (the bin-picking criterion), and
 any contact during the descent, with any object, is a collision.
 
+Look (``look="jacquard"``, ``hybgrax eval sim --look jacquard``): the frame the method sees is
+re-rendered with a Jacquard-like appearance (``hybgrax.data.looks``: a procedural floor, one
+object colour, light, a soft shadow, sensor noise) drawn from the trial's seed, after the scene
+has settled; depth, mask and physics are unchanged. It measures what the look of the training
+data costs the system: the methods' networks see colours they were not trained on.
+
 Workers are ``multiprocessing`` *spawn* processes (JAX must not be forked), each with its own
 ``Scene`` (pybullet DIRECT) and its own copy of the method; ``workers=1`` runs in this process.
 """
@@ -36,7 +42,8 @@ from hybgrax.grippers import GripperSpec
 from hybgrax.sim.objects import ObjectLoadError, ObjectSpec, SettleError
 from hybgrax.sim.trials import Scene, SimParams
 
-__all__ = ["EvalReport", "evaluate", "outcome", "run_task", "summarize", "write_records"]
+__all__ = ["EvalReport", "evaluate", "outcome", "run_task", "summarize", "with_look",
+           "write_records"]
 
 
 class EvalReport(NamedTuple):
@@ -65,17 +72,32 @@ class EvalReport(NamedTuple):
 _WORKER: dict = {}
 
 
-def _init(spec, method, params):
+def _init(spec, method, params, look):
     from hybgrax.workers import die_with_parent
 
     die_with_parent()
-    _WORKER.update(scene=Scene(params), spec=spec, method=method)
+    _WORKER.update(scene=Scene(params), spec=spec, method=method, look=look)
+
+
+def with_look(scene: Scene, obs, look: str, seed: int):
+    """``obs`` with its RGB re-rendered in ``look`` (the module docstring), drawn from
+    ``seed``; ``"plain"`` returns ``obs`` itself."""
+    if look == "plain":
+        return obs
+    import numpy as np
+
+    from hybgrax.data.looks import render_look, sample_look
+
+    drawn = sample_look(np.random.default_rng([seed, 11]))
+    rgb = render_look(drawn, scene.params.camera, scene.client, scene.plane, scene.objects,
+                      obs.frame.seg, obs.frame.height)
+    return obs._replace(frame=obs.frame._replace(rgb=rgb))
 
 
 def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpec | list,
-             seed: int) -> dict:
+             seed: int, look: str = "plain") -> dict:
     """One trial: settle ``obj`` (or a list, the first being the target) with ``seed``, let
-    ``method`` propose, grade it. A dict record."""
+    ``method`` propose on the frame rendered in ``look``, grade it. A dict record."""
     t0 = time.perf_counter()
     objs = [obj] if isinstance(obj, ObjectSpec) else list(obj)
     obj = objs[0]
@@ -84,6 +106,7 @@ def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpe
     except ObjectLoadError as e:
         return dict(index=index, object=e.object_name or obj.name, error=str(e),
                     error_kind="settle" if isinstance(e, SettleError) else "load")
+    obs = with_look(scene, obs, look, seed)
     t1 = time.perf_counter()
     prop = method.propose(obs, spec, scene.trial)
     t2 = time.perf_counter()
@@ -109,7 +132,8 @@ def outcome(prop, result) -> dict:
 
 def _task(args):
     index, obj, seed = args
-    return run_task(_WORKER["scene"], _WORKER["spec"], _WORKER["method"], index, obj, seed)
+    return run_task(_WORKER["scene"], _WORKER["spec"], _WORKER["method"], index, obj, seed,
+                    _WORKER["look"])
 
 
 CAUSES = ("collision", "empty", "slipped", "abstained")
@@ -154,7 +178,7 @@ def _scene_objects(objects, i, seed, clutter):
 
 def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: int | None = None,
              seed: int = 0, workers: int = 1, params: SimParams = SimParams(),
-             clutter: int = 1, progress: bool = False) -> EvalReport:
+             clutter: int = 1, progress: bool = False, look: str = "plain") -> EvalReport:
     """Run ``trials`` trials (default: one per object) and summarise them.
 
     Args:
@@ -167,6 +191,7 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
       params: simulation parameters.
       clutter: objects per scene (see module docstring).
       progress: show a tqdm progress bar (stderr).
+      look: ``"plain"`` (the simulator's own render) or ``"jacquard"`` (module docstring).
     """
     if not objects:
         raise ValueError("no objects to evaluate on")
@@ -175,6 +200,9 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
         raise ValueError(f"trials and workers must be >= 1, got {n}, {workers}")
     if clutter < 1:
         raise ValueError(f"clutter must be >= 1, got {clutter}")
+    from hybgrax.data.looks import LOOKS
+    if look not in LOOKS:
+        raise ValueError(f"look must be one of {', '.join(LOOKS)}, got {look!r}")
     if clutter > 1:
         import dataclasses
         params = dataclasses.replace(params, drop_region=params.drop_region + 0.02 * (clutter - 1))
@@ -190,14 +218,14 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
         scene = Scene(params)
         try:
             for i, obj, s in tasks:
-                records.append(run_task(scene, spec, method, i, obj, s))
+                records.append(run_task(scene, spec, method, i, obj, s, look))
                 if bar is not None:
                     bar.update(1)
         finally:
             scene.close()
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init, initargs=(spec, method, params)) as pool:
+        with ctx.Pool(workers, initializer=_init, initargs=(spec, method, params, look)) as pool:
             for rec in pool.imap_unordered(_task, tasks, chunksize=max(1, n // (8 * workers))):
                 records.append(rec)
                 if bar is not None:
