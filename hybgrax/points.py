@@ -31,6 +31,18 @@ cascade tries them:
    from, the copies cost 2f 8 points (96.7 → 88.3 %): a mug, a cup or a bowl is held best
    around its hollow, so the centroid in the hollow stays first.
 
+5. **Not on bare table** (``HybGrasp.skip_bare``, on): the centroid point and the peaks are
+   not tried where the camera sees bare table, lower above it than the fingers' tips go
+   (``tip_clearance``, 3 mm; a bowl's or a cup's 5–6 mm floor is not bare), since a grasp
+   centred there is off the object: a ladder's or a frame's centroid in the gap between its
+   rungs, a peak a pixel beside a thin rail. Their snapped copies (4.) are still tried, last.
+   On the dev objects in physics it changes nothing (``python experiments/
+   tune_pipeline_dev.py --trials 100 --set off:skip_bare=false``: every cell of both sets
+   equal with and without; no point chosen there is on bare table). It was written for the gap-centred ladder grasps of the shared real
+   samples (twelfth session), and on them the share of centres on the object went 75 →
+   100 % (perfect depth; stereo 100 → 100 %), rectangles 25 → 25 %: those 8 images
+   informed it, so they no longer check it.
+
 A point is valid only if its patch holds object pixels (``patch_has_object``): GR-ConvNet also
 fires on an empty table. Valid points come first.
 """
@@ -154,7 +166,7 @@ def snap_to_object(maps, obj, points: GraspPeaks) -> GraspPeaks:
 def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, point_order: str,
                  centre_tolerance: float, centre_window: float, centroid_first: bool,
                  extra_points: int, extra_stride: int, patch_half: float,
-                 snap: bool = False) -> GraspPeaks:
+                 snap: bool = False, bare=None) -> GraspPeaks:
     """Every point the pipeline may try (module docstring), valid ones first.
 
     Args:
@@ -164,6 +176,9 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
       snap: after every other point, copies of the centroid point and the peaks moved onto
         the object (``snap_to_object``), for those that are off it (the others' copies are
         invalid).
+      bare: None, or (H, W) bool, the pixels where the camera sees bare table: the centroid
+        point and the peaks are not tried where it is bare (item 5 of the module docstring;
+        their snapped copies, with ``snap``, still are, last).
 
     Returns:
       GraspPeaks of ((centroid_first + k) · (1 + snap) + extra_points,).
@@ -181,6 +196,9 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
     if snap:  # copies moved onto the object, tried last
         moved = snap_to_object(maps, obj, peaks)
         moved = moved.replace(valid=moved.valid & ((moved.x != peaks.x) | (moved.y != peaks.y)))
+    if bare is not None:  # after the snapped copies were made: those stay
+        on = bare[peaks.y.astype(jnp.int32), peaks.x.astype(jnp.int32)]
+        peaks = peaks.replace(valid=peaks.valid & ~on)
     if extra_points:
         peaks = cat(peaks, object_points(maps, obj, extra_points, extra_stride, min_distance))
     if moved is not None:

@@ -471,6 +471,41 @@ def test_snap_moves_a_point_onto_the_nearest_object_pixel():
     assert not none.valid.any()
 
 
+def test_points_on_bare_table_are_not_tried_their_snapped_copies_are(hybgrasp):
+    """A ladder (two rails, three rungs) whose object-pixel centroid lies in a gap, and a
+    GR-ConvNet peak a pixel beside a rail: with ``bare`` (where the camera sees the table)
+    neither is a valid point, while their copies snapped onto the rails are, after every
+    other point; without it the gap's centroid is the first point tried."""
+    from hybgrax.points import grasp_points
+
+    h, w = 60, 60
+    obj = np.zeros((h, w), bool)
+    obj[8:52, 20:22] = obj[8:52, 38:40] = True  # rails
+    for r in (8, 22, 50):
+        obj[r:r + 2, 20:40] = True  # rungs
+    rows, cols = np.indices((h, w))
+    blob = lambda x, y: np.exp(-((cols - x) ** 2 + (rows - y) ** 2) / 18.0)  # noqa: E731
+    # a peak beside the left rail, in a gap, and a lower one on the right rail
+    q = np.maximum(blob(23, 18), 0.8 * blob(38, 40)).astype(np.float32)
+    maps = dict(quality=q, cos=np.ones_like(q), sin=np.zeros_like(q), width=np.full_like(q, 0.1))
+    kw = dict(k=2, min_distance=3, threshold=0.2, point_order="quality", centre_tolerance=12.0,
+              centre_window=96, centroid_first=True, extra_points=0, extra_stride=6,
+              patch_half=32.0, snap=True)
+    plain = jax.tree.map(np.asarray, grasp_points(maps, obj, **kw))
+    skip = jax.tree.map(np.asarray, grasp_points(maps, obj, bare=~obj, **kw))
+    ys, xs = np.nonzero(obj)
+    gap = (round(xs.mean()), round(ys.mean()))
+    assert not obj[gap[1], gap[0]]  # the test's premise: the centroid is in a gap
+    first = (int(plain.x[0]), int(plain.y[0]))
+    assert first == gap and plain.valid[0]
+    tried = [(int(x), int(y)) for x, y, v in zip(skip.x, skip.y, skip.valid) if v]
+    assert tried and all(obj[y, x] for x, y in tried)  # every point tried is on the ladder
+    assert (38, 40) in tried  # the peak on the rail stays
+    on = [(int(x), int(y)) for x, y, v in zip(plain.x, plain.y, plain.valid) if v]
+    assert len(tried) == len(on) - 2  # exactly the two bare points were dropped
+    assert tried[0] == (38, 40)  # the on-object peak is now tried first, copies after
+
+
 def test_grasps_map_back_to_the_input_through_pixel_centres(hybgrasp):
     """``prepare_image`` resizes with pixel centres (input u = (u' + ½) / s − ½); the answer is
     mapped back the same way, per axis: at half scale, training pixel 10 is the centre of

@@ -27,7 +27,9 @@ Stages, for one image (all inside one ``jax.jit``):
    centroid of the object under GR-ConvNet's first peak, GR-ConvNet's ``k`` best peaks (none
    at the border, those near the middle of their object first), then ``extra_points``
    fallback points on the object, tried only when no peak gives a feasible pose, and last
-   the off-object points moved onto the object (``snap_points``: a bowl's rim).
+   the off-object points moved onto the object (``snap_points``: a bowl's rim). The centroid
+   point and the peaks are skipped where the camera sees bare table (``skip_bare``: a
+   ladder's centroid between its rungs); their snapped copies are not.
 3. **Crop.** A ``S × S`` RGB-D patch at each point, at the scale the weak labels were made at:
    one patch pixel is ``1 / spec.px_per_m`` metres, i.e. ``TRAIN_PX_PER_M / spec.px_per_m``
    training-scale pixels (1 for the paper's grippers). ``crop_patch_jax`` follows the label

@@ -98,6 +98,7 @@ class HybGrasp:
     restart: bool = struct.field(pytree_node=False, default=True)
     level_depth: bool = struct.field(pytree_node=False, default=True)
     snap_points: bool = struct.field(pytree_node=False, default=True)
+    skip_bare: bool = struct.field(pytree_node=False, default=True)
 
     # ---------------------------------------------------------------- construction
 
@@ -218,7 +219,8 @@ class HybGrasp:
             centroid_first=self.centroid_first and self.variant != "pm",  # PM: GR-ConvNet's own
             extra_points=self.extra_points, extra_stride=self.extra_stride,
             patch_half=self.gadanext_config.size * self.patch_scale / 2,
-            snap=self.snap_points and self.variant != "pm")
+            snap=self.snap_points and self.variant != "pm",
+            bare=(plane - depth < self.tip_clearance) if self.skip_bare else None)
 
     def network_depth(self, depth, plane=None):
         """The depth GR-ConvNet is given: with ``level_depth`` (default) the table's plane
