@@ -17,7 +17,7 @@ seen in training), seed 0, each method proposing (θ, w) at the target's mask ce
   sees the true mask, GAdaNext only RGB-D).
 
 Each row is one ``hybgrax eval sim --objects random-test --gripper G --method M --trials N
---seed 0`` run; this script only loops and tabulates (``--json``: one object per run).
+--seed S`` run (``--seed``, default 0); this script only loops and tabulates (``--json``: one object per run).
 ``--checkpoint WORKDIR`` evaluates another GAdaNext (a training workdir) in the gadanext-*
 methods.
 
@@ -43,6 +43,9 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=None,
                     help="a GAdaNext training workdir for the gadanext-* methods (default: shipped)")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0,
+                    help="the runs' seed (scene i: seed · 1 000 003 + i; another seed, other "
+                         "poses of the same objects)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
@@ -58,7 +61,7 @@ def main() -> None:
     for g in args.grippers:
         for name, method in methods.items():
             t = time.perf_counter()
-            rep = evaluate(objs, get_gripper(g), method, trials=args.trials, seed=0,
+            rep = evaluate(objs, get_gripper(g), method, trials=args.trials, seed=args.seed,
                            workers=args.workers, progress=False)
             causes = {k: sum(v["causes"][k] for v in rep.by_category.values())
                       for k in ("collision", "empty", "slipped")}
