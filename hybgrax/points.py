@@ -38,10 +38,11 @@ cascade tries them:
    rungs, a peak a pixel beside a thin rail. Their snapped copies (4.) are still tried, last.
    On the dev objects in physics it changes nothing (``python experiments/
    tune_pipeline_dev.py --trials 100 --set off:skip_bare=false``: every cell of both sets
-   equal with and without; no point chosen there is on bare table). It was written for the gap-centred ladder grasps of the shared real
-   samples (twelfth session), and on them the share of centres on the object went 75 →
-   100 % (perfect depth; stereo 100 → 100 %), rectangles 25 → 25 %: those 8 images
-   informed it, so they no longer check it.
+   equal with and without; no point chosen there is on bare table); on the test objects
+   (Table III) one trial of 3f-v2's on household-test moved. It was written for the
+   gap-centred ladder grasps of the shared real samples (twelfth session): on them the 2f's
+   share of centres on the object went 75 → 100 % (perfect depth; stereo 100 → 100 %),
+   rectangles 25 → 25 %. Those 8 images informed it, so they no longer check it.
 
 A point is valid only if its patch holds object pixels (``patch_has_object``): GR-ConvNet also
 fires on an empty table. Valid points come first.
