@@ -233,6 +233,14 @@ def test_cli_trial_and_eval(tmp_path, capsys):
                  "--trials", "3", "--json", "--no-progress"]) == 0
     last = last_json(capsys.readouterr().out)
     assert {"sr", "cfr", "trials", "by_category"} <= set(last) and last["trials"] == 3
+    assert last["look"] == "plain"
+    assert main(["eval", "sim", "--objects", "named", "--gripper", "4f-v2", "--method", "pm-oracle",
+                 "--trials", "3", "--json", "--no-progress", "--look", "jacquard"]) == 0
+    looked = last_json(capsys.readouterr().out)  # the oracle reads the true mask, not the RGB
+    assert looked["look"] == "jacquard" and (looked["sr"], looked["cfr"]) == (last["sr"],
+                                                                             last["cfr"])
+    assert main(["eval", "sim", "--objects", "named", "--gripper", "2f", "--look", "cornell"]) == 2
+    assert "cornell" in capsys.readouterr().err
     assert main(["sim", "trial", "--gripper", "nope", "--object", "cube_small",
                  "--width", "0.05"]) == 2
     urdf = tmp_path / "g.urdf"
