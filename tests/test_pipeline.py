@@ -506,6 +506,38 @@ def test_points_on_bare_table_are_not_tried_their_snapped_copies_are(hybgrasp):
     assert tried[0] == (38, 40)  # the on-object peak is now tried first, copies after
 
 
+def test_gadanext_patches_are_cut_from_the_levelled_depth(scene, hybgrasp):
+    """A tilted camera's table recedes across a patch (Jacquard: 14.2 cm over the image, ~4 cm
+    over a 64 px patch); GAdaNext, trained on level tables, gets its patches from the depth with
+    the table's plane levelled out, as GR-ConvNet does: the sample scene with a 12 cm ramp
+    added gives the patches of its levelled depth (NumPy plane reference), and on the flat
+    original the levelling leaves the patches within float rounding."""
+    import jax.numpy as jnp
+
+    from hybgrax.depth import level_table
+    from hybgrax.observe import prepare_image
+
+    rgb, depth, _ = scene
+    h, w = depth.shape
+    ramp = np.linspace(0.0, 0.12, h, dtype=np.float32)[:, None] * np.ones((1, w), np.float32)
+    for tilt in (0.0, 1.0):
+        d = depth + tilt * ramp
+        rgb_t, d_t = prepare_image(rgb, d, hybgrasp.working_shape(rgb.shape))
+        pts = hybgrasp.localize(rgb_t, d_t)
+        _, pdep, _ = hybgrasp.crop(rgb_t, d_t, pts)
+        want = level_table(d_t, min_height=hybgrasp.min_height)
+        cut = [crop_patch_jax(want, pts.x[i], pts.y[i], hybgrasp.patch_scale,
+                              hybgrasp.gadanext_config.size) for i in range(2)]
+        np.testing.assert_allclose(np.asarray(pdep[:2]), np.stack(cut), atol=2e-4)
+        table = np.asarray(pdep[0])[np.asarray(pdep[0]) >= np.percentile(pdep[0], 60)]
+        assert np.ptp(table) < 0.01  # level under the object, whatever the tilt
+        if tilt == 0.0:
+            raw = np.stack([crop_patch_jax(jnp.asarray(d_t), pts.x[i], pts.y[i],
+                                           hybgrasp.patch_scale, hybgrasp.gadanext_config.size)
+                            for i in range(2)])
+            np.testing.assert_allclose(np.asarray(pdep[:2]), raw, atol=1e-4)
+
+
 def test_grasps_map_back_to_the_input_through_pixel_centres(hybgrasp):
     """``prepare_image`` resizes with pixel centres (input u = (u' + ½) / s − ½); the answer is
     mapped back the same way, per axis: at half scale, training pixel 10 is the centre of

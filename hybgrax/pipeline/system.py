@@ -223,8 +223,9 @@ class HybGrasp:
             bare=(plane - depth < self.tip_clearance) if self.skip_bare else None)
 
     def network_depth(self, depth, plane=None):
-        """The depth GR-ConvNet is given: with ``level_depth`` (default) the table's plane
-        (fitted on the whole image, ``hybgrax.depth.table_plane``, or ``plane``) levelled out.
+        """The depth GR-ConvNet is given, and the depth ``crop`` cuts GAdaNext's patches and the
+        observed masks from: with ``level_depth`` (default) the table's plane (fitted on the
+        whole image, ``hybgrax.depth.table_plane``, or ``plane``) levelled out.
         GR-ConvNet was trained on a camera looking straight down at a flat table; Jacquard's
         camera is tilted, so its table recedes by 14.2 cm from the bottom of the image to the
         top (all 8 shared samples), more than most objects are tall. Measured on our held-out
@@ -233,6 +234,10 @@ class HybGrasp:
         the tilt takes the shipped GR-ConvNet's rectangle accuracy from 72.2 to 25.3 %,
         levelling gives back 72.2 %. A top-down camera's plane is flat: levelling changes
         nothing there but the fit's sub-millimetre noise (``hybgrax.depth.level_table``).
+        GAdaNext's patches were cut from the unlevelled depth until the twelfth session: on
+        the shared real samples a 64 px patch then held a 4 cm ramp of table under a 1 cm
+        phone, and GAdaNext closed 45–60° off the labels' angle with scores 0.03 and 0.00;
+        levelled, 4–18° off with 0.73–0.94 (experiments/README, real images).
 
         depth: (h, w) float32 metres; plane: None or (h, w) float32 metres. Returns (h, w)
         float32 metres.
@@ -262,6 +267,7 @@ class HybGrasp:
         object, ``"local"`` none. The observed masks are made from them (``observe``) only
         at the points the cascade evaluates."""
         size, s = self.gadanext_config.size, self.patch_scale
+        depth = self.network_depth(depth)  # GAdaNext, like GR-ConvNet, learnt on level tables
         cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
         prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
         table = None
