@@ -235,7 +235,7 @@ class HybGrasp:
         levelling gives back 72.2 %. A top-down camera's plane is flat: levelling changes
         nothing there but the fit's sub-millimetre noise (``hybgrax.depth.level_table``).
         GAdaNext's patches were cut from the unlevelled depth until the twelfth session: on
-        the shared real samples a 64 px patch then held a 4 cm ramp of table under a 1 cm
+        the shared real samples a 64 px patch then held a 4 cm ramp of table under a flat
         phone, and GAdaNext closed 45–60° off the labels' angle with scores 0.03 and 0.00;
         levelled, 4–18° off with 0.73–0.94 (experiments/README, real images).
 
