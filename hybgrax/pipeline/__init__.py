@@ -30,7 +30,10 @@ Stages, for one image (all inside one ``jax.jit``):
    the off-object points moved onto the object (``snap_points``: a bowl's rim). The centroid
    point and the peaks are skipped where the camera sees bare table (``skip_bare``: a
    ladder's centroid between its rungs); their snapped copies are not.
-3. **Crop.** A ``S × S`` RGB-D patch at each point, at the scale the weak labels were made at:
+3. **Crop.** A ``S × S`` RGB-D patch at each point, from the depth with the table's plane
+   levelled out as GR-ConvNet's is (``network_depth``: a tilted camera's table would ramp
+   4 cm across a patch; GAdaNext learnt on level tables), at the scale the weak labels were
+   made at:
    one patch pixel is ``1 / spec.px_per_m`` metres, i.e. ``TRAIN_PX_PER_M / spec.px_per_m``
    training-scale pixels (1 for the paper's grippers). ``crop_patch_jax`` follows the label
    cropper's index rule (``hybgrax.data.patches.box_indices``), so it returns the same pixels.
