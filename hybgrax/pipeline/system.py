@@ -193,20 +193,27 @@ class HybGrasp:
 
     # ---------------------------------------------------------------- stages (one image)
 
-    def localize(self, rgb, depth) -> GraspPeaks:
+    def image_plane(self, depth):
+        """The table's plane under a prepared image (``hybgrax.depth.table_plane``), (h, w)
+        metres. ``prepare_image`` has filled every hole, so the fit skips the hole filling
+        (``fill_iters=0``: the same result, 3 ms less). ``run_one`` fits it once, for
+        ``localize`` and ``crop``."""
+        return table_plane(depth, min_height=self.min_height, fill_iters=0)
+
+    def localize(self, rgb, depth, plane=None) -> GraspPeaks:
         """Stage A on a prepared image: every point the pipeline may try, valid first, in the
         cascade's order (``hybgrax.points.grasp_points``, training-scale px). GR-ConvNet sees
-        ``network_depth``. ``prepare_image`` has filled every hole, so the plane and the mask
-        skip the hole filling (``fill_iters=0``: the same result, 3 ms less).
+        ``network_depth``; the mask skips the hole filling, as ``image_plane`` does.
 
         Args:
           rgb: (h, w, 3) float32 [0, 1]. depth: (h, w) float32 metres (``prepare_image``).
+          plane: its ``image_plane``, or None to fit it here.
 
         Returns:
           GraspPeaks of (n,) arrays, n slots as ``grasp_points`` counts them (x, y: column /
           row of the prepared image; width: its px).
         """
-        plane = table_plane(depth, min_height=self.min_height, fill_iters=0)
+        plane = self.image_plane(depth) if plane is None else plane
         maps = GRConvNet(grconvnet_config(self.grconvnet)).apply(
             self.grconvnet, rgb[None], self.network_depth(depth, plane)[None], train=False)
         maps = jax.tree.map(lambda v: v[0], maps)
@@ -246,9 +253,10 @@ class HybGrasp:
             return depth
         return level_table(depth, plane, min_height=self.min_height)
 
-    def crop(self, rgb, depth, points: GraspPeaks):
-        """Patches of the prepared image (rgb (h, w, 3) float32 [0, 1], depth (h, w) metres) at
-        the n points (GraspPeaks of (n,)): rgb (n, S, S, 3) float32, depth (n, S, S), and the table
+    def crop(self, rgb, depth, points: GraspPeaks, plane=None):
+        """Patches of the prepared image (rgb (h, w, 3) float32 [0, 1], depth (h, w) metres,
+        levelled here by ``network_depth`` with ``plane``, its ``image_plane``, fitted here
+        when None) at the n points (GraspPeaks of (n,)): rgb (n, S, S, 3) float32, depth (n, S, S), and the table
         under them: with ``table="local"`` (default) ``TableWindows``, the depth windows
         ``table_window`` (2) patch sides wide around the points, on which ``observe`` measures
         the table's plane and noise (``local_table``) only for the points the cascade
@@ -267,7 +275,8 @@ class HybGrasp:
         object, ``"local"`` none. The observed masks are made from them (``observe``) only
         at the points the cascade evaluates."""
         size, s = self.gadanext_config.size, self.patch_scale
-        depth = self.network_depth(depth)  # GAdaNext, like GR-ConvNet, learnt on level tables
+        plane = self.image_plane(depth) if plane is None else plane
+        depth = self.network_depth(depth, plane)  # GAdaNext, like GR-ConvNet, learnt level
         cut = jax.vmap(lambda im, x, y: crop_patch_jax(im, x, y, s, size), in_axes=(None, 0, 0))
         prgb, pdep = cut(rgb, points.x, points.y), cut(depth, points.x, points.y)
         table = None
@@ -388,8 +397,9 @@ class HybGrasp:
         shape = self.working_shape(rgb.shape)
         scale = (shape[0] / rgb.shape[0], shape[1] / rgb.shape[1])
         rgb_t, depth_t = prepare_image(rgb, depth, shape)
-        points = self.localize(rgb_t, depth_t)
-        prgb, pdep, ptable = self.crop(rgb_t, depth_t, points)
+        plane = self.image_plane(depth_t)
+        points = self.localize(rgb_t, depth_t, plane)
+        prgb, pdep, ptable = self.crop(rgb_t, depth_t, points, plane)
         return self.choose(points, *self.evaluate_points(prgb, pdep, ptable, points),
                            scale)
 

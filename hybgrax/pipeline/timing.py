@@ -34,9 +34,10 @@ def timed(model, rgb, depth, repeats: int = 1) -> tuple:
         t0 = time.perf_counter()
         rgb_t, depth_t = jax.block_until_ready(stages["prepare"](rgb, depth))
         t["prepare"] = time.perf_counter()
-        points = jax.block_until_ready(stages["localize"](model, rgb_t, depth_t))
+        points, plane = jax.block_until_ready(stages["localize"](model, rgb_t, depth_t))
         t["localize"] = time.perf_counter()
-        prgb, pdep, ptab = jax.block_until_ready(stages["crop"](model, rgb_t, depth_t, points))
+        prgb, pdep, ptab = jax.block_until_ready(stages["crop"](model, rgb_t, depth_t, points,
+                                                                plane))
         t["crop"] = time.perf_counter()
         pose = jax.block_until_ready(stages["pose"](model, prgb, pdep, ptab, points))
         t["pose"] = time.perf_counter()
@@ -54,12 +55,17 @@ def timed(model, rgb, depth, repeats: int = 1) -> tuple:
     return out, ms
 
 
+def _localize(m, rgb, depth):
+    plane = m.image_plane(depth)
+    return m.localize(rgb, depth, plane), plane
+
+
 @functools.lru_cache(maxsize=8)
 def _stage_fns(shape):
     return dict(
         prepare=jax.jit(lambda rgb, depth: prepare_image(rgb, depth, shape)),
-        localize=jax.jit(lambda m, rgb, depth: m.localize(rgb, depth)),
-        crop=jax.jit(lambda m, rgb, depth, pts: m.crop(rgb, depth, pts)),
+        localize=jax.jit(_localize),  # the table's plane fitted once, as in run_one
+        crop=jax.jit(lambda m, rgb, depth, pts, plane: m.crop(rgb, depth, pts, plane)),
         pose=jax.jit(lambda m, prgb, pdep, ptab, pts: m.evaluate_points(prgb, pdep, ptab, pts)),
         choose=jax.jit(lambda m, pts, th, w, s, f, e, scale: m.choose(
             pts, th, w, s, f, e, scale), static_argnums=7),

@@ -69,12 +69,21 @@ class NestedModelConfig:
         return d
 
     @classmethod
+    def _model_cls(cls):
+        return type(cls.__dataclass_fields__["model"].default)
+
+    @classmethod
     def from_dict(cls, d: dict):
         """From a ``to_dict`` dict (the inverse of ``to_dict``)."""
         d = dict(d)
-        model_cls = type(cls.__dataclass_fields__["model"].default)
-        d["model"] = model_cls.from_dict(d["model"])
+        d["model"] = cls._model_cls().from_dict(d["model"])
         return cls(**d)
+
+    @classmethod
+    def read_model(cls, d: dict) -> dict:
+        """A saved "model" entry as this code reads it (``from_dict`` then ``to_dict``: fields
+        added since take their defaults); ``resume_run``'s ``read_model``."""
+        return cls._model_cls().from_dict(d).to_dict()
 
 
 def init_distributed() -> None:

@@ -295,7 +295,7 @@ def train_gadanext(cfg: GAdaNextTrainConfig, data: PatchData, workdir, *, mesh=N
         ckpt_every=cfg.ckpt_every, log_every=cfg.log_every, eval_every=cfg.eval_every,
         evaluate=_make_evaluate(model, data, val_idx, bank_np, data.grid.shape),
         on_step=on_step, progress=progress, resume=resume,
-        read_model=lambda d: type(cfg.model).from_dict(d).to_dict())
+        read_model=cfg.read_model)
     return {"state": state, "log": log, "val_idx": val_idx}
 
 

@@ -354,7 +354,7 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
         get_batch=get_batch, seed=cfg.seed, ckpt_every=cfg.ckpt_every,
         log_every=cfg.log_every, eval_every=cfg.eval_every,
         evaluate=_make_evaluate(data, val_idx), on_step=on_step, progress=progress,
-        resume=resume, read_model=lambda d: type(cfg.model).from_dict(d).to_dict())
+        resume=resume, read_model=cfg.read_model)
     return {"state": state, "log": log, "val_idx": val_idx}
 
 
