@@ -10,6 +10,7 @@ defaults) is run unless ``--no-base``.
     python experiments/tune_pipeline_dev.py --trials 60 --set mh5:min_height=0.005
     python experiments/tune_pipeline_dev.py --trials 100 --set gd4:grasp_depth=0.04,sim.grasp_depth=0.04
     python experiments/tune_pipeline_dev.py --trials 100 --look jacquard
+    python experiments/tune_pipeline_dev.py --trials 100 --look jacquard --max-tilt 0
 
 Results: one line per (set, objects, gripper), then the mean SR / CFR per set; runs are cached
 in ``results/runs/`` like the tables'.
@@ -35,6 +36,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--look", choices=("plain", "jacquard"), default="plain",
                     help="how the frames the methods see look (hybgrax.eval.runner)")
+    ap.add_argument("--max-tilt", type=float, default=None, metavar="DEG",
+                    help="the jacquard look's camera tilt range (default: the look's, 25°; "
+                         "0: none)")
     ap.add_argument("--no-base", action="store_true",
                     help="skip the defaults' run (when it is known, e.g. a change that leaves "
                          "the defaults' behaviour alone: any package edit changes the cache key)")
@@ -51,7 +55,8 @@ def main() -> None:
         for objs in args.objects:
             for g in args.grippers:
                 r = physics_run(objs, g, args.method, args.trials, 0, args.workers,
-                                records=True, sim=sim[name], look=args.look, **opts)
+                                records=True, sim=sim[name], look=args.look,
+                                max_tilt_deg=args.max_tilt, **opts)
                 causes = collections.Counter(x.get("cause") for x in r["records"]
                                              if "error" not in x)
                 print(f"{name:10s} {objs:14s} {g:6s} SR {100 * r['sr']:5.1f} CFR "

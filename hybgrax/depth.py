@@ -135,10 +135,13 @@ def table_plane(depth, *, min_height: float = 0.01, fill_iters: int = 8, plane_i
 def level_table(depth, plane=None, *, min_height: float = 0.01):
     """``depth`` (H, W) with the table's plane (``plane``, or ``table_plane`` of ``depth``)
     levelled out: ``depth − plane + mean(plane)``, a flat table at the plane's mean depth, as
-    a camera looking straight down would see it. Objects keep their heights above the table."""
+    a camera looking straight down would see it. Objects keep their heights above the table.
+    Holes (NaN, ±inf, ≤ 0: a stereo sensor's −1) are returned as they are, so a reader that
+    levels before it crops still sees them as holes."""
     depth = jnp.asarray(depth)
     plane = table_plane(depth, min_height=min_height) if plane is None else plane
-    return depth - plane + jnp.mean(plane)
+    valid = jnp.isfinite(depth) & (depth > 0)
+    return jnp.where(valid, depth - plane + jnp.mean(plane), depth)
 
 
 def object_mask_from_depth(depth_patch, *, min_height: float = 0.01, table_depth=None,

@@ -247,3 +247,19 @@ def test_grasp_centres_of_none_and_of_one():
     c, _, counts = grasp_centres(Grasps.from_array([[3.0004, 4, 0.1, 9, 1], [3.0001, 4, 1, 9, 1],
                                                     [3.002, 4, 1, 9, 1]]))
     assert counts.tolist() == [2, 1]
+
+
+def test_depth_patches_are_cut_from_the_levelled_image():
+    """A camera tilted as Jacquard's (the table receding 14 cm over the image) gives the same
+    depth patches as a level one, as the pipeline's crop does (``HybGrasp.crop``); cut from
+    the depth as measured (``level=False``) they carry a ramp of centimetres."""
+    rec = _record(size=256)
+    rows = np.arange(256, dtype=np.float32)[:, None]
+    ramp = 0.14 * (0.5 - rows / 255) * np.ones((1, 256), np.float32)  # top rows farther
+    tilted = ImageRecord(rec.key, rec.rgb, rec.depth + ramp, rec.mask, rec.grasps, rec.camera)
+    rule = ScaleRule("span", span=64.0)  # the same boxes: the metric rule reads the depth
+    flat, got = extract_patches(rec, rule), extract_patches(tilted, rule)
+    np.testing.assert_allclose(got["depth"], flat["depth"], atol=5e-4)
+    raw = extract_patches(tilted, rule, level=False)["depth"]
+    assert np.abs(raw - flat["depth"]).max() > 0.01
+    np.testing.assert_array_equal(raw, crop_patches(tilted, got["centre"], got["scale"])["depth"])

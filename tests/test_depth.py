@@ -88,6 +88,25 @@ def test_table_plane_recovers_a_tilted_table_under_objects():
     np.testing.assert_allclose(got, plane, atol=1e-4)
 
 
+def test_level_table_flattens_the_table_keeps_heights_and_holes():
+    """A tilted table comes out flat at the plane's mean depth, a box keeps its 5 cm, and the
+    holes (NaN, a stereo sensor's −1) stay holes: a reader that levels before cropping must
+    still see them."""
+    from hybgrax.depth import level_table
+
+    rows, cols = np.indices((40, 60), dtype=np.float32)
+    plane = 1.2 + 0.001 * cols - 0.0005 * rows
+    depth = plane.copy()
+    depth[10:20, 15:30] -= 0.05
+    depth[30, 40], depth[5, 50] = np.nan, -1.0
+    got = np.asarray(level_table(depth))
+    table = np.ones_like(depth, bool)
+    table[10:20, 15:30] = table[30, 40] = table[5, 50] = False
+    np.testing.assert_allclose(got[table], plane.mean(), atol=2e-4)
+    np.testing.assert_allclose(got[10:20, 15:30], plane.mean() - 0.05, atol=2e-4)
+    assert np.isnan(got[30, 40]) and got[5, 50] == -1.0
+
+
 def _reach_reference(d, table, grasp_depth=0.03, tip=0.003, tol=0.002, min_height=0.01):
     """depth.reach_mask's rule in NumPy, for a known table depth."""
     h = table - d

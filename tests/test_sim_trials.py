@@ -11,6 +11,7 @@ from hybgrax.grippers import get_gripper
 from hybgrax.eval.methods import ParallelModel, RuleBased, get_method, register_method
 from hybgrax.sim.objects import ObjectSpec, named_objects, write_box_urdf
 from hybgrax.eval.runner import evaluate
+from hybgrax.sim.camera import Camera
 from hybgrax.sim.trials import Grasp, Scene, SimParams
 
 from strict_json import last_json
@@ -181,8 +182,9 @@ def test_method_registry_is_extensible():
 
 def test_jacquard_look_changes_only_what_the_method_sees():
     """``look="jacquard"``: the frame the method is given is re-rendered (floor and object
-    colours differ from the simulator's), deterministically for the trial's seed; its depth
-    and mask, the grasp proposed from them and the physics outcome are the plain run's."""
+    colours differ from the simulator's) and its depth tilted by a plane (a tilted camera's
+    table), deterministically for the trial's seed; its mask, the grasp proposed from them
+    and the physics outcome are the plain run's; ``max_tilt_deg=0`` keeps the depth."""
     from hybgrax.eval.methods import Proposal
 
     class Seen:
@@ -201,14 +203,25 @@ def test_jacquard_look_changes_only_what_the_method_sees():
 
     objs, spec = named_objects(["cube_small"]), get_gripper("2f")
     runs = {}
-    for look in ("plain", "jacquard", "jacquard"):
+    for look, tilt in (("plain", None), ("jacquard", None), ("jacquard", None),
+                       ("jacquard", 0.0)):
         m = Seen()
-        rep = evaluate(objs, spec, m, trials=2, seed=3, look=look)
+        rep = evaluate(objs, spec, m, trials=2, seed=3, look=look, max_tilt_deg=tilt)
         runs.setdefault(look, []).append((m.frames, rep.records))
     (plain_f, plain_r), = runs["plain"]
-    (jac_f, jac_r), (again_f, _) = runs["jacquard"]
-    for a, b, c in zip(plain_f, jac_f, again_f):
-        np.testing.assert_array_equal(a.depth, b.depth)
+    (jac_f, jac_r), (again_f, _), (level_f, _) = runs["jacquard"]
+    cam = Camera()
+    rows, cols = np.mgrid[:cam.size, :cam.size]
+    design = np.c_[cols.ravel(), rows.ravel(), np.ones(cols.size)]
+    for a, b, c, d in zip(plain_f, jac_f, again_f, level_f):
+        ramp = (b.depth.astype(np.float64) - a.depth).ravel()
+        fit, *_ = np.linalg.lstsq(design, ramp, rcond=None)
+        np.testing.assert_allclose(design @ fit, ramp, atol=1e-5)  # a plane
+        slope = np.hypot(*fit[:2]) * cam.px_per_m  # m of depth per m of table
+        assert 0.0 < slope <= math.tan(math.radians(25.0)) + 1e-3
+        np.testing.assert_array_equal(a.depth, d.depth)
+        np.testing.assert_array_equal(b.depth, c.depth)
+        np.testing.assert_array_equal(a.height, b.height)  # what the executor reads
         np.testing.assert_array_equal(a.seg, b.seg)
         np.testing.assert_array_equal(b.rgb, c.rgb)  # drawn from the trial's seed
         assert b.rgb.shape == a.rgb.shape and b.rgb.dtype == np.uint8
@@ -219,6 +232,8 @@ def test_jacquard_look_changes_only_what_the_method_sees():
                                                            for r in jac_r]
     with pytest.raises(ValueError, match="look must be one of"):
         evaluate(objs, spec, Seen(), trials=1, look="cornell")
+    with pytest.raises(ValueError, match="max_tilt_deg"):
+        evaluate(objs, spec, Seen(), trials=1, look="jacquard", max_tilt_deg=90.0)
 
 
 def test_cli_trial_and_eval(tmp_path, capsys):

@@ -84,3 +84,21 @@ def test_min_grasps_leaves_out_images_without_enough_rectangles(tmp_path):
     np.testing.assert_array_equal(kept.rgb[0], load_jacquard(tmp_path, size=96).rgb[0])
     with pytest.raises(ValueError, match="≥ 1000 grasps"):
         load_jacquard(tmp_path, size=96, min_grasps=1000)
+
+
+def test_the_loader_levels_a_tilted_table_as_the_pipeline_does(tmp_path):
+    """GR-ConvNet's training depth has the table's plane levelled out, as the pipeline's input
+    has (``HybGrasp.network_depth``): a dataset from a tilted camera loads as the level one;
+    ``level=False`` keeps the ramp."""
+    from hybgrax.data.jacquard import JacquardSample
+    from hybgrax.data.jacquard_writer import write_sample
+
+    flat_root, tilt_root = tmp_path / "flat", tmp_path / "tilt"
+    for s in write_dataset(flat_root, n_objects=1, n_images=1, size=192):
+        ramp = np.float32(0.14) * (0.5 - np.arange(192, dtype=np.float32)[:, None] / 191)
+        write_sample(tilt_root, JacquardSample(**{**s.__dict__,
+                                                  "perfect_depth": s.perfect_depth + ramp}))
+    flat, tilted = load_jacquard(flat_root, size=96), load_jacquard(tilt_root, size=96)
+    np.testing.assert_allclose(tilted.depth, flat.depth, atol=5e-4)
+    raw = load_jacquard(tilt_root, size=96, level=False)
+    assert np.abs(raw.depth - flat.depth).max() > 0.05

@@ -34,6 +34,10 @@ def register(subparsers) -> None:
                    help="mask the labels are scored on: from depth (paper) or ground truth")
     p.add_argument("--scale", choices=("auto", "metric", "span"), default="auto",
                    help="patch scale rule: metric needs camera.json (auto: metric if present)")
+    p.add_argument("--no-level", action="store_true",
+                   help="cut the depth patches from the depth as measured, not with the "
+                        "table's plane levelled out as the pipeline does (the patch sets "
+                        "made before 2026-12-17)")
     p.add_argument("--span", type=number(1, 8192), default=None,
                    help="image px a patch spans for --scale span (default: per format)")
     p.add_argument("--images-per-shard", type=number(1, 100_000, integer=True), default=32)
@@ -64,7 +68,7 @@ def run_label(args: argparse.Namespace) -> int:
         scale = ScaleRule("span", span=args.span or default_span(args.format))
     cfg = LabelConfig(gripper=spec, fmt=args.format, grid=args.grid, depth=args.depth,
                       label_mask=args.label_mask, scale=scale, params=q_from_args(args),
-                      images_per_shard=args.images_per_shard)
+                      images_per_shard=args.images_per_shard, level=not args.no_level)
     m = label_dataset(args.dataset, args.out, cfg, workers=args.workers,
                       progress=not (args.no_progress or args.json), strict=args.strict)
     c = m["counts"]

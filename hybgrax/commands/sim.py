@@ -116,9 +116,12 @@ def _eval_sim(args) -> int:
             raise ValueError(f"--execute-all applies to the pipeline's methods "
                              f"({', '.join(PIPELINE_METHODS)}), not {args.method!r}")
         opts["abstain"] = False
+    if args.max_tilt is not None and args.look != "jacquard":
+        raise ValueError("--max-tilt applies to --look jacquard (the plain look is top-down)")
     method = get_method(args.method, **opts)
     rep = evaluate(objs, spec, method, trials=args.trials, seed=args.seed, workers=args.workers,
-                   clutter=args.clutter, progress=not args.no_progress, look=args.look)
+                   clutter=args.clutter, progress=not args.no_progress, look=args.look,
+                   max_tilt_deg=args.max_tilt)
     for name, msg in sorted(rep.broken.items()):
         print(f"skipped {name}: {msg}", file=sys.stderr)
     for name, msg in sorted(rep.unsettled.items()):
@@ -149,7 +152,7 @@ def _eval_sim(args) -> int:
     if args.json:
         d = rep.to_json()
         d.update(method=method.name, gripper=spec.name, objects=args.objects, seed=args.seed,
-                 clutter=args.clutter, look=args.look)
+                 clutter=args.clutter, look=args.look, max_tilt_deg=args.max_tilt)
         print(json_line(d))
     return 0
 
@@ -211,8 +214,12 @@ def register(sub) -> None:
                    help="objects per scene (the first is the target; any lifted one counts)")
     e.add_argument("--look", choices=("plain", "jacquard"), default="plain",
                    help="how the frame the method sees looks: the simulator's render, or "
-                        "re-rendered Jacquard-like per trial (hybgrax.data.looks; depth and "
+                        "re-rendered Jacquard-like per trial, its depth tilted as a camera "
+                        "tilted up to --max-tilt sees the table (hybgrax.data.looks; mask and "
                         "physics unchanged)")
+    e.add_argument("--max-tilt", type=number(0, 89.9), default=None, metavar="DEG",
+                   help="with --look jacquard: the camera tilt's range in degrees (default "
+                        "25; 0: none)")
     e.add_argument("--mask", choices=("seg", "depth"),
                    help="object mask the rule-oracle/pm-oracle methods score on: rendered "
                         "segmentation (default) or depth heights > 5 mm")

@@ -52,6 +52,7 @@ class LabelConfig:
     depth: str = "perfect"
     label_mask: str = "depth"
     min_height: float = 0.01
+    level: bool = True  # depth patches cut from the levelled image (patches.extract_patches)
     scale: ScaleRule | None = None
     images_per_shard: int = 32
     batch_size: int = 256
@@ -80,6 +81,8 @@ class LabelConfig:
             "patch_size": self.size, "n_labels": self.n_labels,
             "depth": self.depth if self.fmt == "jacquard" else "sensor",
             "label_mask": self.label_mask, "min_height_m": self.min_height,
+            # only when on: --no-level keeps the hash of the sets made before it existed
+            **({"level_depth": True} if self.level else {}),
             "scale": dataclasses.asdict(self.scale) if self.scale else None,
             "images_per_shard": self.images_per_shard,
         }
@@ -150,7 +153,8 @@ def _read_patches(root, ref, cfg: LabelConfig):
         h, w = rec.rgb.shape[:2]
         if min(h, w) < MIN_IMAGE_SIDE:  # its patches would be all padding
             return None, f"image too small: {w}×{h} px (need ≥ {MIN_IMAGE_SIDE} px a side)"
-        return extract_patches(rec, cfg.scale, cfg.size), None
+        return extract_patches(rec, cfg.scale, cfg.size, level=cfg.level,
+                               min_height=cfg.min_height), None
     except (OSError, ValueError) as e:  # DatasetFormatError is a ValueError
         return None, str(e)
 

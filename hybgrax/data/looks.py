@@ -31,6 +31,22 @@ sensor            brightness ×0.85–1.15, contrast ×0.85–1.15, Gaussian noi
 ================  ================================================================================
 
 Geometry is not randomized here: the depth, mask and labels come from the scene as before.
+One exception, used by the physics benchmark's look only (``hybgrax eval sim --look
+jacquard``, ``hybgrax.eval.runner.with_look``), not by ``synth``: the **camera tilt**
+(``sample_tilt``, ``tilt_ramp``). Jacquard's camera is tilted: its table recedes 14.2 cm from
+the bottom row to the top one on all 8 shared samples (a plane fitted to the table's depth,
+1 mm residual), about 18° over the 45 cm the image spans. The tilt drawn here is 0–25° about a
+uniformly drawn axis, added to the depth the method sees as the plane a tilted camera sees
+the table as: ``tan(tilt)`` metres of depth per metre of table along the tilt's direction
+(``tilt_ramp``). That is its first-order effect, the one that matters to a method built on
+a top-down depth (GR-ConvNet and GAdaNext learnt level tables, so the pipeline levels the plane
+out: ``HybGrasp.network_depth``); the image's perspective (a far side up to 5 % smaller at
+Jacquard's 1.5 m, objects foreshortened by cos tilt) is not modelled, and the simulator's
+executor reads the untilted scene. ``synth`` does not tilt its data: every reader levels the
+table before a network sees it (``hybgrax.train.grconvnet.load_jacquard``,
+``hybgrax.data.patches.extract_patches``), so a ramp would change nothing there but the fit's
+noise, while ``hybgrax label``'s metric scale rule, which reads the depth, would take it for
+distance.
 Object sizes (full-size objects that fill a realistic share of the frame) are chosen by
 ``hybgrax.data.synth`` (``SynthConfig.look``), and the camera stays the dataset's one camera
 (``camera.json``: one intrinsics per folder, which ``hybgrax label``'s metric crop reads), so
@@ -47,11 +63,13 @@ import tempfile
 import cv2
 import numpy as np
 
-__all__ = ["LOOKS", "sample_look", "background", "render_look"]
+__all__ = ["LOOKS", "MAX_TILT_DEG", "sample_look", "sample_tilt", "tilt_ramp", "background",
+           "render_look"]
 
 LOOKS = ("plain", "jacquard")
 BACKGROUNDS = ("concrete", "solid", "wood", "checker")
 _BG_P = (0.5, 0.2, 0.15, 0.15)
+MAX_TILT_DEG = 25.0  # the camera tilt's range (module docstring): Jacquard's is about 18°
 
 
 def _hsv_rgb(h, s, v) -> np.ndarray:
@@ -89,6 +107,27 @@ def sample_look(rng: np.random.Generator) -> dict:
                 shadow=float(rng.uniform(0.10, 0.45)), shadow_sigma=float(rng.uniform(1, 4)),
                 brightness=float(rng.uniform(0.85, 1.15)),
                 contrast=float(rng.uniform(0.85, 1.15)), noise=float(rng.uniform(0, 3)))
+
+
+def sample_tilt(rng: np.random.Generator, max_deg: float = MAX_TILT_DEG) -> dict:
+    """A camera tilt (module docstring): ``tilt_deg`` uniform in [0, ``max_deg``] and the
+    direction the table recedes in, ``azimuth_deg`` uniform (0: image right, 90: image up,
+    Jacquard's)."""
+    if not 0.0 <= max_deg < 90.0:
+        raise ValueError(f"max tilt must be in [0, 90) degrees, got {max_deg}")
+    return dict(tilt_deg=float(rng.uniform(0.0, max_deg)),
+                azimuth_deg=float(rng.uniform(-180.0, 180.0)))
+
+
+def tilt_ramp(tilt: dict, size: int, px_per_m: float, centre=None) -> np.ndarray:
+    """The depth (m) a tilt adds, (size, size) float32: ``tan(tilt)`` m per metre of table
+    along the azimuth, 0 at ``centre`` ((col, row) px; default the image's middle). Image
+    rows run down, so azimuth 90° (up) deepens the top rows."""
+    c = ((size - 1) / 2, (size - 1) / 2) if centre is None else centre
+    rows, cols = np.mgrid[:size, :size].astype(np.float64)
+    az = math.radians(tilt["azimuth_deg"])
+    along = ((cols - c[0]) * math.cos(az) - (rows - c[1]) * math.sin(az)) / float(px_per_m)
+    return (math.tan(math.radians(tilt["tilt_deg"])) * along).astype(np.float32)
 
 
 def _fractal(shape, rng, sigmas=(1, 3, 8, 24), amps=(0.35, 0.3, 0.25, 0.35)) -> np.ndarray:

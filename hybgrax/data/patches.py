@@ -44,7 +44,8 @@ from hybgrax.quality import (LABEL_Q, N_LABELS, QParams, make_candidate_bank, sc
                              weak_labels)
 
 __all__ = ["ImageRecord", "ScaleRule", "box_indices", "default_span", "grasp_centres",
-           "patch_scales", "crop_patches", "make_labeller", "extract_patches"]
+           "patch_scales", "crop_patches", "make_labeller", "extract_patches", "level_image",
+           "level_record"]
 
 JACQUARD_SPAN = 64 * 1024 / 224
 CORNELL_SPAN = 64.0
@@ -225,8 +226,35 @@ def make_labeller(spec: GripperSpec, grid: CandidateGrid, params: QParams = LABE
     return label
 
 
-def extract_patches(record: ImageRecord, rule: ScaleRule, size: int = 64) -> dict:
+@functools.lru_cache(maxsize=None)
+def _leveller(min_height: float):
+    from hybgrax.depth import level_table
+
+    return jax.jit(functools.partial(level_table, min_height=min_height))
+
+
+def level_image(depth: np.ndarray, min_height: float = 0.01) -> np.ndarray:
+    """(H, W) float32 ``depth`` with its table's plane levelled out (``hybgrax.depth.
+    level_table``, holes kept; jitted once per shape): what ``HybGrasp.crop`` cuts GAdaNext's
+    patches from."""
+    return np.asarray(_leveller(float(min_height))(np.asarray(depth, np.float32)), np.float32)
+
+
+def level_record(record: ImageRecord, min_height: float = 0.01) -> ImageRecord:
+    """``record`` with its depth levelled (``level_image``)."""
+    return dataclasses.replace(record, depth=level_image(record.depth, min_height))
+
+
+def extract_patches(record: ImageRecord, rule: ScaleRule, size: int = 64, *,
+                    level: bool = True, min_height: float = 0.01) -> dict:
     """Every distinct grasp centre of ``record`` as unlabelled patches plus their metadata.
+
+    ``level`` (default): the depth patches are cut from the image with its table's plane
+    levelled out (``level_record``), as the pipeline cuts GAdaNext's (``HybGrasp.crop``), so
+    that a network trained on these patches sees at training what it sees at prediction. A
+    tilted camera's table ramps across a patch: Jacquard's recedes 14.2 cm over the image, 4 cm
+    across a 64 px patch. The scale rule reads the depth as measured. ``min_height``: the
+    plane fit's (``hybgrax.depth.table_plane``).
 
     Returns:
       dict of (P, ...) arrays: rgb, depth, [mask_gt], centre (P, 2) float32 image px,
@@ -235,7 +263,8 @@ def extract_patches(record: ImageRecord, rule: ScaleRule, size: int = 64) -> dic
     """
     centres, first, counts = grasp_centres(record.grasps)
     scales = patch_scales(record, centres, rule, size)
-    out = crop_patches(record, centres, scales, size)
+    out = crop_patches(level_record(record, min_height) if level else record, centres, scales,
+                       size)
     out["centre"] = centres.astype(np.float32).reshape(-1, 2)
     out["scale"] = scales.astype(np.float32)
     out["pm_theta"] = np.asarray(record.grasps.theta)[first].astype(np.float32)

@@ -346,14 +346,16 @@ class GAdaNextMethod:
 
     def propose(self, obs, spec, verify):
         """GAdaNext's coarse-to-fine (θ, w) on the RGB-D patch at the target's centroid."""
+        from hybgrax.data.patches import level_image
         from hybgrax.models.inference import predict_pose
 
         config, params = self._load()
         x, y = obs.target_centroid()
         ppm, f = float(spec.px_per_m), obs.frame
         rgb = crop_world_patch(f.rgb, obs.camera, x, y, ppm, config.size, nearest=False)
-        depth = crop_world_patch(f.depth, obs.camera, x, y, ppm, config.size, nearest=False,
-                                 fill=float(np.max(f.depth)))  # off-image: the table's depth
+        level = level_image(f.depth)  # as the pipeline's crop (a tilted look's table)
+        depth = crop_world_patch(level, obs.camera, x, y, ppm, config.size, nearest=False,
+                                 fill=float(np.max(level)))  # off-image: the table's depth
         pose = predict_pose(params, rgb, depth.astype(np.float32), spec, config=config,
                             clearance=self.clearance)
         th, w = float(pose.theta), float(pose.width)

@@ -25,8 +25,11 @@ any contact during the descent, with any object, is a collision.
 Look (``look="jacquard"``, ``hybgrax eval sim --look jacquard``): the frame the method sees is
 re-rendered with a Jacquard-like appearance (``hybgrax.data.looks``: a procedural floor, one
 object colour, light, a soft shadow, sensor noise) drawn from the trial's seed, after the scene
-has settled; depth, mask and physics are unchanged. It measures what the look of the training
-data costs the system: the methods' networks see colours they were not trained on.
+has settled, and its depth is tilted as a camera tilted by up to 25° would see the table
+(``looks.tilt_ramp``; Jacquard's camera: about 18°); mask and physics are unchanged. It
+measures what the look of the training data costs the system (the methods' networks see
+colours they were not trained on) and whether the pipeline takes a tilted table in its
+stride (they learnt level ones).
 
 Workers are ``multiprocessing`` *spawn* processes (JAX must not be forked), each with its own
 ``Scene`` (pybullet DIRECT) and its own copy of the method; ``workers=1`` runs in this process.
@@ -72,32 +75,40 @@ class EvalReport(NamedTuple):
 _WORKER: dict = {}
 
 
-def _init(spec, method, params, look):
+def _init(spec, method, params, look, max_tilt_deg):
     from hybgrax.workers import die_with_parent
 
     die_with_parent()
-    _WORKER.update(scene=Scene(params), spec=spec, method=method, look=look)
+    _WORKER.update(scene=Scene(params), spec=spec, method=method, look=look,
+                   max_tilt_deg=max_tilt_deg)
 
 
-def with_look(scene: Scene, obs, look: str, seed: int):
-    """``obs`` with its RGB re-rendered in ``look`` (the module docstring), drawn from
-    ``seed``; ``"plain"`` returns ``obs`` itself."""
+def with_look(scene: Scene, obs, look: str, seed: int, max_tilt_deg: float | None = None):
+    """``obs`` in ``look`` (the module docstring), drawn from ``seed``: the RGB re-rendered and
+    the depth tilted by up to ``max_tilt_deg`` (default ``hybgrax.data.looks.MAX_TILT_DEG``;
+    0: none); ``"plain"`` returns ``obs`` itself. ``frame.height``, which the executor reads,
+    stays the scene's."""
     if look == "plain":
         return obs
     import numpy as np
 
-    from hybgrax.data.looks import render_look, sample_look
+    from hybgrax.data.looks import MAX_TILT_DEG, render_look, sample_look, sample_tilt, tilt_ramp
 
+    cam = scene.params.camera
     drawn = sample_look(np.random.default_rng([seed, 11]))
-    rgb = render_look(drawn, scene.params.camera, scene.client, scene.plane, scene.objects,
+    rgb = render_look(drawn, cam, scene.client, scene.plane, scene.objects,
                       obs.frame.seg, obs.frame.height)
-    return obs._replace(frame=obs.frame._replace(rgb=rgb))
+    tilt = sample_tilt(np.random.default_rng([seed, 13]),
+                       MAX_TILT_DEG if max_tilt_deg is None else max_tilt_deg)
+    depth = obs.frame.depth + tilt_ramp(tilt, cam.size, cam.px_per_m, cam.principal_point)
+    return obs._replace(frame=obs.frame._replace(rgb=rgb, depth=depth.astype(np.float32)))
 
 
 def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpec | list,
-             seed: int, look: str = "plain") -> dict:
+             seed: int, look: str = "plain", max_tilt_deg: float | None = None) -> dict:
     """One trial: settle ``obj`` (or a list, the first being the target) with ``seed``, let
-    ``method`` propose on the frame rendered in ``look``, grade it. A dict record."""
+    ``method`` propose on the frame rendered in ``look`` (``with_look``), grade it. A dict
+    record."""
     t0 = time.perf_counter()
     objs = [obj] if isinstance(obj, ObjectSpec) else list(obj)
     obj = objs[0]
@@ -106,7 +117,7 @@ def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpe
     except ObjectLoadError as e:
         return dict(index=index, object=e.object_name or obj.name, error=str(e),
                     error_kind="settle" if isinstance(e, SettleError) else "load")
-    obs = with_look(scene, obs, look, seed)
+    obs = with_look(scene, obs, look, seed, max_tilt_deg)
     t1 = time.perf_counter()
     prop = method.propose(obs, spec, scene.trial)
     t2 = time.perf_counter()
@@ -133,7 +144,7 @@ def outcome(prop, result) -> dict:
 def _task(args):
     index, obj, seed = args
     return run_task(_WORKER["scene"], _WORKER["spec"], _WORKER["method"], index, obj, seed,
-                    _WORKER["look"])
+                    _WORKER["look"], _WORKER["max_tilt_deg"])
 
 
 CAUSES = ("collision", "empty", "slipped", "abstained")
@@ -178,7 +189,8 @@ def _scene_objects(objects, i, seed, clutter):
 
 def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: int | None = None,
              seed: int = 0, workers: int = 1, params: SimParams = SimParams(),
-             clutter: int = 1, progress: bool = False, look: str = "plain") -> EvalReport:
+             clutter: int = 1, progress: bool = False, look: str = "plain",
+             max_tilt_deg: float | None = None) -> EvalReport:
     """Run ``trials`` trials (default: one per object) and summarise them.
 
     Args:
@@ -192,6 +204,8 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
       clutter: objects per scene (see module docstring).
       progress: show a tqdm progress bar (stderr).
       look: ``"plain"`` (the simulator's own render) or ``"jacquard"`` (module docstring).
+      max_tilt_deg: the jacquard look's camera tilt range (``with_look``; None: the look's
+        default, 25°).
     """
     if not objects:
         raise ValueError("no objects to evaluate on")
@@ -203,6 +217,8 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
     from hybgrax.data.looks import LOOKS
     if look not in LOOKS:
         raise ValueError(f"look must be one of {', '.join(LOOKS)}, got {look!r}")
+    if max_tilt_deg is not None and not 0.0 <= max_tilt_deg < 90.0:
+        raise ValueError(f"max_tilt_deg must be in [0, 90) degrees, got {max_tilt_deg}")
     if clutter > 1:
         import dataclasses
         params = dataclasses.replace(params, drop_region=params.drop_region + 0.02 * (clutter - 1))
@@ -218,14 +234,14 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
         scene = Scene(params)
         try:
             for i, obj, s in tasks:
-                records.append(run_task(scene, spec, method, i, obj, s, look))
+                records.append(run_task(scene, spec, method, i, obj, s, look, max_tilt_deg))
                 if bar is not None:
                     bar.update(1)
         finally:
             scene.close()
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init, initargs=(spec, method, params, look)) as pool:
+        with ctx.Pool(workers, initializer=_init, initargs=(spec, method, params, look, max_tilt_deg)) as pool:
             for rec in pool.imap_unordered(_task, tasks, chunksize=max(1, n // (8 * workers))):
                 records.append(rec)
                 if bar is not None:

@@ -132,12 +132,15 @@ class GraspData:
 
 def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
                   max_rects: int | None = None, limit: int | None = None, crop: int | None = None,
-                  min_grasps: int = 0) -> GraspData:
+                  min_grasps: int = 0, level: bool = True) -> GraspData:
     """A Jacquard-format dataset resized to ``size``×``size`` (images must be square).
 
     Depth goes through the pipeline's own ``hybgrax.observe.prepare_depth`` (holes — NaN and
-    the stereo depth's −1 — filled, spikes clamped), so training and prediction see the same
-    depth. Rectangles are scaled with the image; every one is kept (padded to the largest
+    the stereo depth's −1 — filled, spikes clamped) and, with ``level`` (default), has the
+    table's plane levelled out (``hybgrax.depth.level_table``, on the whole image before any
+    ``crop``), as ``HybGrasp.network_depth`` gives GR-ConvNet its depth: so training and
+    prediction see the same depth, also from a tilted camera (the real Jacquard's table
+    recedes 14.2 cm over the image; a top-down camera's is already level). Rectangles are scaled with the image; every one is kept (padded to the largest
     count, so batches have a static shape: real Jacquard images have up to 168, and the
     rectangle metric is scored against all of them), or at most ``max_rects`` evenly
     subsampled when it is given. ``crop``: then keep the central
@@ -157,7 +160,10 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
     from hybgrax.data import jacquard
     from hybgrax.observe import prepare_depth
 
+    from hybgrax.depth import level_table
+
     prep = jax.jit(prepare_depth, static_argnums=1)
+    flat = jax.jit(level_table) if level else (lambda d: d)
 
     refs = [r for r in jacquard.scan(root) if not r.missing][:limit]
     if not refs:
@@ -171,7 +177,7 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
             raise ValueError(f"{ref.key}: image {img.shape} is not square")
         k = size / img.shape[0]
         img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
-        d = np.asarray(prep(d, (size, size)))
+        d = np.asarray(flat(prep(d, (size, size))))
         g = s.grasps.as_array().astype(np.float32)
         if len(g) < min_grasps:
             continue
