@@ -110,7 +110,7 @@ def test_synth_sample_contents_and_label_end_to_end(tmp_path):
                               out=str(tmp_path / "patches"), workers=1, grid="train",
                               depth="perfect", label_mask="depth", scale="auto", span=None,
                               images_per_shard=32, strict=False, json=True, no_progress=True,
-                              q="labels", margin=None)
+                              q="labels", margin=None, no_level=False)
     assert run_label(args) == 0
     manifest = strict_json.loads((tmp_path / "patches" / "manifest.json").read_text())
     assert manifest["counts"]["patches"] > 0
