@@ -8,7 +8,7 @@ checkpoints; ``model(rgb, depth)`` returns the ``k`` candidate grasps ranked bes
 milliseconds of each stage. Layout: ``system`` (``HybGrasp`` and its stages),
 ``hybgrax.points`` (where to grasp), ``cascade`` (each variant's pose at a point, the loop
 over points), ``grasps`` (``RankedGrasps``, input checks), ``checks`` (the fields' ranges),
-``timing``. A batch of images (``rgb (B, H, W, 3)``) runs through one ``jax.vmap`` of the
+``rules`` (the input scale and the collision margin), ``timing``. A batch of images (``rgb (B, H, W, 3)``) runs through one ``jax.vmap`` of the
 single-image function, so ``model(batch)[i] == model(batch[i])``.
 
 Stages, for one image (all inside one ``jax.jit``):
@@ -109,7 +109,8 @@ the same GR-ConvNet points so that they differ only in (θ, w):
 
 from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax, prepare_image
 from hybgrax.pipeline.grasps import RankedGrasps
-from hybgrax.pipeline.system import VARIANTS, HybGrasp, default_margin_px
+from hybgrax.pipeline.rules import default_margin_px
+from hybgrax.pipeline.system import VARIANTS, HybGrasp
 
 __all__ = ["HybGrasp", "RankedGrasps", "VARIANTS", "TRAIN_PX_PER_M", "TRAIN_SIDE",
            "crop_patch_jax", "prepare_image", "default_margin_px"]

@@ -9,21 +9,20 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 from hybgrax.depth import REACH_TOLERANCE, level_table, object_mask_from_depth, table_plane
 from hybgrax.grids import coarse_grid, exhaustive_grid
 from hybgrax.grippers import GripperSpec, resolve_gripper
-from hybgrax.images import MIN_IMAGE_SIDE
 from hybgrax.models.gadanext import GAdaNextConfig
 from hybgrax.models.grconvnet import GRConvNet, GraspPeaks
 from hybgrax.models.grconvnet import config_from_params as grconvnet_config
 from hybgrax.models.inference import DEFAULT_CLEARANCE, candidate_masks, coarse_to_fine
-from hybgrax.observe import (TRAIN_PX_PER_M, TRAIN_SIDE, TableWindows, crop_patch_jax,
+from hybgrax.observe import (TRAIN_PX_PER_M, TableWindows, crop_patch_jax,
                              crop_window_jax, obstacle_masks, prepare_image, table_from_window,
                              window_table)
-from hybgrax.pipeline import cascade
+from hybgrax.pipeline import cascade, rules
+from hybgrax.pipeline.rules import CLEARANCE_PX, default_margin_px
 from hybgrax.pipeline.checks import VARIANTS, check_fields
 from hybgrax.pipeline.grasps import RankedGrasps, check_images
 from hybgrax.points import grasp_points
@@ -31,22 +30,6 @@ from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_b
 from hybgrax.rl.refine import refine
 
 __all__ = ["HybGrasp", "VARIANTS", "default_margin_px"]
-
-MAX_WORKING_SIDE = 1024  # px a side at the training scale (2 m of table): ``working_shape``
-CLEARANCE_PX = 2  # the collision clearance every pose gets, px (``default_margin_px``)
-
-
-def default_margin_px(q_params: QParams) -> int:
-    """The mask dilation that gives a policy's Q a 2 px collision clearance in all: 2 px when
-    its Q has no margin (the paper's), none when its Q carries it (``QParams.margin = 2``, the
-    labels' Q the shipped policies were trained on since 2026-12-15's fifth session). A
-    dilation on top of Q's own margin counted the margin twice; on the dev objects (``python
-    experiments/tune_pipeline_dev.py --trials 60 --set m1:margin_px=1 --set m0:margin_px=0``
-    with the margin-Q policies) household-dev mean SR was 83.7 % at 2 px, 90.0 % at 1 and
-    92.7 % at 0 (random-val 92.9 / 93.2 / 93.2 %, no collisions in any)."""
-    margin = float(np.asarray(q_params.margin))
-    return int(max(0, round(CLEARANCE_PX - margin)))
-
 
 @struct.dataclass
 class HybGrasp:
@@ -167,29 +150,12 @@ class HybGrasp:
     # ---------------------------------------------------------------- scales
 
     def image_scale(self, shape) -> float:
-        """Training-scale pixels per input pixel for an input of ``shape`` (H, W, ...)."""
-        if self.input_px_per_m is not None:
-            return TRAIN_PX_PER_M / float(self.input_px_per_m)
-        return TRAIN_SIDE / float(min(shape[0], shape[1]))
+        """``hybgrax.pipeline.rules.image_scale`` with this pipeline's ``input_px_per_m``."""
+        return rules.image_scale(shape, self.input_px_per_m)
 
     def working_shape(self, shape) -> tuple[int, int]:
-        """The (h, w) GR-ConvNet sees for an input of ``shape``: scaled, rounded to multiples
-        of 4 (the network's stride). A ValueError where that is under ``MIN_IMAGE_SIDE`` or
-        over ``MAX_WORKING_SIDE`` px a side (an ``input_px_per_m`` that cannot be the
-        camera's: at the training scale's 2 mm per pixel 1024 px are 2 m of table)."""
-        s = self.image_scale(shape)
-        if not math.isfinite(s * max(shape[:2])):
-            raise ValueError(f"input_px_per_m={self.input_px_per_m!r} makes the {shape[1]}×"
-                             f"{shape[0]} px image infinitely large at the training scale")
-        h, w = (max(4, int(round(v * s / 4)) * 4) for v in shape[:2])
-        if max(h, w) > MAX_WORKING_SIDE or min(shape[0] * s, shape[1] * s) < MIN_IMAGE_SIDE:
-            raise ValueError(
-                f"the {shape[1]}×{shape[0]} px image at {TRAIN_PX_PER_M / s:g} px/m would be "
-                f"{_px(shape[1] * s)}×{_px(shape[0] * s)} px at the training scale ({TRAIN_PX_PER_M:g} px/m), outside "
-                f"[{MIN_IMAGE_SIDE}, {MAX_WORKING_SIDE}] px a side: is the image's px per "
-                f"metre (--px-per-m) right?")
-        return h, w
-
+        """``hybgrax.pipeline.rules.working_shape`` with this pipeline's ``input_px_per_m``."""
+        return rules.working_shape(shape, self.input_px_per_m)
 
     # ---------------------------------------------------------------- stages (one image)
 
@@ -232,19 +198,16 @@ class HybGrasp:
     def network_depth(self, depth, plane=None):
         """The depth GR-ConvNet is given, and the depth ``crop`` cuts GAdaNext's patches and the
         observed masks from: with ``level_depth`` (default) the table's plane (fitted on the
-        whole image, ``hybgrax.depth.table_plane``, or ``plane``) levelled out.
-        GR-ConvNet was trained on a camera looking straight down at a flat table; Jacquard's
-        camera is tilted, so its table recedes by 14.2 cm from the bottom of the image to the
-        top (all 8 shared samples), more than most objects are tall. Measured on our held-out
-        Jacquard-look test split with that tilt added (``experiments/eval_models.py
-        --grconvnet … --jacquard DATA/synthj/test --min-grasps 1 --tilt 0.142 [--level]``):
-        the tilt takes the shipped GR-ConvNet's rectangle accuracy from 72.2 to 25.3 %,
-        levelling gives back 72.2 %. A top-down camera's plane is flat: levelling changes
-        nothing there but the fit's sub-millimetre noise (``hybgrax.depth.level_table``).
-        GAdaNext's patches were cut from the unlevelled depth until the twelfth session: on
-        the shared real samples a 64 px patch then held a 4 cm ramp of table under a flat
-        phone, and GAdaNext closed 45–60° off the labels' angle with scores 0.03 and 0.00;
-        levelled, 4–18° off with 0.73–0.94 (experiments/README, real images).
+        whole image, ``hybgrax.depth.table_plane``, or ``plane``) levelled out, as every reader
+        that trains them levels it (``load_jacquard``, ``extract_patches``). Both networks
+        learnt a camera looking straight down at a flat table; Jacquard's is tilted, its table
+        receding 14.2 cm over the image, 4 cm across a patch. Measured (experiments/README:
+        the Jacquard look, real images): with that tilt GR-ConvNet's rectangle accuracy on our
+        Jacquard-look test split falls from 81.5 to 13.0 %, levelled it is 81.5 %; in physics
+        under a 0–25° tilt (``eval sim --look jacquard``) the dev objects' mean SR is 94.3 /
+        94.2 % levelled and 88.5 / 91.2 % not; on the real phones GAdaNext, fed a 4 cm ramp,
+        closed 45–60° off the labels' angle, levelled 4–18°. A top-down camera's table levels
+        to itself, up to the fit's sub-millimetre noise.
 
         depth: (h, w) float32 metres; plane: None or (h, w) float32 metres. Returns (h, w)
         float32 metres.
@@ -254,26 +217,20 @@ class HybGrasp:
         return level_table(depth, plane, min_height=self.min_height)
 
     def crop(self, rgb, depth, points: GraspPeaks, plane=None):
-        """Patches of the prepared image (rgb (h, w, 3) float32 [0, 1], depth (h, w) metres,
-        levelled here by ``network_depth`` with ``plane``, its ``image_plane``, fitted here
-        when None) at the n points (GraspPeaks of (n,)): rgb (n, S, S, 3) float32, depth (n, S, S), and the table
-        under them: with ``table="local"`` (default) ``TableWindows``, the depth windows
-        ``table_window`` (2) patch sides wide around the points, on which ``observe`` measures
-        the table's plane and noise (``local_table``) only for the points the cascade
-        evaluates (fitted up front for all the slots, 22 then, they took 50 ms, ``experiments/
-        bench_pipeline.py``); with ``"image"`` the plane fitted on the whole image, (n, S,
-        S); with ``"patch"`` None (each patch fits its own). A large object leaves its patch
-        little table: the patch's own plane then sits on a bowl's floor, its noise estimate
-        takes the floor in, and the floor reads as free for the fingers (collisions on
-        bowls); the whole image's plane sees the table, but a real table is not one plane to
-        within the noise. Measured (``python experiments/tune_pipeline_dev.py --trials 60
-        --set local:table=local``, dev objects, 300 trials each): with the shipped
-        GR-ConvNet household-dev 88.7 % mean SR with 16 collisions (all on bowls) at
-        ``"patch"`` → 94.0 % with none at ``"local"``, random-val 93.2 % both; with the
-        GR-ConvNet shipped before it, 92.7 % both. On the 8 shared real Jacquard samples
-        (2f, stereo depth; a development check) ``"image"`` moved 2 of 8 grasps off the
-        object, ``"local"`` none. The observed masks are made from them (``observe``) only
-        at the points the cascade evaluates."""
+        """Patches at the n points (GraspPeaks of (n,)) of the prepared image (rgb (h, w, 3)
+        float32 [0, 1], depth (h, w) metres, levelled here by ``network_depth`` with ``plane``,
+        its ``image_plane``, fitted when None): rgb (n, S, S, 3) float32, depth (n, S, S), and
+        the table under them. ``table="local"`` (default): ``TableWindows``, depth windows
+        ``table_window`` (2) patch sides wide, on which ``observe`` fits the table's plane and
+        noise (``local_table``) only at the points the cascade evaluates (all 22 slots up
+        front took 50 ms, ``experiments/bench_pipeline.py``); ``"image"``: the whole image's
+        plane, (n, S, S); ``"patch"``: None, each patch fits its own. A bowl that fills its
+        patch puts the patch's plane on its floor, which then reads as free for the fingers;
+        a real table is not one plane to within the noise. Measured (``python
+        experiments/tune_pipeline_dev.py --trials 60 --set local:table=local``, dev objects):
+        household-dev mean SR 88.7 % with 16 collisions, all on bowls, at ``"patch"`` → 94.0 %
+        with none at ``"local"``; random-val 93.2 % both. On the 8 real samples (2f, stereo; a
+        development check) ``"image"`` moved 2 of 8 grasps off the object, ``"local"`` none."""
         size, s = self.gadanext_config.size, self.patch_scale
         plane = self.image_plane(depth) if plane is None else plane
         depth = self.network_depth(depth, plane)  # GAdaNext, like GR-ConvNet, learnt level
@@ -425,10 +382,6 @@ class HybGrasp:
         from hybgrax.pipeline.timing import timed
 
         return timed(self, rgb, depth, repeats)
-
-
-def _px(v: float) -> str:
-    return f"{v:.0f}" if v < 1e7 else f"{v:.3g}"
 
 
 @jax.jit
