@@ -2,6 +2,7 @@
 
 import cv2
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -9,7 +10,7 @@ from hybgrax.data.jacquard import Grasps
 from hybgrax.data.patches import ImageRecord, crop_patches
 from hybgrax.grippers import get_gripper
 from hybgrax.images import read_image, read_mask, sample_scene_paths
-from hybgrax.models.grconvnet import postprocess
+from hybgrax.models.grconvnet import GraspPeaks, postprocess
 from hybgrax.pipeline import VARIANTS, HybGrasp, crop_patch_jax
 from hybgrax.points import centroid_point, object_points
 
@@ -51,6 +52,36 @@ def test_hybgrasp_grasps_the_sample_object(scene, hybgrasp):
     # the refined pose is GAdaNext's start or a pose DRLR reached from it: never worse by Q
     ga = hybgrasp.configured(variant="gadanext")(rgb, depth).to_list()[0]
     assert (ga["x"], ga["y"]) == (best["x"], best["y"])
+
+
+def test_grasp_height_is_the_executors_rule_in_numpy(scene, hybgrasp):
+    """``RankedGrasps.height``: the fingertips go ``grasp_depth`` below the highest surface in
+    the 3 × 3 pixels at the point, never lower than ``tip_clearance`` above the table (the
+    simulator's executor, ``hybgrax.sim.trials``); ``tip_depth`` is that point as the camera
+    reads it. Checked against NumPy on the sample scene's answer and on drawn points of a
+    tilted table with a 5 cm and a 2 cm block (the 2 cm one: the clearance)."""
+    rgb, depth, _ = scene
+    g = jax.tree.map(np.asarray, hybgrasp(rgb, depth))
+    table = float(np.median(depth))  # the sample scene's camera looks straight down
+    for i in np.flatnonzero(g.valid & g.evaluated):
+        r, c = int(round(float(g.y[i]))), int(round(float(g.x[i])))
+        top = table - depth[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2].min()
+        want = max(top - hybgrasp.grasp_depth, hybgrasp.tip_clearance)
+        assert abs(g.height[i] - want) < 1e-4 and abs(g.tip_depth[i] - (table - want)) < 1e-4
+    rows, cols = np.mgrid[:64, :64].astype(np.float32)
+    plane = 0.8 + 0.002 * rows - 0.001 * cols
+    d = plane.copy()
+    d[10:20, 10:20] -= 0.05
+    d[40:50, 40:50] -= 0.02
+    pts = GraspPeaks(x=jnp.array([15.0, 45.0, 30.0, 20.4]), y=jnp.array([15.0, 45.0, 5.0, 9.6]),
+                     theta=jnp.zeros(4), width=jnp.zeros(4), height=jnp.zeros(4),
+                     quality=jnp.zeros(4), valid=jnp.ones(4, bool))
+    height, tip = jax.jit(lambda m, d, p, q: m.grasp_heights(d, p, q))(
+        hybgrasp, jnp.asarray(d), jnp.asarray(plane), pts)
+    # (20.4, 9.6) rounds to (20, 10): its 3 × 3 window takes in the 5 cm block's corner
+    np.testing.assert_allclose(height, [0.02, 0.003, 0.003, 0.02], atol=1e-6)
+    r, c = np.round(np.asarray(pts.y)).astype(int), np.round(np.asarray(pts.x)).astype(int)
+    np.testing.assert_allclose(tip, plane[r, c] - np.asarray(height), atol=1e-6)
 
 
 @pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "hybgrasp"])

@@ -123,7 +123,9 @@ def _predict(args) -> int:
     else:
         print(f"{spec.name} ({args.variant}): grasp at (x={best['x']:.0f}, y={best['y']:.0f}) "
               f"px, θ = {best['theta_deg']:.1f}°, w = {best['width']:.1f} px "
-              f"({best['width_px']:.1f} gripper px), quality {best['quality']:.3f}, "
+              f"({best['width_px']:.1f} gripper px), fingertips lowered to "
+              f"{100 * best['height_m']:.1f} cm above the table (depth "
+              f"{best['tip_depth_m']:.3f} m), quality {best['quality']:.3f}, "
               f"{'feasible' if best['feasible'] else 'NOT feasible'} on the depth mask"
               + (f"; overlay written to {args.out}" if args.out else ""))
     return 0

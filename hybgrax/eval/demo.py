@@ -69,7 +69,7 @@ def run_demo(*, grippers=PAPER_GRIPPERS, scenes: int = 3, seed: int = 0, variant
                 prop = method.propose(obs, spec, scene.trial)
                 times.append(1e3 * (time.perf_counter() - t0))
                 frames: list = []
-                r = scene.trial(spec, prop.grasp, frames=frames)
+                r = scene.trial(spec, prop.grasp, z=prop.z, frames=frames)
                 rec = dict(object=obj.name, **outcome(prop, r))
                 recs.append(rec)
                 info = prop.info

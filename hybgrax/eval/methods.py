@@ -75,11 +75,15 @@ PATCH = 64
 class Proposal(NamedTuple):
     """A method's answer: the world grasp and free-form info (JSON-able scalars); ``abstain``:
     the method finds no grasp it expects to be collision-free and declines to execute
-    ``grasp`` (its best guess, which the runner still tries, for the record only)."""
+    ``grasp`` (its best guess, which the runner still tries, for the record only); ``z``: the
+    fingertip height above the table the method planned the grasp for, metres (the
+    pipeline's ``RankedGrasps.height``), or None for the trial's own rule
+    (``hybgrax.sim.trials``, which is the same rule)."""
 
     grasp: Grasp
     info: dict
     abstain: bool = False
+    z: float | None = None
 
 
 Verify = Callable[[GripperSpec, Grasp], TrialResult]

@@ -4,7 +4,10 @@
 trial's top-down RGB and depth — no segmentation, no centroid — takes its best-ranked grasp
 and maps it to the world with the camera: the image point back-projected to the table plane
 (the simulator's camera is practically orthographic, ``hybgrax.sim.camera``), the image angle as
-the world yaw, the opening ``width_px / spec.px_per_m`` metres. The camera's ``px_per_m`` is
+the world yaw, the opening ``width_px / spec.px_per_m`` metres, and the fingertips lowered to
+the height the pipeline planned (``RankedGrasps.height``; the trial's own rule reads the same
+3 × 3 pixels of its untilted heights: the same height to within 2 µm, plain or tilted, on 20
+household-dev scenes). The camera's ``px_per_m`` is
 given to the pipeline, so GR-ConvNet sees the image at its training scale.
 
 Registered as ``hybgrasp``, ``gadanext``, ``drlr``, ``rule`` and ``pm`` (the pipeline's
@@ -100,7 +103,7 @@ class PipelineMethod:
                     feasible=bool(g["feasible"][0]), candidates=int(g["valid"].sum()))
         declines = self.abstain and self.variant != "pm" and not info["feasible"]
         return Proposal(Grasp(float(x), float(y), th, w / float(spec.px_per_m)), info,
-                        abstain=bool(declines))
+                        abstain=bool(declines), z=float(g["height"][0]))
 
 
 PIPELINE_METHODS = {v: (lambda v: lambda **kw: PipelineMethod(v, **kw))(v)

@@ -121,7 +121,7 @@ def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpe
     t1 = time.perf_counter()
     prop = method.propose(obs, spec, scene.trial)
     t2 = time.perf_counter()
-    r = scene.trial(spec, prop.grasp)
+    r = scene.trial(spec, prop.grasp, z=prop.z)
     t3 = time.perf_counter()
     g = prop.grasp
     return dict(index=index, object=obj.name, category=scene.categories[0], seed=seed,

@@ -28,7 +28,10 @@ class RankedGrasps:
     GR-ConvNet peak above the threshold *and* its patch holds object pixels (False: no
     grasp there; an image where no slot is valid is "no grasp found"); evaluated: the
     variant's pose was computed there (``HybGrasp.cascade`` stops at the first feasible one;
-    an unevaluated slot holds GR-ConvNet's rectangle, score 0, feasible False).
+    an unevaluated slot holds GR-ConvNet's rectangle, score 0, feasible False); height: the
+    fingertips' height above the table, metres, that the grasp is planned for (the open
+    fingers are lowered to it, then close: ``HybGrasp.grasp_heights``); tip_depth: the
+    same point as the input's depth reads it, metres from the camera.
     """
 
     x: jnp.ndarray
@@ -41,6 +44,8 @@ class RankedGrasps:
     feasible: jnp.ndarray
     valid: jnp.ndarray
     evaluated: jnp.ndarray
+    height: jnp.ndarray
+    tip_depth: jnp.ndarray
 
     def to_list(self) -> list[dict]:
         """The valid, evaluated candidates of one image as JSON-able dicts (θ in degrees),
@@ -52,7 +57,8 @@ class RankedGrasps:
                      theta_deg=round(math.degrees(float(a.theta[i])), 4),
                      width=float(a.width[i]), width_px=float(a.width_px[i]),
                      quality=float(a.quality[i]), score=float(a.score[i]),
-                     feasible=bool(a.feasible[i])) for i in range(a.x.size)
+                     feasible=bool(a.feasible[i]), height_m=float(a.height[i]),
+                     tip_depth_m=float(a.tip_depth[i])) for i in range(a.x.size)
                 if a.valid[i] and a.evaluated[i]]
 
 

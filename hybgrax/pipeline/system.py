@@ -321,15 +321,40 @@ class HybGrasp:
         (``hybgrax.pipeline.cascade.evaluate_points``); inputs as ``crop`` returns them."""
         return cascade.evaluate_points(self, prgb, pdep, ptable, points)
 
+    def grasp_heights(self, depth, plane, points: GraspPeaks):
+        """How deep each grasp goes: the executor's rule that the observed masks assume
+        (``hybgrax.depth.reach_mask``, ``hybgrax.sim.trials``): the open fingers are lowered
+        to ``height = max(h − grasp_depth, tip_clearance)`` above the table, h the highest
+        surface in the 3 × 3 pixels at the point. A robot executes the grasp there, so it is
+        part of the answer (``RankedGrasps.height``, ``tip_depth``) rather than a second
+        copy of the rule in the executor. h is read off the whole image's plane (``plane``);
+        the masks measure the table on a window around the patch (``local_table``), which on
+        a real table differs by millimetres.
+
+        Args:
+          depth: (h, w) float32 metres, the prepared image's (not levelled). plane: its
+            ``image_plane``. points: GraspPeaks of (n,), prepared-image px.
+
+        Returns:
+          height (n,) metres above the table, tip_depth (n,) metres from the camera.
+        """
+        up = plane - depth
+        top = jax.lax.reduce_window(up, -jnp.inf, jax.lax.max, (3, 3), (1, 1), "SAME")
+        r = jnp.clip(jnp.round(points.y).astype(jnp.int32), 0, depth.shape[0] - 1)
+        c = jnp.clip(jnp.round(points.x).astype(jnp.int32), 0, depth.shape[1] - 1)
+        height = jnp.maximum(top[r, c] - self.grasp_depth, self.tip_clearance)
+        return height, plane[r, c] - height
+
     def choose(self, points: GraspPeaks, theta, width, score, feasible, evaluated,
-               scale) -> RankedGrasps:
+               scale, heights=None) -> RankedGrasps:
         """Rank the candidates (the ``hybgrax.pipeline`` docstring, step 6) and map them to
         input pixels; ``scale`` = (rows, columns) of the prepared image per input pixel.
 
         Args:
           points: GraspPeaks of (n,), prepared-image px. theta: (n,) radians. width: (n,)
             patch px. score: (n,). feasible, evaluated: (n,) bool (``evaluate_points``).
-          scale: (float, float).
+          scale: (float, float). heights: (height, tip_depth) of ``grasp_heights``, or None
+            (NaN: not asked for).
 
         Returns:
           RankedGrasps of (k,) arrays, best first.
@@ -341,10 +366,13 @@ class HybGrasp:
         sy, sx = scale
         px = width * self.patch_scale / sx
         # pixel centres, as the resize (``prepare_image``) maps them: u_in = (u + ½) / s − ½
+        if heights is None:
+            heights = (jnp.full_like(width, jnp.nan), jnp.full_like(width, jnp.nan))
         g = RankedGrasps(x=(points.x + 0.5) / sx - 0.5, y=(points.y + 0.5) / sy - 0.5,
                          theta=jnp.mod(theta, 2 * jnp.pi), width=px, width_px=width,
                          quality=points.quality, score=score, feasible=feasible & evaluated,
-                         valid=valid, evaluated=evaluated)
+                         valid=valid, evaluated=evaluated, height=heights[0],
+                         tip_depth=heights[1])
         return jax.tree.map(lambda v: v[order][:self.k], g)  # the k best of k + extra_points
 
     def run_one(self, rgb, depth) -> RankedGrasps:
@@ -358,7 +386,7 @@ class HybGrasp:
         points = self.localize(rgb_t, depth_t, plane)
         prgb, pdep, ptable = self.crop(rgb_t, depth_t, points, plane)
         return self.choose(points, *self.evaluate_points(prgb, pdep, ptable, points),
-                           scale)
+                           scale, self.grasp_heights(depth_t, plane, points))
 
     # ---------------------------------------------------------------- entry points
 

@@ -41,7 +41,8 @@ def timed(model, rgb, depth, repeats: int = 1) -> tuple:
         t["crop"] = time.perf_counter()
         pose = jax.block_until_ready(stages["pose"](model, prgb, pdep, ptab, points))
         t["pose"] = time.perf_counter()
-        out = jax.block_until_ready(stages["choose"](model, points, *pose, scale))
+        out = jax.block_until_ready(stages["choose"](model, depth_t, plane, points, *pose,
+                                                     scale))
         evaluated = int(np.sum(np.asarray(pose[4])))  # before choose keeps k
         t["choose"] = time.perf_counter()
         if rep:  # the first pass compiles
@@ -67,6 +68,7 @@ def _stage_fns(shape):
         localize=jax.jit(_localize),  # the table's plane fitted once, as in run_one
         crop=jax.jit(lambda m, rgb, depth, pts, plane: m.crop(rgb, depth, pts, plane)),
         pose=jax.jit(lambda m, prgb, pdep, ptab, pts: m.evaluate_points(prgb, pdep, ptab, pts)),
-        choose=jax.jit(lambda m, pts, th, w, s, f, e, scale: m.choose(
-            pts, th, w, s, f, e, scale), static_argnums=7),
+        choose=jax.jit(lambda m, depth, plane, pts, th, w, s, f, e, scale: m.choose(
+            pts, th, w, s, f, e, scale, m.grasp_heights(depth, plane, pts)),
+            static_argnums=9),
     )
