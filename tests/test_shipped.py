@@ -47,7 +47,7 @@ def test_predict_clearance_option(capsys):
     assert main(["predict", "--gripper", "2f", "--json", "--clearance", "0"]) == 0
     assert set(last_json(capsys.readouterr().out)) == {
         "gripper", "variant", "x", "y", "theta_deg", "width", "width_px", "quality", "score",
-        "feasible", "grasps"}
+        "feasible", "height_m", "tip_depth_m", "grasps"}
     assert main(["predict", "--gripper", "2f", "--clearance", "-1"]) == 2
     assert "--clearance: '-1' is not an integer in [0, 8]" in capsys.readouterr().err
 
