@@ -38,7 +38,8 @@ import numpy as np
 
 from hybgrax.grippers import GripperSpec
 
-__all__ = ["pixel_grid", "finger_coords", "render_open", "render_sweep", "render_pose"]
+__all__ = ["pixel_grid", "finger_coords", "render_open", "render_sweep", "render_pose",
+           "render_fingers", "render_palm"]
 
 SNAP = 1024.0
 
@@ -121,6 +122,21 @@ def render_pose(spec: GripperSpec, theta, width, size: int = 64, margin=0.0):
     sweep = lateral & (s >= jnp.asarray(spec.close_distance, jnp.float32)) & (s < outer)
     open_mask = jnp.any(fingers, axis=0) | _palm(spec, theta, size, m)
     return open_mask, jnp.any(sweep, axis=0)
+
+
+def render_fingers(spec: GripperSpec, theta, width, size: int = 64, margin=0.0):
+    """The open fingers alone, without the palm: (S, S) bool (``render_pose``'s footprint of
+    the fingers; what descends below the palm to the fingertips' height)."""
+    s, l = finger_coords(spec, theta, size)
+    m = jnp.asarray(margin, jnp.float32)
+    inner = jnp.asarray(width, jnp.float32) / 2
+    outer = inner + jnp.asarray(spec.finger_length, jnp.float32)[:, None, None]
+    return jnp.any(_lateral(spec, l, m) & (s >= inner - m) & (s < outer + m), axis=0)
+
+
+def render_palm(spec: GripperSpec, theta, size: int = 64, margin=0.0):
+    """The palm's footprint: (S, S) bool, all False for a gripper without a palm."""
+    return _palm(spec, theta, size, jnp.asarray(margin, jnp.float32))
 
 
 def render_open(spec: GripperSpec, theta, width, size: int = 64, margin=0.0):

@@ -55,12 +55,14 @@ def test_hybgrasp_grasps_the_sample_object(scene, hybgrasp):
 
 
 def test_grasp_height_is_the_executors_rule_in_numpy(scene, hybgrasp):
-    """``RankedGrasps.height``: the fingertips go ``grasp_depth`` below the highest surface in
-    the 3 × 3 pixels at the point, never lower than ``tip_clearance`` above the table (the
-    simulator's executor, ``hybgrax.sim.trials``); ``tip_depth`` is that point as the camera
+    """``RankedGrasps.height`` with ``descend="surface"``: the fingertips go ``grasp_depth``
+    below the highest surface in the 3 × 3 pixels at the point, never lower than
+    ``tip_clearance`` above the table (the simulator's executor, ``hybgrax.sim.trials``);
+    ``tip_depth`` is that point as the camera
     reads it. Checked against NumPy on the sample scene's answer and on drawn points of a
     tilted table with a 5 cm and a 2 cm block (the 2 cm one: the clearance)."""
     rgb, depth, _ = scene
+    hybgrasp = hybgrasp.configured(descend="surface")
     g = jax.tree.map(np.asarray, hybgrasp(rgb, depth))
     table = float(np.median(depth))  # the sample scene's camera looks straight down
     for i in np.flatnonzero(g.valid & g.evaluated):
@@ -82,6 +84,40 @@ def test_grasp_height_is_the_executors_rule_in_numpy(scene, hybgrasp):
     np.testing.assert_allclose(height, [0.02, 0.003, 0.003, 0.02], atol=1e-6)
     r, c = np.round(np.asarray(pts.y)).astype(int), np.round(np.asarray(pts.x)).astype(int)
     np.testing.assert_allclose(tip, plane[r, c] - np.asarray(height), atol=1e-6)
+
+
+def test_an_enclosing_grasp_goes_down_to_the_table_a_pinch_keeps_the_surface_rule(hybgrasp):
+    """``descend="enclose"``: a 2f closing across a 4 cm block, both fingers over bare table,
+    goes down to ``tip_clearance`` (the surface rule: 1 cm); across a bowl-like wall with one
+    finger inside on a 5 mm floor it keeps the surface rule; on a 12 cm block it goes at
+    most ``max_grasp_depth`` below the top; a palm over that block keeps the palm
+    ``finger_height`` above it."""
+    from hybgrax.grippers import make_gripper
+
+    d = np.full((64, 96), 0.8, np.float32)
+    d[26:38, 26:38] -= 0.04  # a 4 cm block, 12 px
+    d[20:44, 60:64] -= 0.06  # a wall, 6 cm, 4 px thick ...
+    d[20:44, 64:76] -= 0.005  # ... with a 5 mm floor on its right
+    d[50:62, 80:92] -= 0.12  # a 12 cm block
+    plane = jnp.full(d.shape, 0.8)
+    pts = GraspPeaks(x=jnp.array([31.5, 62.0, 85.5]), y=jnp.array([31.5, 32.0, 55.5]),
+                     theta=jnp.zeros(3), width=jnp.zeros(3), height=jnp.zeros(3),
+                     quality=jnp.zeros(3), valid=jnp.ones(3, bool))
+    theta, width = jnp.zeros(3), jnp.array([20.0, 14.0, 20.0])  # closing along x
+    m = hybgrasp.configured(spec=get_gripper("2f"), descend="enclose")
+    f = jax.jit(lambda m, *a: m.grasp_heights(*a))
+    height, tip = f(m, jnp.asarray(d), plane, pts, theta, width)
+    surface, _ = f(m.configured(descend="surface"), jnp.asarray(d), plane, pts, theta, width)
+    np.testing.assert_allclose(surface, [0.01, 0.03, 0.09], atol=1e-5)
+    np.testing.assert_allclose(height, [0.003, 0.03, 0.12 - m.max_grasp_depth], atol=1e-5)
+    np.testing.assert_allclose(tip, 0.8 - np.asarray(height), atol=1e-5)
+    palm = make_gripper([(0, 0, 8, 10), (180, 0, 8, 10)], palm=((0, 0), (40, 40)),
+                        name="palm2f")
+    deep = m.configured(spec=palm, max_grasp_depth=0.06)  # the palm, not the depth, binds
+    hp, _ = f(deep, jnp.asarray(d), plane, pts, theta, width)
+    assert abs(float(hp[2]) - (0.12 - m.finger_height + 0.002)) < 1e-5
+    with pytest.raises(ValueError, match="descend"):
+        m.configured(descend="deep")
 
 
 @pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "hybgrasp"])

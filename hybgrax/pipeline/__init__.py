@@ -93,6 +93,15 @@ therefore gets 2 px of clearance, from the policy's Q where it carries a margin
 from dilating the observed mask by ``margin_px`` (``default_margin_px`` picks it when a model
 is loaded; the physics baseline of ``hybgrax.eval.methods`` dilates its mask 2 px too).
 
+**Height**: the answer says how deep each grasp goes (``RankedGrasps.height`` above the table,
+``tip_depth`` from the camera; ``hybgrax.pipeline.rules.grasp_heights``), since a robot must
+lower the open fingers somewhere and the observed masks assume where. The fingers go 3 cm
+(``grasp_depth``) below the surface at the point, as the masks assume; an enclosing grasp,
+every open finger over bare table, goes lower, to the table or at most 4 cm
+(``max_grasp_depth``) below the top (``descend="enclose"``): a small object is gripped at its
+base, not on the sloped sides near its top. The physics benchmark executes this height
+(``hybgrax.eval.rgbd``), so every variant, PM included, goes as deep by the same rule.
+
 Variants behind the same interface (paper Table I, and the PM baseline of Table III), each at
 the same GR-ConvNet points so that they differ only in (θ, w):
 

@@ -7,9 +7,9 @@ import jax
 import jax.numpy as jnp
 
 from hybgrax.models.grconvnet import GraspPeaks
-from hybgrax.quality import score_pose
+from hybgrax.quality import score_bank, score_pose
 
-__all__ = ["poses", "evaluate_points", "uniform_start", "pm_pose", "feasible"]
+__all__ = ["poses", "evaluate_points", "uniform_start", "pm_pose", "rule_pose", "feasible"]
 
 
 def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
@@ -19,7 +19,7 @@ def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
     if m.variant == "pm":
         return (*pm_pose(m, points), points.quality)
     if m.variant == "rule":
-        th, w, q = m.rule(masks)
+        th, w, q = rule_pose(m, masks)
         return th, w, jax.nn.sigmoid(q / 100.0)
     if m.variant == "drlr":
         th, w, q, _ = m.refine(masks, *uniform_start(m, index))
@@ -90,6 +90,17 @@ def pm_pose(m, points: GraspPeaks):
     patch px."""
     w = jnp.clip(points.width / m.patch_scale, m.spec.width_min, m.spec.width_max)
     return jnp.mod(points.theta, 2 * jnp.pi), w
+
+
+def rule_pose(m, masks):
+    """The rule-based search on the observed (n, S, S) bool masks → theta (n,) radians, width
+    (n,) patch px, q (n,): the best feasible exhaustive-grid candidate (else the best Q)."""
+    terms = jax.vmap(score_bank, in_axes=(0, None, None))(masks, m.bank, m.q_params)
+    q = terms.q.reshape(masks.shape[0], -1)
+    feas = terms.feasible.reshape(masks.shape[0], -1)
+    best = jnp.argmax(jnp.where(feas, q, q - 1e6), axis=-1)
+    return m.bank.thetas[best], m.bank.widths[best], jnp.take_along_axis(
+        q, best[:, None], axis=-1)[:, 0]
 
 
 def feasible(m, masks, theta, width):

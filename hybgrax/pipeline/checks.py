@@ -31,7 +31,9 @@ def check_fields(m) -> None:
             raise ValueError(f"{name} must be an integer in [{lo}, 256], got {v!r}")
     if m.obstacles not in ("reach", "object"):
         raise ValueError(f"obstacles must be 'reach' or 'object', got {m.obstacles!r}")
-    for name in ("grasp_depth", "tip_clearance"):
+    if m.descend not in ("surface", "enclose"):
+        raise ValueError(f"descend must be 'surface' or 'enclose', got {m.descend!r}")
+    for name in ("grasp_depth", "tip_clearance", "max_grasp_depth", "finger_height"):
         v = getattr(m, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 0.5):
             raise ValueError(f"{name} must be metres in [0, 0.5], got {v!r}")

@@ -1,5 +1,5 @@
-"""Two rules the pipeline derives from its inputs: the scale an image is brought to, and the
-collision margin a policy's poses get.
+"""Three rules the pipeline derives from its inputs: the scale an image is brought to, the
+collision margin a policy's poses get, and how deep a grasp goes.
 
 **Scale.** GR-ConvNet runs at the scale it was trained at (``TRAIN_PX_PER_M`` = 500 px per metre of
 table), whatever the input's resolution: with a calibrated camera's ``input_px_per_m`` the
@@ -9,20 +9,27 @@ min(H, W)`` (Jacquard's rule: the shorter side becomes 224 px). ``HybGrasp.image
 
 **Margin.** ``default_margin_px``: the observed mask's dilation that gives every pose a 2 px
 clearance in all (the ``hybgrax.pipeline`` docstring, "Margin").
+
+**Height.** ``grasp_heights``: the height above the table the open fingers are lowered to, part
+of the pipeline's answer (``RankedGrasps.height``), as a robot executes it.
 """
 
 from __future__ import annotations
 
 import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from hybgrax.depth import REACH_TOLERANCE
 from hybgrax.images import MIN_IMAGE_SIDE
-from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE
+from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax
 from hybgrax.quality import QParams
+from hybgrax.render import render_fingers, render_palm
 
 __all__ = ["MAX_WORKING_SIDE", "CLEARANCE_PX", "image_scale", "working_shape",
-           "default_margin_px"]
+           "default_margin_px", "grasp_heights"]
 
 MAX_WORKING_SIDE = 1024  # px a side at the training scale (2 m of table): ``working_shape``
 
@@ -70,3 +77,60 @@ def default_margin_px(q_params: QParams) -> int:
     92.7 % at 0 (random-val 92.9 / 93.2 / 93.2 %, no collisions in any)."""
     margin = float(np.asarray(q_params.margin))
     return int(max(0, round(CLEARANCE_PX - margin)))
+
+
+def grasp_heights(m, depth, plane, points, theta=None, width=None):
+    """How deep each grasp goes, as a robot executes it (``RankedGrasps.height``,
+    ``tip_depth``): the open fingers are lowered to ``height`` above the table, then close.
+
+    ``descend="surface"``: the executor's rule that the observed masks assume
+    (``hybgrax.depth.reach_mask``, ``hybgrax.sim.trials``), ``height = max(h −
+    grasp_depth, tip_clearance)``, h the highest surface in the 3 × 3 pixels at the
+    point. ``"enclose"`` (default; needs the poses ``theta``, ``width``): where every open finger
+    (its footprint dilated 1 px) comes down on bare table (lower than ``tip_clearance``,
+    the bare-table test of ``skip_bare``), an enclosing grasp, the fingers go as low as
+    they can: ``tip_clearance`` above the table, at most ``max_grasp_depth`` below h, and
+    with a palm no lower than ``REACH_TOLERANCE`` above what is under it less
+    ``finger_height``; a small object is then gripped at its base. Any other grasp (a
+    finger inside a bowl, on a handle) keeps the surface rule. Chosen on the dev objects
+    (``python experiments/tune_pipeline_dev.py --trials 100 --set
+    s:descend=surface --set e5:max_grasp_depth=0.05``), mean SR over the five grippers,
+    random-val / household-dev: surface 95.4 / 94.4 %; enclose at most 4 cm below the top
+    97.0 / 94.6 % (no cell lower: the small random objects' slips, gripped 3 cm below their
+    top on sloped sides, become lifts); at most 5 cm 97.2 / 94.0 % (the 2f lets two
+    pitchers slip). The masks were made for the surface rule's height; an enclosing
+    grasp's fingers meet nothing lower either, since they come down on bare table. h and
+    the footprint read the whole image's
+    plane (``plane``); the masks measure the table on a window around the patch
+    (``local_table``), which on a real table differs by millimetres.
+
+    Args:
+      m: the ``HybGrasp`` (its spec, gadanext_config.size, patch_scale, descend, grasp_depth,
+        max_grasp_depth, tip_clearance, finger_height).
+      depth: (h, w) float32 metres, the prepared image's (not levelled). plane: its
+        ``image_plane``. points: GraspPeaks of (n,), prepared-image px. theta, width:
+        (n,) the poses (radians, patch px), for ``"footprint"``.
+
+    Returns:
+      height (n,) metres above the table, tip_depth (n,) metres from the camera.
+    """
+    up = plane - depth
+    top = jax.lax.reduce_window(up, -jnp.inf, jax.lax.max, (3, 3), (1, 1), "SAME")
+    r = jnp.clip(jnp.round(points.y).astype(jnp.int32), 0, depth.shape[0] - 1)
+    c = jnp.clip(jnp.round(points.x).astype(jnp.int32), 0, depth.shape[1] - 1)
+    h = top[r, c]
+    height = jnp.maximum(h - m.grasp_depth, m.tip_clearance)
+    if m.descend == "enclose":
+        size, s = m.gadanext_config.size, m.patch_scale
+
+        def under(x, y, th, w):  # the highest surface under the fingers, and the palm
+            hp = crop_patch_jax(up, x, y, s, size)
+            top = lambda m: jnp.max(jnp.where(m, hp, -jnp.inf))  # noqa: E731
+            return (top(render_fingers(m.spec, th, w, size, 1.0)),
+                    top(render_palm(m.spec, th, size, 1.0)))
+
+        fingers, palm = jax.vmap(under)(points.x, points.y, theta, width)
+        low = jnp.maximum(jnp.maximum(h - m.max_grasp_depth, m.tip_clearance),
+                          palm - m.finger_height + REACH_TOLERANCE)
+        height = jnp.where(fingers < m.tip_clearance, low, height)
+    return height, plane[r, c] - height

@@ -26,7 +26,7 @@ from hybgrax.pipeline.rules import CLEARANCE_PX, default_margin_px
 from hybgrax.pipeline.checks import VARIANTS, check_fields
 from hybgrax.pipeline.grasps import RankedGrasps, check_images
 from hybgrax.points import grasp_points
-from hybgrax.quality import CandidateBank, QParams, make_candidate_bank, score_bank
+from hybgrax.quality import CandidateBank, QParams, make_candidate_bank
 from hybgrax.rl.refine import refine
 
 __all__ = ["HybGrasp", "VARIANTS", "default_margin_px"]
@@ -82,6 +82,9 @@ class HybGrasp:
     level_depth: bool = struct.field(pytree_node=False, default=True)
     snap_points: bool = struct.field(pytree_node=False, default=True)
     skip_bare: bool = struct.field(pytree_node=False, default=True)
+    descend: str = struct.field(pytree_node=False, default="enclose")
+    max_grasp_depth: float = struct.field(pytree_node=False, default=0.04)
+    finger_height: float = struct.field(pytree_node=False, default=0.05)  # the simulator's
 
     # ---------------------------------------------------------------- construction
 
@@ -294,16 +297,6 @@ class HybGrasp:
                      q_params=self.q_params, dtheta=self.dtheta, dw=self.dw, steps=self.steps)
         return res.theta, res.width, res.q, res.feasible
 
-    def rule(self, masks):
-        """The rule-based search on the observed (n, S, S) bool masks → theta (n,) radians,
-        width (n,) patch px, q (n,): the best feasible exhaustive-grid candidate (else best Q)."""
-        terms = jax.vmap(score_bank, in_axes=(0, None, None))(masks, self.bank, self.q_params)
-        q = terms.q.reshape(masks.shape[0], -1)
-        feas = terms.feasible.reshape(masks.shape[0], -1)
-        best = jnp.argmax(jnp.where(feas, q, q - 1e6), axis=-1)
-        return self.bank.thetas[best], self.bank.widths[best], jnp.take_along_axis(
-            q, best[:, None], axis=-1)[:, 0]
-
     def poses(self, prgb, pdep, masks, points: GraspPeaks, index):
         """(θ, w, score) of this variant at n points (``hybgrax.pipeline.cascade.poses``).
 
@@ -321,29 +314,10 @@ class HybGrasp:
         (``hybgrax.pipeline.cascade.evaluate_points``); inputs as ``crop`` returns them."""
         return cascade.evaluate_points(self, prgb, pdep, ptable, points)
 
-    def grasp_heights(self, depth, plane, points: GraspPeaks):
-        """How deep each grasp goes: the executor's rule that the observed masks assume
-        (``hybgrax.depth.reach_mask``, ``hybgrax.sim.trials``): the open fingers are lowered
-        to ``height = max(h − grasp_depth, tip_clearance)`` above the table, h the highest
-        surface in the 3 × 3 pixels at the point. A robot executes the grasp there, so it is
-        part of the answer (``RankedGrasps.height``, ``tip_depth``) rather than a second
-        copy of the rule in the executor. h is read off the whole image's plane (``plane``);
-        the masks measure the table on a window around the patch (``local_table``), which on
-        a real table differs by millimetres.
-
-        Args:
-          depth: (h, w) float32 metres, the prepared image's (not levelled). plane: its
-            ``image_plane``. points: GraspPeaks of (n,), prepared-image px.
-
-        Returns:
-          height (n,) metres above the table, tip_depth (n,) metres from the camera.
-        """
-        up = plane - depth
-        top = jax.lax.reduce_window(up, -jnp.inf, jax.lax.max, (3, 3), (1, 1), "SAME")
-        r = jnp.clip(jnp.round(points.y).astype(jnp.int32), 0, depth.shape[0] - 1)
-        c = jnp.clip(jnp.round(points.x).astype(jnp.int32), 0, depth.shape[1] - 1)
-        height = jnp.maximum(top[r, c] - self.grasp_depth, self.tip_clearance)
-        return height, plane[r, c] - height
+    def grasp_heights(self, depth, plane, points: GraspPeaks, theta=None, width=None):
+        """How deep each grasp goes (``RankedGrasps.height``, ``tip_depth``):
+        ``hybgrax.pipeline.rules.grasp_heights`` with this pipeline's fields."""
+        return rules.grasp_heights(self, depth, plane, points, theta, width)
 
     def choose(self, points: GraspPeaks, theta, width, score, feasible, evaluated,
                scale, heights=None) -> RankedGrasps:
@@ -385,8 +359,9 @@ class HybGrasp:
         plane = self.image_plane(depth_t)
         points = self.localize(rgb_t, depth_t, plane)
         prgb, pdep, ptable = self.crop(rgb_t, depth_t, points, plane)
-        return self.choose(points, *self.evaluate_points(prgb, pdep, ptable, points),
-                           scale, self.grasp_heights(depth_t, plane, points))
+        pose = self.evaluate_points(prgb, pdep, ptable, points)
+        return self.choose(points, *pose, scale,
+                           self.grasp_heights(depth_t, plane, points, *pose[:2]))
 
     # ---------------------------------------------------------------- entry points
 

@@ -69,6 +69,6 @@ def _stage_fns(shape):
         crop=jax.jit(lambda m, rgb, depth, pts, plane: m.crop(rgb, depth, pts, plane)),
         pose=jax.jit(lambda m, prgb, pdep, ptab, pts: m.evaluate_points(prgb, pdep, ptab, pts)),
         choose=jax.jit(lambda m, depth, plane, pts, th, w, s, f, e, scale: m.choose(
-            pts, th, w, s, f, e, scale, m.grasp_heights(depth, plane, pts)),
+            pts, th, w, s, f, e, scale, m.grasp_heights(depth, plane, pts, th, w)),
             static_argnums=9),
     )
