@@ -15,6 +15,11 @@ Target (pipeline issue): ≤ 50 ms per grasp, batch 1, k = 5, on this 2-core CPU
 is shared: compare figures from one run only.
 
     python experiments/bench_pipeline.py [--reps 20] [--gripper 3f-v1] [--k 5] [--batch 8]
+    python experiments/bench_pipeline.py --variants hybgrasp --also surface:descend=surface
+
+``--also NAME:KEY=VALUE,…`` times the first variant with those ``HybGrasp`` fields changed
+too, interleaved with the default's calls, and prints the ratio (``surface`` above: the grasp
+height's rule for enclosing grasps against the plain 3 cm rule).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ def main():
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--variants", nargs="+",
                     default=["hybgrasp", "gadanext", "drlr", "rule", "pm"])
+    ap.add_argument("--also", action="append", default=[], metavar="NAME:KEY=VALUE,...")
     args = ap.parse_args()
 
     import cv2
@@ -74,6 +80,22 @@ def main():
               f"({stages['points_evaluated']} pt)  {paper}", flush=True)
         res["variants"][v] = dict(fused_ms=fused, all_k_ms=allk, batched_ms_per_image=batched,
                                   stages_ms=stages, paper_ms=[lo, hi])
+    if args.also:
+        from tablelib import parse_value
+
+        base = HybGrasp.shipped(args.gripper, args.variants[0], k=args.k)
+        res["also"] = {}
+        for spec in args.also:
+            name, _, kv = spec.partition(":")
+            other = base.configured(**{k: parse_value(v) for k, v in
+                                       (p.split("=") for p in kv.split(",") if p)})
+            pairs = [(_median_ms(lambda: base(rgb, depth), 5),
+                      _median_ms(lambda: other(rgb, depth), 5)) for _ in range(args.reps // 5 + 1)]
+            a_ms = float(np.median([a for a, _ in pairs]))
+            b_ms = float(np.median([b for _, b in pairs]))
+            res["also"][name] = dict(changes=kv, ms=b_ms, default_ms=a_ms, ratio=b_ms / a_ms)
+            print(f"{args.variants[0]} default {a_ms:.1f} ms vs {name} ({kv}) {b_ms:.1f} ms: "
+                  f"default / {name} = {a_ms / b_ms:.3f}", flush=True)
     out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
                        "bench_pipeline.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
