@@ -52,7 +52,10 @@ def read_image(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np
             ch = 1 if raw.ndim == 2 else raw.shape[2]
             raise ValueError(f"{path}: holds {ch}-channel {raw.dtype} pixels, which cannot be "
                              f"read as {what} (a depth image given in its place?)")
-        raise ValueError(f"not an image (or an unsupported format, or truncated): {path}")
+        hint = (" (a NumPy .npz archive: save the array with numpy.save as .npy)"
+                if path.lower().endswith(".npz") else "")
+        raise ValueError(f"not an image (or an unsupported format, or truncated): {path}"
+                         + hint)
     return img
 
 

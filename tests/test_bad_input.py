@@ -841,7 +841,10 @@ def test_files_of_the_wrong_kind_are_named_for_what_they_are(tmp_path, monkeypat
     m = np.zeros((64, 64), np.float32)
     m[20:40, 20:40], m[0, 0] = 1.0, np.nan
     cv2.imwrite(str(tmp_path / "nanmask.tiff"), m)
+    np.savez(tmp_path / "depth.npz", d=np.full((64, 64), 0.7, np.float32))
     cases = [
+        (["predict", "--gripper", "2f", "--rgb", rgb, "--depth", "depth.npz"],
+         "depth.npz (a NumPy .npz archive: save the array with numpy.save as .npy)"),
         (["predict", "--gripper", "2f", "--rgb", "float.tiff", "--depth", depth],
          "float.tiff: holds 1-channel float32 pixels, which cannot be read as a colour image"),
         (["predict", "--gripper", "2f", "--rgb", rgb, "--depth", "trunc.tiff"],
