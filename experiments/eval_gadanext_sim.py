@@ -46,6 +46,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0,
                     help="the runs' seed (scene i: seed · 1 000 003 + i; another seed, other "
                          "poses of the same objects)")
+    ap.add_argument("--height", choices=("trial", "enclose"), default="trial",
+                    help="the gadanext-* methods' grasp height: the trial's 3 cm rule, or the "
+                         "pipeline's rule for enclosing poses (hybgrax.eval.methods)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
@@ -55,7 +58,8 @@ def main() -> None:
     from hybgrax.eval.runner import evaluate
 
     objs = object_set(args.objects)
-    opts = lambda n: {"checkpoint": args.checkpoint} if n.startswith("gadanext") else {}  # noqa: E731
+    opts = lambda n: ({"checkpoint": args.checkpoint, "height": args.height}  # noqa: E731
+                      if n.startswith("gadanext") else {})
     methods = {name: get_method(name, **opts(name)) for name in args.methods}  # one model each
     table = {}
     for g in args.grippers:

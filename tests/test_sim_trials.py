@@ -364,3 +364,26 @@ def test_gadanext_method_uses_the_shipped_model_at_the_centroid(box_scene):
         assert scene.trial(spec, g).success, prop.info
     clone = pickle.loads(pickle.dumps(m))  # workers get it without the loaded model
     assert clone._model is None and clone.clearance == DEFAULT_CLEARANCE
+
+
+def test_gadanext_oracle_enclosing_height_is_the_pipelines_rule():
+    """``GAdaNextMethod(height="enclose")``'s height: an enclosing pose over bare table goes to
+    the table (at most 4 cm below the top), a pose with a finger on something keeps the
+    trial's rule (None); an unknown height rule is a ValueError."""
+    from hybgrax.eval.methods import GAdaNextMethod, _enclosing_height
+    from hybgrax.sim.camera import RGBD
+    from hybgrax.sim.trials import Observation
+
+    cam = Camera()
+    h = np.zeros((cam.size, cam.size), np.float32)
+    r, c = (int(round(float(v))) for v in cam.world_to_pixel(0.0, 0.0)[::-1])
+    h[r - 10:r + 10, c - 10:c + 10] = 0.045  # a 4.5 cm block, 4 cm wide
+    frame = RGBD(rgb=np.zeros(h.shape + (3,), np.uint8), depth=cam.height - h, height=h,
+                 seg=np.where(h > 0, 1, -1).astype(np.int32))
+    obs = Observation(frame=frame, camera=cam, object_ids=(1,), target=1)
+    spec = get_gripper("2f")
+    z = _enclosing_height(obs, spec, 0.0, 0.0, 0.0, 30.0, 64)
+    assert abs(z - 0.005) < 1e-6  # 4.5 cm − 4 cm, above the 3 mm clearance
+    assert _enclosing_height(obs, spec, 0.0, 0.0, 0.0, 12.0, 64) is None  # fingers on it
+    with pytest.raises(ValueError, match="height"):
+        GAdaNextMethod(height="deep")

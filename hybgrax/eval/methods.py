@@ -50,7 +50,10 @@ Built in:
   (``gadanext-c0`` = ``gadanext-argmax``: the paper's argmax). No mask and no dilation: the
   network sees the image. ``gadanext-random`` is the control: the same network with random
   weights (``random_weights=True``, the seed-0 initialisation ``experiments/eval_models.py
-  --untrained`` uses), the default clearance.
+  --untrained`` uses), the default clearance. ``height="enclose"``: the fingers go as deep as
+  the pipeline's enclosing rule sends them (``hybgrax.pipeline.rules.grasp_heights``; an
+  enclosing pose, every open finger over bare table, down to the table, at most 4 cm below
+  the top), instead of the trial's 3 cm (``"trial"``, the default).
 """
 
 from __future__ import annotations
@@ -318,14 +321,17 @@ class GAdaNextMethod:
     """GAdaNext's coarse-to-fine pose at the target's centroid (see module docstring)."""
 
     def __init__(self, checkpoint: str | None = None, clearance: int | None = None,
-                 random_weights: bool = False):
+                 random_weights: bool = False, height: str = "trial"):
         from hybgrax.models.inference import DEFAULT_CLEARANCE
 
+        if height not in ("trial", "enclose"):
+            raise ValueError(f"height must be 'trial' or 'enclose', got {height!r}")
         self.checkpoint = checkpoint
         self.clearance = DEFAULT_CLEARANCE if clearance is None else int(clearance)
         self.random_weights = bool(random_weights)
+        self.height = height
         self.name = ("gadanext-oracle" if clearance is None else f"gadanext-c{self.clearance}") + (
-            "-random" if random_weights else "")
+            "-random" if random_weights else "") + ("-enclose" if height == "enclose" else "")
         self._model = None
 
     def __getstate__(self):
@@ -364,7 +370,28 @@ class GAdaNextMethod:
                             clearance=self.clearance)
         th, w = float(pose.theta), float(pose.width)
         info = dict(theta_deg=float(np.degrees(th)), width_px=w, score=float(pose.score))
-        return Proposal(Grasp(x, y, th, w / ppm), info)
+        z = None
+        if self.height == "enclose":
+            z = _enclosing_height(obs, spec, x, y, th, w, config.size)
+            info["z"] = z
+        return Proposal(Grasp(x, y, th, w / ppm), info, z=z)
+
+
+def _enclosing_height(obs, spec, x, y, theta, width, size, max_depth=0.04, tip=0.003):
+    """The pipeline's enclosing rule (``hybgrax.pipeline.rules.grasp_heights``) on the frame's
+    heights at world (x, y): ``max(h − max_depth, tip)`` when every open finger (dilated 1 px)
+    is over bare table (< ``tip`` high), else None (the trial's own 3 cm rule)."""
+    from hybgrax.render import render_fingers
+
+    ppm, f, cam = float(spec.px_per_m), obs.frame, obs.camera
+    heights = crop_world_patch(f.height, cam, x, y, ppm, size, nearest=True, fill=0.0)
+    fingers = np.asarray(render_fingers(spec, theta, width, size, 1.0))
+    if heights[fingers].max() >= tip:
+        return None
+    col, row = cam.world_to_pixel(x, y)
+    r, c = int(round(float(row))), int(round(float(col)))
+    h = float(f.height[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2].max())
+    return max(h - max_depth, tip)
 
 
 METHODS: dict[str, Callable[..., Method]] = {
