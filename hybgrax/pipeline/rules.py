@@ -86,8 +86,8 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     ``descend="surface"``: the executor's rule that the observed masks assume
     (``hybgrax.depth.reach_mask``, ``hybgrax.sim.trials``), ``height = max(h −
     grasp_depth, tip_clearance)``, h the highest surface in the 3 × 3 pixels at the
-    point. ``"enclose"`` (default; needs the poses ``theta``, ``width``): where every open finger
-    (its footprint dilated 1 px) comes down on bare table (lower than ``tip_clearance``,
+    point. ``"enclose"`` (default; needs the poses ``theta``, ``width``): where every open
+    finger (its footprint dilated 1 px) comes down on bare table (lower than ``tip_clearance``,
     the bare-table test of ``skip_bare``), an enclosing grasp, the fingers go as low as
     they can: ``tip_clearance`` above the table, at most ``max_grasp_depth`` below h, and
     with a palm no lower than ``REACH_TOLERANCE`` above what is under it less
@@ -100,16 +100,16 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     top on sloped sides, become lifts); at most 5 cm 97.2 / 94.0 % (the 2f lets two
     pitchers slip). The masks were made for the surface rule's height; an enclosing
     grasp's fingers meet nothing lower either, since they come down on bare table. h and
-    the footprint read the whole image's
-    plane (``plane``); the masks measure the table on a window around the patch
-    (``local_table``), which on a real table differs by millimetres.
+    the footprint read the whole image's plane (``plane``); the masks measure the table on
+    a window around the patch (``local_table``), which on a real table differs by
+    millimetres.
 
     Args:
       m: the ``HybGrasp`` (its spec, gadanext_config.size, patch_scale, descend, grasp_depth,
         max_grasp_depth, tip_clearance, finger_height).
       depth: (h, w) float32 metres, the prepared image's (not levelled). plane: its
         ``image_plane``. points: GraspPeaks of (n,), prepared-image px. theta, width:
-        (n,) the poses (radians, patch px), for ``"footprint"``.
+        (n,) the poses (radians, patch px), for ``"enclose"``.
 
     Returns:
       height (n,) metres above the table, tip_depth (n,) metres from the camera.
@@ -121,13 +121,15 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     h = top[r, c]
     height = jnp.maximum(h - m.grasp_depth, m.tip_clearance)
     if m.descend == "enclose":
+        if theta is None or width is None:
+            raise ValueError("descend='enclose' needs the poses: pass theta and width")
         size, s = m.gadanext_config.size, m.patch_scale
 
         def under(x, y, th, w):  # the highest surface under the fingers, and the palm
             hp = crop_patch_jax(up, x, y, s, size)
-            top = lambda m: jnp.max(jnp.where(m, hp, -jnp.inf))  # noqa: E731
-            return (top(render_fingers(m.spec, th, w, size, 1.0)),
-                    top(render_palm(m.spec, th, size, 1.0)))
+            highest = lambda mask: jnp.max(jnp.where(mask, hp, -jnp.inf))  # noqa: E731
+            return (highest(render_fingers(m.spec, th, w, size, 1.0)),
+                    highest(render_palm(m.spec, th, size, 1.0)))
 
         fingers, palm = jax.vmap(under)(points.x, points.y, theta, width)
         low = jnp.maximum(jnp.maximum(h - m.max_grasp_depth, m.tip_clearance),
