@@ -50,12 +50,13 @@ def _code_digest() -> str:
 def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int = 0,
                 workers: int = 2, fresh: bool = False, records: bool = False,
                 sim: dict | None = None, look: str = "plain", max_tilt_deg: float | None = None,
-                **options) -> dict:
+                sensor: str = "perfect", **options) -> dict:
     """SR, CFR, per-category rates and time per grasp of one run (cached); ``options`` go to
     the method (e.g. the pipeline's ``min_height=0.005``); ``sim`` replaces ``SimParams``
     fields of the trial protocol (e.g. ``{"grasp_depth": 0.04}``); ``look`` is how the frame
     the method sees looks (``hybgrax.eval.runner``), ``max_tilt_deg`` its camera tilt's range
-    (None: the look's default); ``records`` keeps every trial."""
+    (None: the look's default), ``sensor`` the depth's sensor; ``records`` keeps every
+    trial."""
     import dataclasses
     import hashlib
 
@@ -70,13 +71,15 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
     params = dataclasses.replace(SimParams(), **sim)  # an unknown field: TypeError, early
     key_parts = ([conf, files, _code_digest()] + ([sim] if sim else [])
                  + ([look] if look != "plain" else [])
-                 + ([max_tilt_deg] if max_tilt_deg is not None else []))  # old keys unchanged
+                 + ([max_tilt_deg] if max_tilt_deg is not None else [])
+                 + ([sensor] if sensor != "perfect" else []))  # old keys unchanged
     tag = hashlib.sha256(json.dumps(key_parts, sort_keys=True,
                                     default=str).encode()).hexdigest()
     opt = "".join(f"__{k}={v}" for k, v in sorted(options.items()))
     opt += "".join(f"__sim.{k}={v}" for k, v in sorted(sim.items()))
     opt += f"__look={look}" if look != "plain" else ""
     opt += f"__tilt={max_tilt_deg:g}" if max_tilt_deg is not None else ""
+    opt += f"__sensor={sensor}" if sensor != "perfect" else ""
     key = f"{objects}__{gripper}__{method}__n{trials}__s{seed}{opt}__{tag[:8]}"
     path = os.path.join(RESULTS, "runs", key + ".json")
     if not fresh and os.path.isfile(path):
@@ -88,12 +91,13 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
     t0 = time.perf_counter()
     rep = evaluate(object_set(objects), get_gripper(gripper), m, trials=trials,
                    seed=seed, workers=workers, params=params, progress=sys.stderr.isatty(),
-                   look=look, max_tilt_deg=max_tilt_deg)
+                   look=look, max_tilt_deg=max_tilt_deg, sensor=sensor)
     graded = [r for r in rep.records if "error" not in r]
     propose = sorted(r["seconds"]["propose"] for r in graded)
     out = dict(rep.to_json(), objects=objects, gripper=gripper, method=method, seed=seed,
                propose_ms_median=1e3 * propose[len(propose) // 2] if propose else None,
-               options=options, sim=sim, look=look, max_tilt_deg=max_tilt_deg, config=conf,
+               options=options, sim=sim, look=look, max_tilt_deg=max_tilt_deg, sensor=sensor,
+               config=conf,
                wall_s=round(time.perf_counter() - t0, 1))
     if records:
         out["records"] = rep.records

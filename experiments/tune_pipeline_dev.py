@@ -11,6 +11,7 @@ defaults) is run unless ``--no-base``.
     python experiments/tune_pipeline_dev.py --trials 100 --set gd4:grasp_depth=0.04,sim.grasp_depth=0.04
     python experiments/tune_pipeline_dev.py --trials 100 --look jacquard
     python experiments/tune_pipeline_dev.py --trials 100 --look jacquard --max-tilt 0
+    python experiments/tune_pipeline_dev.py --trials 100 --sensor stereo
 
 Results: one line per (set, objects, gripper), then the mean SR / CFR per set; runs are cached
 in ``results/runs/`` like the tables'.
@@ -36,6 +37,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--look", choices=("plain", "jacquard"), default="plain",
                     help="how the frames the methods see look (hybgrax.eval.runner)")
+    ap.add_argument("--sensor", choices=("perfect", "stereo"), default="perfect",
+                    help="the depth the methods see (hybgrax.eval.runner.with_sensor)")
     ap.add_argument("--max-tilt", type=float, default=None, metavar="DEG",
                     help="the jacquard look's camera tilt range (default: the look's, 25°; "
                          "0: none)")
@@ -56,7 +59,7 @@ def main() -> None:
             for g in args.grippers:
                 r = physics_run(objs, g, args.method, args.trials, 0, args.workers,
                                 records=True, sim=sim[name], look=args.look,
-                                max_tilt_deg=args.max_tilt, **opts)
+                                max_tilt_deg=args.max_tilt, sensor=args.sensor, **opts)
                 causes = collections.Counter(x.get("cause") for x in r["records"]
                                              if "error" not in x)
                 print(f"{name:10s} {objs:14s} {g:6s} SR {100 * r['sr']:5.1f} CFR "

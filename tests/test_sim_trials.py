@@ -387,3 +387,31 @@ def test_gadanext_oracle_enclosing_height_is_the_pipelines_rule():
     assert _enclosing_height(obs, spec, 0.0, 0.0, 0.0, 12.0, 64) is None  # fingers on it
     with pytest.raises(ValueError, match="height"):
         GAdaNextMethod(height="deep")
+
+
+def test_stereo_sensor_noise_holes_and_determinism():
+    """``sensor="stereo"``: the depth the method sees has the stereo model's noise at a 1 m
+    range (σ ≈ 1.5 mm on the table, 1 mm steps) and −1 holes, most of them on the object's
+    edges; the same seed gives the same depth; the executor's heights and the mask are the
+    scene's; ``"perfect"`` returns the frame itself; an unknown sensor is a ValueError."""
+    from hybgrax.eval.runner import with_sensor
+
+    sc = Scene(SimParams())
+    try:
+        obs = sc.setup(named_objects(["cube_small"]), 5)
+    finally:
+        sc.close()
+    a, b = with_sensor(obs, "stereo", 5), with_sensor(obs, "stereo", 5)
+    assert with_sensor(obs, "perfect", 5) is obs
+    np.testing.assert_array_equal(a.frame.depth, b.frame.depth)
+    np.testing.assert_array_equal(a.frame.height, obs.frame.height)
+    d, ref = a.frame.depth, obs.frame.depth
+    holes = d == -1.0
+    table = (obs.frame.seg != obs.target) & ~holes
+    assert 0.8e-3 < np.std(d[table] - ref[table]) < 2.5e-3
+    edge = np.zeros_like(holes)
+    edge[1:-1, 1:-1] = np.abs(np.diff(ref, axis=0))[1:, 1:-1] > 0.01
+    assert holes.any() and holes[edge].mean() > 0.2 and holes[~edge].mean() < 0.01
+    with pytest.raises(ValueError, match="sensor must be one of"):
+        evaluate(named_objects(["cube_small"]), get_gripper("2f"), RuleBased(), trials=1,
+                 sensor="kinect")

@@ -121,7 +121,7 @@ def _eval_sim(args) -> int:
     method = get_method(args.method, **opts)
     rep = evaluate(objs, spec, method, trials=args.trials, seed=args.seed, workers=args.workers,
                    clutter=args.clutter, progress=not args.no_progress, look=args.look,
-                   max_tilt_deg=args.max_tilt)
+                   max_tilt_deg=args.max_tilt, sensor=args.sensor)
     for name, msg in sorted(rep.broken.items()):
         print(f"skipped {name}: {msg}", file=sys.stderr)
     for name, msg in sorted(rep.unsettled.items()):
@@ -152,7 +152,8 @@ def _eval_sim(args) -> int:
     if args.json:
         d = rep.to_json()
         d.update(method=method.name, gripper=spec.name, objects=args.objects, seed=args.seed,
-                 clutter=args.clutter, look=args.look, max_tilt_deg=args.max_tilt)
+                 clutter=args.clutter, look=args.look, max_tilt_deg=args.max_tilt,
+                 sensor=args.sensor)
         print(json_line(d))
     return 0
 
@@ -217,6 +218,9 @@ def register(sub) -> None:
                         "re-rendered Jacquard-like per trial, its depth tilted as a camera "
                         "tilted up to --max-tilt sees the table (hybgrax.data.looks; mask and "
                         "physics unchanged)")
+    e.add_argument("--sensor", choices=("perfect", "stereo"), default="perfect",
+                   help="the depth the method sees: as rendered, or through a stereo-like "
+                        "sensor (noise, 1 mm steps, -1 holes on edges; hybgrax.eval.runner)")
     e.add_argument("--max-tilt", type=number(0, 89.9), default=None, metavar="DEG",
                    help="with --look jacquard: the camera tilt's range in degrees (default "
                         "25; 0: none)")

@@ -192,13 +192,17 @@ def antipodal_candidates(mask: np.ndarray, n: int, rng: np.random.Generator, *,
     return np.asarray(out, np.float64).reshape(-1, 4)
 
 
-def stereo_depth(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def stereo_depth(depth: np.ndarray, rng: np.random.Generator,
+                 offset: float = 0.0) -> np.ndarray:
     """A stereo-like noisy copy of a perfect depth image (module docstring's noise model):
-    (H, W) float metres → (H, W) float32 metres, NaN where a reading is dropped."""
+    (H, W) float metres → (H, W) float32 metres, NaN where a reading is dropped. The noise law
+    reads the range as ``depth − offset``: the physics benchmark's camera renders from 10 m
+    (near-orthographic) and passes ``offset = 9`` for a sensor 1 m above the table."""
     d = depth.astype(np.float64)
+    z = d - float(offset)
     white = rng.standard_normal(d.shape)
     corr = cv2.blur(white, (3, 3)) * 3.0  # a 3×3 mean has σ = 1/3
-    noisy = np.round((d + 0.0015 * d * d * corr) * 1000.0) / 1000.0
+    noisy = np.round((d + 0.0015 * z * z * corr) * 1000.0) / 1000.0
     pad = np.pad(d, 1, mode="edge")
     jump = np.zeros(d.shape, bool)
     for dr, dc in ((0, 1), (2, 1), (1, 0), (1, 2)):

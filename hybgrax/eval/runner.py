@@ -31,6 +31,11 @@ measures what the look of the training data costs the system (the methods' netwo
 colours they were not trained on) and whether the pipeline takes a tilted table in its
 stride (they learnt level ones).
 
+Sensor (``sensor="stereo"``, ``hybgrax eval sim --sensor stereo``): the depth the method sees
+is read through the stereo model of our synthetic data (``with_sensor``: noise, 1 mm steps,
+holes marked −1 on depth edges and as speckle), as a sensor 1 m above the table would give
+it; the real Jacquard's stereo depth has such holes. The executor still reads the true scene.
+
 Workers are ``multiprocessing`` *spawn* processes (JAX must not be forked), each with its own
 ``Scene`` (pybullet DIRECT) and its own copy of the method; ``workers=1`` runs in this process.
 """
@@ -45,8 +50,8 @@ from hybgrax.grippers import GripperSpec
 from hybgrax.sim.objects import ObjectLoadError, ObjectSpec, SettleError
 from hybgrax.sim.trials import Scene, SimParams
 
-__all__ = ["EvalReport", "evaluate", "outcome", "run_task", "summarize", "with_look",
-           "write_records"]
+__all__ = ["EvalReport", "SENSORS", "evaluate", "outcome", "run_task", "summarize", "with_look",
+           "with_sensor", "write_records"]
 
 
 class EvalReport(NamedTuple):
@@ -75,12 +80,12 @@ class EvalReport(NamedTuple):
 _WORKER: dict = {}
 
 
-def _init(spec, method, params, look, max_tilt_deg):
+def _init(spec, method, params, look, max_tilt_deg, sensor):
     from hybgrax.workers import die_with_parent
 
     die_with_parent()
     _WORKER.update(scene=Scene(params), spec=spec, method=method, look=look,
-                   max_tilt_deg=max_tilt_deg)
+                   max_tilt_deg=max_tilt_deg, sensor=sensor)
 
 
 def with_look(scene: Scene, obs, look: str, seed: int, max_tilt_deg: float | None = None):
@@ -104,8 +109,32 @@ def with_look(scene: Scene, obs, look: str, seed: int, max_tilt_deg: float | Non
     return obs._replace(frame=obs.frame._replace(rgb=rgb, depth=depth.astype(np.float32)))
 
 
+SENSORS = ("perfect", "stereo")
+
+
+def with_sensor(obs, sensor: str, seed: int):
+    """``obs`` with the depth the method sees read by ``sensor``: ``"perfect"`` returns it as
+    rendered; ``"stereo"`` through the synthetic data's stereo model
+    (``hybgrax.data.synth.stereo_depth``: noise σ = 1.5 mm at a 1 m range, correlated over
+    3 × 3 pixels, 1 mm steps; half the pixels on depth edges and 0.2 % elsewhere dropped, as
+    −1, Jacquard's mark), drawn from ``seed``. ``frame.height``, which the executor reads,
+    stays the scene's."""
+    if sensor == "perfect":
+        return obs
+    import numpy as np
+
+    from hybgrax.data.synth import stereo_depth
+
+    cam = obs.camera
+    d = stereo_depth(obs.frame.depth, np.random.default_rng([seed, 17]),
+                     offset=cam.height - 1.0)
+    d[np.isnan(d)] = -1.0
+    return obs._replace(frame=obs.frame._replace(depth=d))
+
+
 def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpec | list,
-             seed: int, look: str = "plain", max_tilt_deg: float | None = None) -> dict:
+             seed: int, look: str = "plain", max_tilt_deg: float | None = None,
+             sensor: str = "perfect") -> dict:
     """One trial: settle ``obj`` (or a list, the first being the target) with ``seed``, let
     ``method`` propose on the frame rendered in ``look`` (``with_look``), grade it. A dict
     record."""
@@ -117,7 +146,7 @@ def run_task(scene: Scene, spec: GripperSpec, method, index: int, obj: ObjectSpe
     except ObjectLoadError as e:
         return dict(index=index, object=e.object_name or obj.name, error=str(e),
                     error_kind="settle" if isinstance(e, SettleError) else "load")
-    obs = with_look(scene, obs, look, seed, max_tilt_deg)
+    obs = with_sensor(with_look(scene, obs, look, seed, max_tilt_deg), sensor, seed)
     t1 = time.perf_counter()
     prop = method.propose(obs, spec, scene.trial)
     t2 = time.perf_counter()
@@ -144,7 +173,7 @@ def outcome(prop, result) -> dict:
 def _task(args):
     index, obj, seed = args
     return run_task(_WORKER["scene"], _WORKER["spec"], _WORKER["method"], index, obj, seed,
-                    _WORKER["look"], _WORKER["max_tilt_deg"])
+                    _WORKER["look"], _WORKER["max_tilt_deg"], _WORKER["sensor"])
 
 
 CAUSES = ("collision", "empty", "slipped", "abstained")
@@ -190,7 +219,7 @@ def _scene_objects(objects, i, seed, clutter):
 def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: int | None = None,
              seed: int = 0, workers: int = 1, params: SimParams = SimParams(),
              clutter: int = 1, progress: bool = False, look: str = "plain",
-             max_tilt_deg: float | None = None) -> EvalReport:
+             max_tilt_deg: float | None = None, sensor: str = "perfect") -> EvalReport:
     """Run ``trials`` trials (default: one per object) and summarise them.
 
     Args:
@@ -206,6 +235,7 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
       look: ``"plain"`` (the simulator's own render) or ``"jacquard"`` (module docstring).
       max_tilt_deg: the jacquard look's camera tilt range (``with_look``; None: the look's
         default, 25°).
+      sensor: ``"perfect"`` (the rendered depth) or ``"stereo"`` (``with_sensor``).
     """
     if not objects:
         raise ValueError("no objects to evaluate on")
@@ -217,6 +247,8 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
     from hybgrax.data.looks import LOOKS
     if look not in LOOKS:
         raise ValueError(f"look must be one of {', '.join(LOOKS)}, got {look!r}")
+    if sensor not in SENSORS:
+        raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {sensor!r}")
     if max_tilt_deg is not None and not 0.0 <= max_tilt_deg < 90.0:
         raise ValueError(f"max_tilt_deg must be in [0, 90) degrees, got {max_tilt_deg}")
     if clutter > 1:
@@ -234,14 +266,15 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
         scene = Scene(params)
         try:
             for i, obj, s in tasks:
-                records.append(run_task(scene, spec, method, i, obj, s, look, max_tilt_deg))
+                records.append(run_task(scene, spec, method, i, obj, s, look, max_tilt_deg,
+                                        sensor))
                 if bar is not None:
                     bar.update(1)
         finally:
             scene.close()
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init, initargs=(spec, method, params, look, max_tilt_deg)) as pool:
+        with ctx.Pool(workers, initializer=_init, initargs=(spec, method, params, look, max_tilt_deg, sensor)) as pool:
             for rec in pool.imap_unordered(_task, tasks, chunksize=max(1, n // (8 * workers))):
                 records.append(rec)
                 if bar is not None:
