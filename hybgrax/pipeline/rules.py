@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybgrax.depth import REACH_TOLERANCE, table_noise
+from hybgrax.depth import REACH_TOLERANCE
 from hybgrax.images import MIN_IMAGE_SIDE
 from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax
 from hybgrax.quality import QParams
@@ -87,11 +87,9 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     (``hybgrax.depth.reach_mask``, ``hybgrax.sim.trials``), ``height = max(h −
     grasp_depth, tip_clearance)``, h the highest surface in the 3 × 3 pixels at the
     point. ``"enclose"`` (default; needs the poses ``theta``, ``width``): where every open
-    finger (its footprint dilated 1 px) comes down on bare table (lower than ``tip_clearance``
-    above the table's level around the patch, the bare-table test of ``skip_bare``, or than
-    3σ of the sensor's noise there, measured as ``hybgrax.depth.table_noise`` does: a stereo
-    sensor's table is never within 3 mm everywhere), an enclosing grasp, the fingers go as
-    low as they can: ``tip_clearance`` above that level, at most ``max_grasp_depth`` below h, and
+    finger (its footprint dilated 1 px) comes down on bare table (lower than ``tip_clearance``,
+    the bare-table test of ``skip_bare``), an enclosing grasp, the fingers go as low as
+    they can: ``tip_clearance`` above the table, at most ``max_grasp_depth`` below h, and
     with a palm no lower than ``REACH_TOLERANCE`` above what is under it less
     ``finger_height``; a small object is then gripped at its base. Any other grasp (a
     finger inside a bowl, on a handle) keeps the surface rule. Chosen on the dev objects
@@ -108,7 +106,7 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
 
     Args:
       m: the ``HybGrasp`` (its spec, gadanext_config.size, patch_scale, descend, grasp_depth,
-        max_grasp_depth, tip_clearance, finger_height, min_height).
+        max_grasp_depth, tip_clearance, finger_height).
       depth: (h, w) float32 metres, the prepared image's (not levelled). plane: its
         ``image_plane``. points: GraspPeaks of (n,), prepared-image px. theta, width:
         (n,) the poses (radians, patch px), for ``"enclose"``.
@@ -127,19 +125,14 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
             raise ValueError("descend='enclose' needs the poses: pass theta and width")
         size, s = m.gadanext_config.size, m.patch_scale
 
-        def under(x, y, th, w):  # the highest surface under the fingers and the palm, and
-            hp = crop_patch_jax(up, x, y, s, size)  # the table's level and noise around
-            band = jnp.abs(hp) <= m.min_height / 2  # the table band, as table_noise's
-            level = jnp.nanmedian(jnp.where(band, hp, jnp.nan))
-            level = jnp.where(jnp.isfinite(level), level, 0.0)
-            noise = table_noise(hp - level, band, min_height=m.min_height)
+        def under(x, y, th, w):  # the highest surface under the fingers, and the palm
+            hp = crop_patch_jax(up, x, y, s, size)
             highest = lambda mask: jnp.max(jnp.where(mask, hp, -jnp.inf))  # noqa: E731
             return (highest(render_fingers(m.spec, th, w, size, 1.0)),
-                    highest(render_palm(m.spec, th, size, 1.0)), level, noise)
+                    highest(render_palm(m.spec, th, size, 1.0)))
 
-        fingers, palm, level, noise = jax.vmap(under)(points.x, points.y, theta, width)
-        low = jnp.maximum(jnp.maximum(h - m.max_grasp_depth, level + m.tip_clearance),
+        fingers, palm = jax.vmap(under)(points.x, points.y, theta, width)
+        low = jnp.maximum(jnp.maximum(h - m.max_grasp_depth, m.tip_clearance),
                           palm - m.finger_height + REACH_TOLERANCE)
-        bare = fingers - level < jnp.maximum(m.tip_clearance, 3.0 * noise)
-        height = jnp.where(bare, low, height)
+        height = jnp.where(fingers < m.tip_clearance, low, height)
     return height, plane[r, c] - height
