@@ -116,6 +116,15 @@ def test_an_enclosing_grasp_goes_down_to_the_table_a_pinch_keeps_the_surface_rul
     deep = m.configured(spec=palm, max_grasp_depth=0.06)  # the palm, not the depth, binds
     hp, _ = f(deep, jnp.asarray(d), plane, pts, theta, width)
     assert abs(float(hp[2]) - (0.12 - m.finger_height + 0.002)) < 1e-5
+    # a stereo-like table (σ 1.5 mm) around the 4 cm block still reads bare: below 3σ of the
+    # noise there, not 3 mm; a 6 mm floor under a finger does not
+    noisy = d + np.random.default_rng(0).normal(0, 0.0015, d.shape).astype(np.float32)
+    hn, _ = f(m, jnp.asarray(noisy), plane, pts, theta, width)
+    assert float(hn[0]) < 0.006 and abs(float(hn[1]) - 0.03) < 0.006
+    floor = noisy.copy()
+    floor[20:44, 36:48] -= 0.006  # beside the block, under its right finger
+    hf, _ = f(m, jnp.asarray(floor), plane, pts, theta, width)
+    assert float(hf[0]) > 0.009  # the surface rule: 3 cm below the block's top
     with pytest.raises(ValueError, match="descend"):
         m.configured(descend="deep")
 

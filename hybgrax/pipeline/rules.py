@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hybgrax.depth import REACH_TOLERANCE
+from hybgrax.depth import REACH_TOLERANCE, table_noise
 from hybgrax.images import MIN_IMAGE_SIDE
 from hybgrax.observe import TRAIN_PX_PER_M, TRAIN_SIDE, crop_patch_jax
 from hybgrax.quality import QParams
@@ -88,7 +88,9 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     grasp_depth, tip_clearance)``, h the highest surface in the 3 × 3 pixels at the
     point. ``"enclose"`` (default; needs the poses ``theta``, ``width``): where every open
     finger (its footprint dilated 1 px) comes down on bare table (lower than ``tip_clearance``,
-    the bare-table test of ``skip_bare``), an enclosing grasp, the fingers go as low as
+    the bare-table test of ``skip_bare``, or than 3σ of the sensor's noise around the patch,
+    ``hybgrax.depth.table_noise``: a stereo table never reads within 3 mm under every
+    finger; σ is 0 for rendered depth), an enclosing grasp, the fingers go as low as
     they can: ``tip_clearance`` above the table, at most ``max_grasp_depth`` below h, and
     with a palm no lower than ``REACH_TOLERANCE`` above what is under it less
     ``finger_height``; a small object is then gripped at its base. Any other grasp (a
@@ -125,14 +127,16 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
             raise ValueError("descend='enclose' needs the poses: pass theta and width")
         size, s = m.gadanext_config.size, m.patch_scale
 
-        def under(x, y, th, w):  # the highest surface under the fingers, and the palm
-            hp = crop_patch_jax(up, x, y, s, size)
+        def under(x, y, th, w):  # the highest surface under the fingers and the palm, and
+            hp = crop_patch_jax(up, x, y, s, size)  # the sensor's noise there (reach_mask's)
+            noise = table_noise(hp, jnp.ones(hp.shape, bool), min_height=m.min_height)
             highest = lambda mask: jnp.max(jnp.where(mask, hp, -jnp.inf))  # noqa: E731
             return (highest(render_fingers(m.spec, th, w, size, 1.0)),
-                    highest(render_palm(m.spec, th, size, 1.0)))
+                    highest(render_palm(m.spec, th, size, 1.0)), noise)
 
-        fingers, palm = jax.vmap(under)(points.x, points.y, theta, width)
+        fingers, palm, noise = jax.vmap(under)(points.x, points.y, theta, width)
         low = jnp.maximum(jnp.maximum(h - m.max_grasp_depth, m.tip_clearance),
                           palm - m.finger_height + REACH_TOLERANCE)
-        height = jnp.where(fingers < m.tip_clearance, low, height)
+        bare = fingers < jnp.maximum(m.tip_clearance, 3.0 * noise)
+        height = jnp.where(bare, low, height)
     return height, plane[r, c] - height
