@@ -377,12 +377,19 @@ class GAdaNextMethod:
         return Proposal(Grasp(x, y, th, w / ppm), info, z=z)
 
 
-def _enclosing_height(obs, spec, x, y, theta, width, size, max_depth=0.04, tip=0.003):
-    """The pipeline's enclosing rule (``hybgrax.pipeline.rules.grasp_heights``) on the frame's
-    heights at world (x, y): ``max(h − max_depth, tip)`` when every open finger (dilated 1 px)
-    is over bare table (< ``tip`` high), else None (the trial's own 3 cm rule)."""
+def _enclosing_height(obs, spec, x, y, theta, width, size):
+    """The pipeline's enclosing rule (``hybgrax.pipeline.rules.grasp_heights``, with its
+    ``max_grasp_depth`` and ``tip_clearance`` defaults) on the frame's rendered heights at
+    world (x, y): ``max(h − max_depth, tip)`` when every open finger (dilated 1 px) is over
+    bare table (< ``tip`` high; rendered heights have no noise, so the pipeline's 3σ term is
+    0), else None (the trial's own 3 cm rule)."""
+    import dataclasses
+
+    from hybgrax.pipeline import HybGrasp
     from hybgrax.render import render_fingers
 
+    defaults = {f.name: f.default for f in dataclasses.fields(HybGrasp)}
+    max_depth, tip = defaults["max_grasp_depth"], defaults["tip_clearance"]
     ppm, f, cam = float(spec.px_per_m), obs.frame, obs.camera
     heights = crop_world_patch(f.height, cam, x, y, ppm, size, nearest=True, fill=0.0)
     fingers = np.asarray(render_fingers(spec, theta, width, size, 1.0))

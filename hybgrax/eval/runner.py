@@ -274,7 +274,8 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
             scene.close()
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init, initargs=(spec, method, params, look, max_tilt_deg, sensor)) as pool:
+        init = (spec, method, params, look, max_tilt_deg, sensor)
+        with ctx.Pool(workers, initializer=_init, initargs=init) as pool:
             for rec in pool.imap_unordered(_task, tasks, chunksize=max(1, n // (8 * workers))):
                 records.append(rec)
                 if bar is not None:
