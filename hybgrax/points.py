@@ -33,7 +33,8 @@ cascade tries them:
 
 5. **Not on bare table** (``HybGrasp.skip_bare``, on): the centroid point and the peaks are
    not tried where the camera sees bare table, lower above it than the fingers' tips go
-   (``tip_clearance``, 3 mm; a bowl's or a cup's 5–6 mm floor is not bare), since a grasp
+   (``tip_clearance``, 3 mm; a bowl's or a cup's 5–6 mm floor is not bare) or than 3σ of
+   the sensor's noise (``hybgrax.pipeline.rules.bare_table``), since a grasp
    centred there is off the object: a ladder's or a frame's centroid in the gap between its
    rungs, a peak a pixel beside a thin rail. Their snapped copies (4.) are still tried, last.
    On the dev objects in physics it changes nothing (``python experiments/

@@ -129,6 +129,37 @@ def test_an_enclosing_grasp_goes_down_to_the_table_a_pinch_keeps_the_surface_rul
         m.configured(descend="deep")
 
 
+def test_bare_table_allows_for_the_sensors_noise(hybgrasp):
+    """``rules.bare_table`` (``skip_bare``'s test) against a NumPy copy: on a stereo-like
+    table (σ 3 mm, as on the shared Jacquard samples' stereo depth) the 3 mm test alone
+    reads about a sixth of the bare table as object; below 3σ it reads nearly all of it
+    bare, while a 2 cm block stays object. ``bare_sigmas=0`` and noise-free depth give
+    the 3 mm test."""
+    from hybgrax.pipeline.rules import bare_table
+
+    rng = np.random.default_rng(0)
+    d = np.full((96, 96), 0.8, np.float32)
+    d[30:50, 30:50] -= 0.02
+    noisy = (d + rng.normal(0, 0.003, d.shape)).astype(np.float32)
+    plane = jnp.full(d.shape, 0.8)
+    f = jax.jit(lambda m, a: bare_table(m, a, plane))
+    up = 0.8 - noisy
+    band = np.abs(up[::4, ::4])
+    sigma = 1.4826 * np.median(band[band <= hybgrasp.min_height / 2])
+    want = up < max(hybgrasp.tip_clearance, 3 * sigma)
+    got = np.asarray(f(hybgrasp, jnp.asarray(noisy)))
+    np.testing.assert_array_equal(got, want)
+    table = np.ones(d.shape, bool)
+    table[30:50, 30:50] = False
+    assert got[table].mean() > 0.98 and not got[~table].any()
+    old = np.asarray(f(hybgrasp.configured(bare_sigmas=0), jnp.asarray(noisy)))
+    np.testing.assert_array_equal(old, up < hybgrasp.tip_clearance)
+    assert old[table].mean() < 0.9
+    np.testing.assert_array_equal(np.asarray(f(hybgrasp, jnp.asarray(d))), table)
+    with pytest.raises(ValueError, match="bare_sigmas"):
+        hybgrasp.configured(bare_sigmas=-1.0)
+
+
 @pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "hybgrasp"])
 def test_every_variant_runs_at_the_same_points(scene, hybgrasp, variant):
     rgb, depth, _ = scene

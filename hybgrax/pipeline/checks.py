@@ -37,6 +37,9 @@ def check_fields(m) -> None:
         v = getattr(m, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 0.5):
             raise ValueError(f"{name} must be metres in [0, 0.5], got {v!r}")
+    if not (isinstance(m.bare_sigmas, (int, float)) and math.isfinite(m.bare_sigmas)
+            and 0 <= m.bare_sigmas <= 10):
+        raise ValueError(f"bare_sigmas must be in [0, 10], got {m.bare_sigmas!r}")
     if m.point_order not in ("quality", "centre"):
         raise ValueError(f"point_order must be 'quality' or 'centre', got "
                          f"{m.point_order!r}")

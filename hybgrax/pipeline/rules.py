@@ -1,5 +1,6 @@
-"""Three rules the pipeline derives from its inputs: the scale an image is brought to, the
-collision margin a policy's poses get, and how deep a grasp goes.
+"""Four rules the pipeline derives from its inputs: the scale an image is brought to, the
+collision margin a policy's poses get, where the camera sees bare table, and how deep a grasp
+goes.
 
 **Scale.** GR-ConvNet runs at the scale it was trained at (``TRAIN_PX_PER_M`` = 500 px per metre of
 table), whatever the input's resolution: with a calibrated camera's ``input_px_per_m`` the
@@ -9,6 +10,9 @@ min(H, W)`` (Jacquard's rule: the shorter side becomes 224 px). ``HybGrasp.image
 
 **Margin.** ``default_margin_px``: the observed mask's dilation that gives every pose a 2 px
 clearance in all (the ``hybgrax.pipeline`` docstring, "Margin").
+
+**Bare table.** ``bare_table``: the pixels where the camera sees the table itself, lower above
+its plane than the fingers' tips go (``tip_clearance``) or than 3σ of the sensor's noise.
 
 **Height.** ``grasp_heights``: the height above the table the open fingers are lowered to, part
 of the pipeline's answer (``RankedGrasps.height``), as a robot executes it.
@@ -29,7 +33,7 @@ from hybgrax.quality import QParams
 from hybgrax.render import render_fingers, render_palm
 
 __all__ = ["MAX_WORKING_SIDE", "CLEARANCE_PX", "image_scale", "working_shape",
-           "default_margin_px", "grasp_heights"]
+           "default_margin_px", "bare_table", "grasp_heights"]
 
 MAX_WORKING_SIDE = 1024  # px a side at the training scale (2 m of table): ``working_shape``
 
@@ -77,6 +81,29 @@ def default_margin_px(q_params: QParams) -> int:
     92.7 % at 0 (random-val 92.9 / 93.2 / 93.2 %, no collisions in any)."""
     margin = float(np.asarray(q_params.margin))
     return int(max(0, round(CLEARANCE_PX - margin)))
+
+
+def bare_table(m, depth, plane):
+    """(h, w) bool: where the camera sees bare table (``HybGrasp.skip_bare``'s test, item 5 of
+    ``hybgrax.points``): lower above the plane than ``tip_clearance`` or than
+    ``bare_sigmas`` (3) σ of the sensor's noise over the whole image
+    (``hybgrax.depth.table_noise``, on every 4th pixel each way: a σ, not a map), the same
+    allowance as ``grasp_heights``' enclosing test; ``bare_sigmas=0`` is ``tip_clearance``
+    alone (before 2026-12-20). One noisy pixel decides, so with stereo depth (σ about 3 mm
+    on the table of the shared Jacquard samples) a 3 mm threshold reads bare table as
+    object at random. σ is 0 on rendered top-down depth, so there the test is
+    ``tip_clearance`` alone.
+
+    Args:
+      m: the ``HybGrasp`` (tip_clearance, bare_sigmas, min_height). depth: (h, w) float32
+        metres, the prepared image's. plane: its ``image_plane``.
+    """
+    up = plane - depth
+    if m.bare_sigmas == 0:
+        return up < m.tip_clearance
+    coarse = up[::4, ::4]
+    noise = table_noise(coarse, jnp.ones(coarse.shape, bool), min_height=m.min_height)
+    return up < jnp.maximum(m.tip_clearance, m.bare_sigmas * noise)
 
 
 def grasp_heights(m, depth, plane, points, theta=None, width=None):
