@@ -15,7 +15,8 @@ cascade tries them:
    ``min_distance`` apart, none within ``min_distance`` of the border (the original's
    ``peak_local_max`` excludes them too; on real Jacquard images border peaks are off the
    object), those within ``centre_tolerance`` px of the middle of their object first
-   (``point_order="centre"``, ``centre_distance``), then by quality.
+   (``point_order="centre"``, ``centre_distance``), then by quality (``"nearest"``: the far
+   ones nearest first; ``"quality"``: quality alone).
 3. **Fallback points** (``extra_points``, 16): object pixels on an ``extra_stride`` (6 px)
    grid, best GR-ConvNet quality first (``object_points``), tried only when no peak gives a
    feasible pose (a bowl wider than the opening, a cup whose floor the fingers would hit: the
@@ -44,6 +45,22 @@ cascade tries them:
    gap-centred ladder grasps of the shared real samples (twelfth session): on them the 2f's
    share of centres on the object went 75 → 100 % (perfect depth; stereo 100 → 100 %),
    rectangles 25 → 25 %. Those 8 images informed it, so they no longer check it.
+6. **A bare centroid is snapped in place** (``HybGrasp.bare_centroid = "snap"``): where the
+   centroid point is on bare table (5.), its snapped copy (4.) is tried first, in its place,
+   rather than last. A frame-family object (a ladder, a trivet, a picture frame:
+   ``hybgrax.sim.household``) has its centroid in a hole, and its peaks lie on the outer
+   bars, 5–9 cm from its centre of mass, where the lift tips it out of the fingers; the
+   nearest object pixel to the centroid is on the bar that crosses the middle, or the
+   inner edge nearest it. Measured on the dev objects (fourteenth session, 100 trials per
+   cell, ``python experiments/tune_pipeline_dev.py --trials 100 --set
+   snap:bare_centroid=snap``): household-dev mean 90.8 → 91.2 % (2f 89 → 90, 3f-v1
+   100 → 99, 3f-v2 95 → 96, 4f-v1 93 → 94, 4f-v2 77 → 77), random-val 97.0 → 97.0 (every
+   cell equal); on the 9 frame-family dev objects alone (45 trials) 2f 64.4 → 77.8 %,
+   3f-v1 86.7 → 88.9 %, the other three unchanged (60.0–86.7 %, the far bars' slips).
+   ``bare_centroid="skip"`` is the old order. Also measured, not adopted:
+   ``point_order="nearest"`` (the far peaks by their distance from the object's middle
+   rather than by quality, with ``snap``): household-dev 91.4 %, random-val 97.0 %, one
+   trial from ``"centre"``.
 
 A point is valid only if its patch holds object pixels (``patch_has_object``): GR-ConvNet also
 fires on an empty table. Valid points come first.
@@ -168,7 +185,7 @@ def snap_to_object(maps, obj, points: GraspPeaks) -> GraspPeaks:
 def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, point_order: str,
                  centre_tolerance: float, centre_window: float, centroid_first: bool,
                  extra_points: int, extra_stride: int, patch_half: float,
-                 snap: bool = False, bare=None) -> GraspPeaks:
+                 snap: bool = False, bare=None, bare_centroid: str = "skip") -> GraspPeaks:
     """Every point the pipeline may try (module docstring), valid ones first.
 
     Args:
@@ -181,6 +198,9 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
       bare: None, or (H, W) bool, the pixels where the camera sees bare table: the centroid
         point and the peaks are not tried where it is bare (item 5 of the module docstring;
         their snapped copies, with ``snap``, still are, last).
+      bare_centroid: "skip" (the above) or "snap": a bare centroid point's snapped copy
+        takes its place, first (item 6 of the module docstring; needs ``snap`` and
+        ``centroid_first``).
 
     Returns:
       GraspPeaks of ((centroid_first + k) · (1 + snap) + extra_points,).
@@ -189,6 +209,11 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
     if point_order == "centre":
         far = centre_distance(obj, peaks, centre_window) > centre_tolerance
         order = jnp.argsort(2 * (~peaks.valid) + far, stable=True)  # then quality order
+        peaks = jax.tree.map(lambda v: v[order], peaks)
+    elif point_order == "nearest":  # near ones as "centre", then the far ones nearest first
+        dist = centre_distance(obj, peaks, centre_window)
+        key = jnp.where(dist > centre_tolerance, dist, 0.0)
+        order = jnp.lexsort((key, ~peaks.valid))  # valid first, then by key, ties by quality
         peaks = jax.tree.map(lambda v: v[order], peaks)
     if centroid_first:
         first = centroid_point(maps, obj, peaks, centre_window)
@@ -199,7 +224,13 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
         moved = snap_to_object(maps, obj, peaks)
         moved = moved.replace(valid=moved.valid & ((moved.x != peaks.x) | (moved.y != peaks.y)))
     if bare is not None:  # after the snapped copies were made: those stay
-        on = bare[peaks.y.astype(jnp.int32), peaks.x.astype(jnp.int32)]
+        on = jnp.asarray(bare)[peaks.y.astype(jnp.int32), peaks.x.astype(jnp.int32)]
+        if bare_centroid == "snap" and centroid_first and moved is not None:
+            swap = on[0] & moved.valid[0]  # the bare centroid's copy, in its place
+            peaks = jax.tree.map(lambda p, m: p.at[0].set(jnp.where(swap, m[0], p[0])),
+                                 peaks, moved)
+            moved = moved.replace(valid=moved.valid.at[0].set(moved.valid[0] & ~swap))
+            on = on.at[0].set(on[0] & ~swap)
         peaks = peaks.replace(valid=peaks.valid & ~on)
     if extra_points:
         peaks = cat(peaks, object_points(maps, obj, extra_points, extra_stride, min_distance))

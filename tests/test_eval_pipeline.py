@@ -44,6 +44,25 @@ def test_round_and_concave_household_objects_settle_in_view(family):
         scene.close()
 
 
+def test_frame_family_objects_lie_flat_with_their_centroid_in_a_hole():
+    """The frame family (ladder, trivet, picture frame): each test instance settles flat, in
+    view, lying (not on edge); a trivet's and a frame's pixel centroid is off the object (a
+    hole), the case the pipeline's bare-table rules are for."""
+    scene = Scene()
+    try:
+        for obj in household_objects("test", families=["ladder", "trivet", "frame"]):
+            assert obj.category == "household-frame"
+            obs = scene.setup([obj], seed=5)
+            mask = obs.frame.seg == obs.target
+            rows, cols = np.nonzero(mask)
+            assert rows.size > 500 and rows.min() > 0 and rows.max() < obs.camera.size - 1
+            assert 0.008 < obs.frame.height[mask].max() < 0.03  # lying, not on edge
+            if not obj.name.startswith("ladder"):  # an odd rung count puts a rung there
+                assert not mask[round(rows.mean()), round(cols.mean())]
+    finally:
+        scene.close()
+
+
 def test_pipeline_method_sees_only_rgbd_and_grasps_household_objects():
     """Two household test objects end to end; the method's grasp maps the pipeline's pixel to
     the world through the camera; pickled for workers without its models."""

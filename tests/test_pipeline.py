@@ -158,6 +158,10 @@ def test_bare_table_allows_for_the_sensors_noise(hybgrasp):
     np.testing.assert_array_equal(np.asarray(f(hybgrasp, jnp.asarray(d))), table)
     with pytest.raises(ValueError, match="bare_sigmas"):
         hybgrasp.configured(bare_sigmas=-1.0)
+    with pytest.raises(ValueError, match="bare_centroid"):
+        hybgrasp.configured(bare_centroid="move")
+    with pytest.raises(ValueError, match="point_order"):
+        hybgrasp.configured(point_order="farthest")
 
 
 @pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "hybgrasp"])
@@ -611,6 +615,50 @@ def test_points_on_bare_table_are_not_tried_their_snapped_copies_are(hybgrasp):
     on = [(int(x), int(y)) for x, y, v in zip(plain.x, plain.y, plain.valid) if v]
     assert len(tried) == len(on) - 2  # exactly the two bare points were dropped
     assert tried[0] == (38, 40)  # the on-object peak is now tried first, copies after
+    # bare_centroid="snap": the gap centroid's copy, on the nearest object pixel (NumPy
+    # search), takes the centroid's place, first; the peak beside the rail is still dropped
+    snap = jax.tree.map(np.asarray, grasp_points(maps, obj, bare=~obj, bare_centroid="snap",
+                                                 **kw))
+    d2 = (xs - gap[0]) ** 2 + (ys - gap[1]) ** 2
+    near = (int(xs[np.argmin(d2)]), int(ys[np.argmin(d2)]))
+    tried_snap = [(int(x), int(y)) for x, y, v in zip(snap.x, snap.y, snap.valid) if v]
+    assert tried_snap[0] == near and tried_snap[1] == (38, 40)
+    assert len(tried_snap) == len(tried) and tried_snap.count(near) == 1  # moved, not copied
+
+
+def test_point_orders_follow_quality_then_distance_from_the_objects_middle():
+    """Three GR-ConvNet peaks on one square object: ``"quality"`` tries them by quality;
+    ``"centre"`` the one within ``centre_tolerance`` of the object's middle first, then the
+    far ones by quality; ``"nearest"`` the far ones by their distance instead. Orders from
+    a NumPy reference over the peaks returned (their quality, their distance to the mean of
+    the object's pixels)."""
+    from hybgrax.points import grasp_points
+
+    h = w = 64
+    obj = np.zeros((h, w), bool)
+    obj[10:50, 10:50] = True  # centroid (29.5, 29.5)
+    rows, cols = np.indices((h, w))
+    blob = lambda x, y: np.exp(-((cols - x) ** 2 + (rows - y) ** 2) / 8.0)  # noqa: E731
+    # near and weakest; far (18.5 px) and best; mid-far (14.8 px) and in between
+    q = np.maximum.reduce([0.5 * blob(30, 31), blob(48, 30), 0.8 * blob(40, 40)])
+    q = q.astype(np.float32)
+    maps = dict(quality=q, cos=np.ones_like(q), sin=np.zeros_like(q), width=np.full_like(q, 0.1))
+    kw = dict(k=3, min_distance=3, threshold=0.2, centre_tolerance=5.0, centre_window=200,
+              centroid_first=False, extra_points=0, extra_stride=6, patch_half=32.0)
+    ys, xs = np.nonzero(obj)
+    for order in ("quality", "centre", "nearest"):
+        p = jax.tree.map(np.asarray, grasp_points(maps, obj, point_order=order, **kw))
+        assert p.valid.sum() == 3
+        dist = np.hypot(p.x - xs.mean(), p.y - ys.mean())
+        far = dist > kw["centre_tolerance"]
+        assert far.sum() == 2
+        key = {"quality": [(-qv,) for qv in p.quality],
+               "centre": [(f, -qv) for f, qv in zip(far, p.quality)],
+               "nearest": [(f, d if f else 0.0, -qv) for f, d, qv in zip(far, dist, p.quality)]}
+        assert sorted(range(3), key=lambda i: key[order][i]) == [0, 1, 2], order
+    firsts = {o: tuple(np.asarray(grasp_points(maps, obj, point_order=o, **kw).x))
+              for o in ("quality", "centre", "nearest")}
+    assert len(set(firsts.values())) == 3  # the three orders differ on this image
 
 
 def test_gadanext_patches_are_cut_from_the_levelled_depth(scene, hybgrasp):

@@ -40,8 +40,10 @@ def check_fields(m) -> None:
     if not (isinstance(m.bare_sigmas, (int, float)) and math.isfinite(m.bare_sigmas)
             and 0 <= m.bare_sigmas <= 10):
         raise ValueError(f"bare_sigmas must be in [0, 10], got {m.bare_sigmas!r}")
-    if m.point_order not in ("quality", "centre"):
-        raise ValueError(f"point_order must be 'quality' or 'centre', got "
+    if m.bare_centroid not in ("skip", "snap"):
+        raise ValueError(f"bare_centroid must be 'skip' or 'snap', got {m.bare_centroid!r}")
+    if m.point_order not in ("quality", "centre", "nearest"):
+        raise ValueError(f"point_order must be 'quality', 'centre' or 'nearest', got "
                          f"{m.point_order!r}")
     if not 0 <= m.margin_px <= 8:
         raise ValueError(f"margin_px must be in [0, 8], got {m.margin_px!r}")

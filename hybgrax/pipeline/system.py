@@ -83,6 +83,7 @@ class HybGrasp:
     snap_points: bool = struct.field(pytree_node=False, default=True)
     skip_bare: bool = struct.field(pytree_node=False, default=True)
     bare_sigmas: float = struct.field(pytree_node=False, default=3.0)  # rules.bare_table
+    bare_centroid: str = struct.field(pytree_node=False, default="snap")  # points, item 6
     descend: str = struct.field(pytree_node=False, default="enclose")
     max_grasp_depth: float = struct.field(pytree_node=False, default=0.04)
     finger_height: float = struct.field(pytree_node=False, default=0.05)  # the simulator's
@@ -197,7 +198,8 @@ class HybGrasp:
             extra_points=self.extra_points, extra_stride=self.extra_stride,
             patch_half=self.gadanext_config.size * self.patch_scale / 2,
             snap=self.snap_points and self.variant != "pm",
-            bare=rules.bare_table(self, depth, plane) if self.skip_bare else None)
+            bare=rules.bare_table(self, depth, plane) if self.skip_bare else None,
+            bare_centroid=self.bare_centroid)
 
     def network_depth(self, depth, plane=None):
         """The depth GR-ConvNet is given, and the depth ``crop`` cuts GAdaNext's patches and the

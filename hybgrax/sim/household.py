@@ -27,7 +27,17 @@ box            box          12–16 × 6–8.5 × 4–7 cm (longer than the open
 block          block        toy blocks: L- or T-shaped pairs of 2.5–3.5 cm beams
 ball           round        sphere Ø 5–7 cm (rolls)
 can            round        lying cylinder Ø 5.5–7 cm × 9–12 cm (rolls about its axis)
+ladder         frame        lying: rails 1–1.5 cm square, 16–21 cm, 5–8 cm apart, 3–4 rungs
+                            of 8–12 mm bars on top, ends 5–10 mm past the rails
+trivet         frame        a lying grid 12–16 cm square of 8–10 mm bars, 3 × 3 openings
+                            (wider than any opening: held only at a bar)
+frame          frame        a picture frame 12–18 × 10–14 cm, sides 1.5–2.5 cm wide and
+                            1.2–2 cm thick, a hole in the middle
 =============  ===========  ================================================================
+
+The frame family (added 2026-12-20) is the thin-structured furniture and kitchenware that
+much of Jacquard's object set is made of (its ShapeNet ladders, racks, chairs and tables): a
+grasp must close on one bar, and the object's centroid lies in a hole.
 
 The URDF puts each element on its own line: pybullet 3.2.7's URDF reader failed to parse some
 of these files (``XML_ERROR_PARSING_ATTRIBUTE``) when the whole robot was one long line, and
@@ -57,7 +67,8 @@ INSTANCES, DEV, TRAIN = 6, 3, 12
 ROLLING = 0.002  # rolling friction of the round family (a rubber ball on wood: 1e-3..1e-2)
 FAMILIES = {"mug": "concave", "cup": "concave", "bowl": "concave", "pitcher": "tall",
             "bottle": "tall", "hammer": "tool", "screwdriver": "tool", "spatula": "tool",
-            "box": "box", "block": "block", "ball": "round", "can": "round"}
+            "box": "box", "block": "block", "ball": "round", "can": "round",
+            "ladder": "frame", "trivet": "frame", "frame": "frame"}
 
 
 def _box(size, xyz, yaw=0.0):
@@ -135,6 +146,24 @@ def _shape(family: str, rng: np.random.Generator):
     if family == "can":
         r, length = u(0.0275, 0.035), u(0.09, 0.12)
         return [_cyl(r, length, (0, 0, r), (math.pi / 2, 0.0, 0.0))]
+    if family == "ladder":
+        length, gap, t = u(0.16, 0.21), u(0.05, 0.08), u(0.010, 0.015)
+        rung, over = u(0.008, 0.012), u(0.005, 0.010)
+        y = gap / 2 + t / 2
+        parts = [_box((length, t, t), (0, sgn * y, t / 2)) for sgn in (-1, 1)]
+        n = int(rng.integers(3, 5))
+        for x in (np.arange(n) - (n - 1) / 2) * (length - 0.04) / max(n - 1, 1):
+            parts.append(_box((rung, gap + 2 * t + 2 * over, rung), (float(x), 0, t + rung / 2)))
+        return parts
+    if family == "trivet":
+        side, bar = u(0.12, 0.16), u(0.008, 0.010)
+        at = (np.arange(4) - 1.5) * (side - bar) / 3
+        return ([_box((side, bar, bar), (0, float(y), bar / 2)) for y in at]
+                + [_box((bar, side, bar), (float(x), 0, bar * 1.5)) for x in at])
+    if family == "frame":
+        a, b, side, t = u(0.12, 0.18), u(0.10, 0.14), u(0.015, 0.025), u(0.012, 0.02)
+        return [_box((a, side, t), (0, sgn * (b - side) / 2, t / 2)) for sgn in (-1, 1)] + [
+            _box((side, b - 2 * side, t), (sgn * (a - side) / 2, 0, t / 2)) for sgn in (-1, 1)]
     raise ValueError(f"unknown household family {family!r}; known: {', '.join(FAMILIES)}")
 
 
