@@ -31,6 +31,19 @@ cascade tries them:
    every other gripper and random-val unchanged. Tried *instead of* the points they come
    from, the copies cost 2f 8 points (96.7 → 88.3 %): a mug, a cup or a bowl is held best
    around its hollow, so the centroid in the hollow stays first.
+   A copy goes to the nearest pixel of the object's ``interior`` (its 3 × 3 erosion) where
+   that is at most ``HybGrasp.snap_inward`` (2) px farther than the nearest object pixel,
+   which is on the object's edge: a real sensor's depth and the object disagree by about a
+   pixel there (on the shared Jacquard samples at 224 px, 8–12 % of the depth's object
+   pixels lie off the dataset's mask, perfect and stereo depth alike), and a grasp centred
+   on a rail's edge is then beside it. A ladder's rail is 4–5 px wide at 224 px, so one
+   pixel in is on it. Rendered depth has no such disagreement, and physics on the dev objects
+   ties (fourteenth session, 100 trials per cell; ``--set in2:snap_inward=2`` against 0):
+   random-val 97.0 / 97.0 %, household-dev 90.6 / 91.2 % (4f-v1 92 / 94, 4f-v2 76 / 77,
+   the rest equal), its frame family alone at 200 trials (``--objects
+   household-dev:frame``) 75.0 / 74.9 %. It was written after the 8 shared real samples
+   (stereo: centres on the object 62.5 % at 0, 100 % at 2; rectangles 37.5 % both), which
+   therefore do not check it.
 
 5. **Not on bare table** (``HybGrasp.skip_bare``, on): the centroid point and the peaks are
    not tried where the camera sees bare table, lower above it than the fingers' tips go
@@ -50,17 +63,16 @@ cascade tries them:
    rather than last. A frame-family object (a ladder, a trivet, a picture frame:
    ``hybgrax.sim.household``) has its centroid in a hole, and its peaks lie on the outer
    bars, 5–9 cm from its centre of mass, where the lift tips it out of the fingers; the
-   nearest object pixel to the centroid is on the bar that crosses the middle, or the
-   inner edge nearest it. Measured on the dev objects (fourteenth session, 100 trials per
-   cell, ``python experiments/tune_pipeline_dev.py --trials 100 --set
-   snap:bare_centroid=snap``): household-dev mean 90.8 → 91.2 % (2f 89 → 90, 3f-v1
-   100 → 99, 3f-v2 95 → 96, 4f-v1 93 → 94, 4f-v2 77 → 77), random-val 97.0 → 97.0 (every
-   cell equal); on the 9 frame-family dev objects alone (45 trials) 2f 64.4 → 77.8 %,
-   3f-v1 86.7 → 88.9 %, the other three unchanged (60.0–86.7 %, the far bars' slips).
-   ``bare_centroid="skip"`` is the old order. Also measured, not adopted:
-   ``point_order="nearest"`` (the far peaks by their distance from the object's middle
-   rather than by quality, with ``snap``): household-dev 91.4 %, random-val 97.0 %, one
-   trial from ``"centre"``.
+   object pixel nearest the centroid is on the bar that crosses the middle, or the inner
+   edge nearest it. Measured on the dev objects (fourteenth session, ``python
+   experiments/tune_pipeline_dev.py --trials 200 --objects household-dev:frame --set
+   skip:bare_centroid=skip``, before ``snap_inward``): the frame family 72.1 → 74.9 % (2f
+   65.0 → 74.5, 3f-v1 85.0 → 86.5, 3f-v2 87.0 → 89.0, 4f-v1 65.0 → 66.0, 4f-v2 58.5 →
+   58.5; slips of the far bars remain the failures), household-dev at 100 trials 90.8 →
+   91.2 %, random-val 97.0 → 97.0 % (every cell equal). ``"skip"`` is the old order. Also
+   measured, not adopted: ``point_order="nearest"`` (the far peaks by their distance from
+   the object's middle rather than by quality): household-dev 91.4 %, random-val 97.0 %,
+   one trial from ``"centre"``.
 
 A point is valid only if its patch holds object pixels (``patch_has_object``): GR-ConvNet also
 fires on an empty table. Valid points come first.
@@ -68,13 +80,15 @@ fires on an empty table. Valid points come first.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
 from hybgrax.models.grconvnet import WIDTH_SCALE, GraspPeaks, postprocess
 
 __all__ = ["grasp_points", "map_grasps", "patch_has_object", "object_points",
-           "object_centroids", "centre_distance", "centroid_point", "snap_to_object"]
+           "object_centroids", "centre_distance", "centroid_point", "snap_to_object", "interior"]
 
 
 def map_grasps(maps, flat, quality, valid) -> GraspPeaks:
@@ -163,17 +177,32 @@ def centroid_point(maps, obj, peaks: GraspPeaks, window: float) -> GraspPeaks:
                       peaks.valid[:1] & (n > 0))
 
 
-def snap_to_object(maps, obj, points: GraspPeaks) -> GraspPeaks:
+def interior(obj):
+    """(H, W) bool: the pixels of ``obj`` whose eight neighbours are all object (its 3 × 3
+    erosion; the image's border is not object)."""
+    h, w = obj.shape
+    p = jnp.pad(jnp.asarray(obj, bool), 1)
+    return functools.reduce(jnp.logical_and, [p[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+                                              for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+
+
+def snap_to_object(maps, obj, points: GraspPeaks, inward: float = 0.0) -> GraspPeaks:
     """Each point moved to the nearest pixel of ``obj`` ((H, W) bool; Euclidean, the first in
     row-major order on a tie), with GR-ConvNet's raw angle and width read there; a point
     already on the object keeps its own values, and a point with no object pixel in the image
-    becomes invalid. Quality stays the point's own."""
+    becomes invalid. Quality stays the point's own. With ``inward`` > 0 the nearest pixel of
+    the object's ``interior`` is taken instead where it is at most ``inward`` px farther than
+    the nearest object pixel: not the edge, where a sensor's depth and the object disagree
+    by a pixel (item 4 of the module docstring)."""
     rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
+    inner = interior(obj)
 
     def nearest(x, y):
-        d2 = jnp.where(obj, jnp.square(cols - x) + jnp.square(rows - y), jnp.inf).reshape(-1)
-        flat = jnp.argmin(d2)
-        return flat, d2[flat]
+        d2 = jnp.square(cols - x) + jnp.square(rows - y)
+        d_obj, d_in = (jnp.where(m, d2, jnp.inf).reshape(-1) for m in (obj, inner))
+        flat, f_in = jnp.argmin(d_obj), jnp.argmin(d_in)
+        take = (d_obj[flat] > 0) & (jnp.sqrt(d_in[f_in]) <= jnp.sqrt(d_obj[flat]) + inward)
+        return jnp.where(take, f_in, flat), d_obj[flat]
 
     flat, d2 = jax.vmap(nearest)(points.x, points.y)
     moved = map_grasps(maps, flat, points.quality, points.valid & jnp.isfinite(d2))
@@ -185,7 +214,8 @@ def snap_to_object(maps, obj, points: GraspPeaks) -> GraspPeaks:
 def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, point_order: str,
                  centre_tolerance: float, centre_window: float, centroid_first: bool,
                  extra_points: int, extra_stride: int, patch_half: float,
-                 snap: bool = False, bare=None, bare_centroid: str = "skip") -> GraspPeaks:
+                 snap: bool = False, bare=None, bare_centroid: str = "skip",
+                 snap_inward: float = 0.0) -> GraspPeaks:
     """Every point the pipeline may try (module docstring), valid ones first.
 
     Args:
@@ -201,6 +231,7 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
       bare_centroid: "skip" (the above) or "snap": a bare centroid point's snapped copy
         takes its place, first (item 6 of the module docstring; needs ``snap`` and
         ``centroid_first``).
+      snap_inward: ``snap_to_object``'s ``inward``.
 
     Returns:
       GraspPeaks of ((centroid_first + k) · (1 + snap) + extra_points,).
@@ -221,7 +252,7 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
     cat = lambda *ps: jax.tree.map(lambda *v: jnp.concatenate(v), *ps)  # noqa: E731
     moved = None
     if snap:  # copies moved onto the object, tried last
-        moved = snap_to_object(maps, obj, peaks)
+        moved = snap_to_object(maps, obj, peaks, snap_inward)
         moved = moved.replace(valid=moved.valid & ((moved.x != peaks.x) | (moved.y != peaks.y)))
     if bare is not None:  # after the snapped copies were made: those stay
         on = jnp.asarray(bare)[peaks.y.astype(jnp.int32), peaks.x.astype(jnp.int32)]

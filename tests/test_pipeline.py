@@ -582,6 +582,47 @@ def test_snap_moves_a_point_onto_the_nearest_object_pixel():
     assert not none.valid.any()
 
 
+def test_snap_inward_prefers_the_objects_interior_within_its_slack():
+    """``snap_to_object(..., inward=r)``: the nearest pixel of the object's 3 × 3 erosion
+    (``interior``, a NumPy erosion here) where it is at most r px farther than the nearest
+    object pixel, else the nearest object pixel; r = 0 is the plain snap. A point on the
+    object does not move."""
+    from hybgrax.models.grconvnet import GraspPeaks
+    from hybgrax.points import interior, snap_to_object
+
+    h, w = 30, 40
+    maps = dict(quality=np.ones((h, w), np.float32), cos=np.ones((h, w), np.float32),
+                sin=np.zeros((h, w), np.float32), width=np.ones((h, w), np.float32))
+    obj = np.zeros((h, w), bool)
+    obj[4:26, 20:25] = True  # a 5 px bar
+    obj[2:28, 5:7] = True  # a 2 px rail, no interior
+    pad = np.pad(obj, 1)
+    ref = np.logical_and.reduce([pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+                                 for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    np.testing.assert_array_equal(np.asarray(interior(obj)), ref)
+    xs, ys = np.array([15.0, 12.0, 22.0]), np.array([15.0, 15.0, 10.0])  # left of the bar,
+    pts = GraspPeaks(x=xs.astype(np.float32), y=ys.astype(np.float32),  # near the rail, on
+                     theta=np.zeros(3, np.float32), width=np.ones(3, np.float32),
+                     height=np.ones(3, np.float32), quality=np.ones(3, np.float32),
+                     valid=np.ones(3, bool))
+    iy, ix = np.nonzero(ref)
+    oy, ox = np.nonzero(obj)
+    for r in (0.0, 0.5, 2.0):
+        s = jax.tree.map(np.asarray, snap_to_object(maps, obj, pts, inward=r))
+        for i in range(3):
+            do, di = np.hypot(ox - xs[i], oy - ys[i]), np.hypot(ix - xs[i], iy - ys[i])
+            if do.min() == 0:
+                want = (xs[i], ys[i])
+            elif di.min() <= do.min() + r:
+                want = (ix[np.argmin(di)], iy[np.argmin(di)])
+            else:
+                want = (ox[np.argmin(do)], oy[np.argmin(do)])
+            assert (s.x[i], s.y[i]) == want, (r, i)
+    s0, s2 = (jax.tree.map(np.asarray, snap_to_object(maps, obj, pts, inward=r)) for r in (0, 2))
+    assert (s0.x[0], s2.x[0]) == (20.0, 21.0)  # the bar's edge, then one pixel in
+    assert (s0.x[1], s2.x[1]) == (6.0, 6.0)  # the rail has no interior: its edge both times
+
+
 def test_points_on_bare_table_are_not_tried_their_snapped_copies_are(hybgrasp):
     """A ladder (two rails, three rungs) whose object-pixel centroid lies in a gap, and a
     GR-ConvNet peak a pixel beside a rail: with ``bare`` (where the camera sees the table)

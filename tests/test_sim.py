@@ -112,6 +112,22 @@ def test_split_rule_is_id_mod_10():
         split_of(-1)
 
 
+def test_household_sets_select_families_or_categories_after_a_colon():
+    """``household-dev:frame`` is the frame category's dev objects, ``household-test:mug,bowl``
+    two families' test objects: subsets of the plain split, by each object's category; an
+    unknown or empty selection is a ValueError naming the choices."""
+    dev = object_set("household-dev")
+    frames = object_set("household-dev:frame")
+    assert frames and {o.category for o in frames} == {"household-frame"}
+    assert {o.path for o in frames} == {o.path for o in dev if o.category == "household-frame"}
+    two = object_set("household-test:mug,bowl")
+    assert {o.name.rsplit("_", 1)[0] for o in two} == {"mug", "bowl"}, [o.name for o in two]
+    assert {o.path for o in two} <= {o.path for o in object_set("household-test")}
+    for bad in ("household-dev:teapot", "household-dev:"):
+        with pytest.raises(ValueError, match="families or categories"):
+            object_set(bad)
+
+
 def test_named_objects_exist_and_load(client):
     objs = named_objects()
     assert [o.name for o in objs] == list(NAMED_OBJECTS)

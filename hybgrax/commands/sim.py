@@ -198,8 +198,10 @@ def register(sub) -> None:
 
     e = eval_subparsers(sub).add_parser("sim", help="SR and CFR of a method in pybullet")
     _object_args(e, flag="--objects",
-                 help_="random-test, random-val, random-train, random, named, a named object, "
-                       "or a folder of URDF/OBJ/STL files")
+                 help_="random-test, random-val, random-train, random, household-dev, "
+                       "household-test, household (a subset after a colon: "
+                       "household-dev:frame, household-test:mug,bowl), named, a named "
+                       "object, or a folder of URDF/OBJ/STL files")
     e.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     e.add_argument("--method", default="hybgrasp",
                    help="from the RGB-D image alone (hybgrax.eval.rgbd): hybgrasp (default), "

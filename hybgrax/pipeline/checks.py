@@ -42,6 +42,9 @@ def check_fields(m) -> None:
         raise ValueError(f"bare_sigmas must be in [0, 10], got {m.bare_sigmas!r}")
     if m.bare_centroid not in ("skip", "snap"):
         raise ValueError(f"bare_centroid must be 'skip' or 'snap', got {m.bare_centroid!r}")
+    if not (isinstance(m.snap_inward, (int, float)) and math.isfinite(m.snap_inward)
+            and 0 <= m.snap_inward <= 16):
+        raise ValueError(f"snap_inward must be in [0, 16] px, got {m.snap_inward!r}")
     if m.point_order not in ("quality", "centre", "nearest"):
         raise ValueError(f"point_order must be 'quality', 'centre' or 'nearest', got "
                          f"{m.point_order!r}")

@@ -84,6 +84,7 @@ class HybGrasp:
     skip_bare: bool = struct.field(pytree_node=False, default=True)
     bare_sigmas: float = struct.field(pytree_node=False, default=3.0)  # rules.bare_table
     bare_centroid: str = struct.field(pytree_node=False, default="snap")  # points, item 6
+    snap_inward: float = struct.field(pytree_node=False, default=2.0)  # points, item 4
     descend: str = struct.field(pytree_node=False, default="enclose")
     max_grasp_depth: float = struct.field(pytree_node=False, default=0.04)
     finger_height: float = struct.field(pytree_node=False, default=0.05)  # the simulator's
@@ -199,7 +200,7 @@ class HybGrasp:
             patch_half=self.gadanext_config.size * self.patch_scale / 2,
             snap=self.snap_points and self.variant != "pm",
             bare=rules.bare_table(self, depth, plane) if self.skip_bare else None,
-            bare_centroid=self.bare_centroid)
+            bare_centroid=self.bare_centroid, snap_inward=self.snap_inward)
 
     def network_depth(self, depth, plane=None):
         """The depth GR-ConvNet is given, and the depth ``crop`` cuts GAdaNext's patches and the

@@ -144,7 +144,8 @@ def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0
 
 def object_set(name_or_dir: str, **folder_kwargs) -> list[ObjectSpec]:
     """``random-test`` (etc.), ``named``, one named object, one random object (``random_019``), a
-    URDF/mesh file, or a folder."""
+    URDF/mesh file, or a folder. A household set may name families or categories after a
+    colon: ``household-dev:frame`` (the frame category), ``household-test:mug,bowl``."""
     m = re.fullmatch(r"random_(\d{3})", name_or_dir)
     if m:
         return [o for o in random_objects() if o.name == name_or_dir]
@@ -159,10 +160,19 @@ def object_set(name_or_dir: str, **folder_kwargs) -> list[ObjectSpec]:
                          f"random_000 … random_999 (pybullet_data/random_urdfs/NNN)")
     if name_or_dir == "named":
         return named_objects()
-    if name_or_dir in ("household", "household-dev", "household-test"):
-        from hybgrax.sim.household import household_objects
-        return household_objects({"household": None}.get(name_or_dir,
-                                                         name_or_dir.removeprefix("household-")))
+    base, colon, kinds = name_or_dir.partition(":")
+    if base in ("household", "household-dev", "household-test"):
+        from hybgrax.sim.household import FAMILIES, household_objects
+        split = {"household": None}.get(base, base.removeprefix("household-"))
+        if not colon:
+            return household_objects(split)
+        picked = [k.strip() for k in kinds.split(",") if k.strip()]
+        known = set(FAMILIES) | set(FAMILIES.values())
+        if not picked or not set(picked) <= known:
+            raise ValueError(f"{name_or_dir!r}: after ':' give household families or categories "
+                             f"(comma-separated), of {', '.join(sorted(known))}")
+        return household_objects(split, families=[f for f, c in FAMILIES.items()
+                                                  if f in picked or c in picked])
     if name_or_dir in NAMED_OBJECTS:
         return named_objects([name_or_dir])
     if os.path.isdir(name_or_dir):
