@@ -36,8 +36,8 @@ cascade tries them:
    which is on the object's edge: a real sensor's depth and the object disagree by about a
    pixel there (on the shared Jacquard samples at 224 px, 8–12 % of the depth's object
    pixels lie off the dataset's mask, perfect and stereo depth alike), and a grasp centred
-   on a rail's edge is then beside it. A ladder's rail is 4–5 px wide at 224 px, so one
-   pixel in is on it. Rendered depth has no such disagreement, and physics on the dev objects
+   on a rail's edge is then beside it. A ladder's rail is about 4 px wide at 224 px (18 px
+   of 1024 in the samples' masks), so one pixel in is on it. Rendered depth has no such disagreement, and physics on the dev objects
    ties (fourteenth session, 100 trials per cell; ``--set in2:snap_inward=2`` against 0):
    random-val 97.0 / 97.0 %, household-dev 90.6 / 91.2 % (4f-v1 92 / 94, 4f-v2 76 / 77,
    the rest equal), its frame family alone at 200 trials (``--objects
