@@ -38,7 +38,8 @@ per scene; the household families' ``train`` instances at their real size ×0.9�
 for val, ``test`` for test; the named objects ×0.9–1.1), rendered with the randomized floor,
 colours, light, shadow and sensor of ``hybgrax.data.looks`` (its docstring says what each is
 and why), and stereo depth that marks invalid pixels −1, as Jacquard's does. Geometry, labels
-and their physics verification are the same for both.
+and their physics verification are the same for both. The household families include the
+frame category (ladders, trivets, picture frames) since 2026-12-20; data made before has none.
 
 Deterministic for a seed (whatever the worker count), resumable (a scene whose ``grasps.txt``
 exists is skipped), atomic writes (``hybgrax.data.jacquard_writer.write_sample``), ``shard=(I, N)`` runs
