@@ -104,8 +104,13 @@ def test_a_run_counts_its_updates_carries_its_observation_and_names_its_metrics(
         assert np.all(init == 0.0) and fin[-3:].mean() > 0.6  # every start collides (w = 9)
 
 
-@pytest.mark.slow  # 22 s; CI runs it (.ci/run)
+@pytest.mark.slow  # about 40 s; CI runs it (.ci/run)
 def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc, single_runs):
+    """vmapped seeds: bit-reproducible, different from each other, each learning; and each
+    seed alone gives its vmapped result. That last check runs over 3 updates, not 25: vmap
+    batches the matmuls differently, so float32 rounding differs by about 1e-7 and grows.
+    Once it flips one sampled action the runs part (measured on one host: 1.7e-6 after 10
+    updates, 0.045 after 25; on another host 25 updates stayed within 1e-2)."""
     cfg, params, single, vtrain, traces = disc
     keys = jnp.stack([jax.random.key(k) for k in KEYS])
     hp = broadcast_hparams(HP, 2)
@@ -114,13 +119,19 @@ def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc, single_ru
     leaves1, leaves2 = jax.tree.leaves(r1.params), jax.tree.leaves(r2.params)
     assert all(np.array_equal(a, b) for a, b in zip(leaves1, leaves2))
     assert any(not np.allclose(a[0], a[1]) for a in leaves1)
-    # Each seed alone gives its vmapped result (vmap batches the matmuls differently, so the
-    # float32 rounding differs slightly and grows over 25 updates: allclose, not equal).
-    for i, (ri, mi) in enumerate(single_runs):
-        for a, b in zip(jax.tree.leaves(ri.params), leaves1):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=1e-2, atol=3e-4)
-        np.testing.assert_allclose(np.asarray(mi["q"]), np.asarray(m1["q"])[i], atol=0.05)
+    ret = np.asarray(m1["episode_return"])  # (seeds, updates): each seed learns under vmap
+    assert np.all(ret[:, -5:].mean(axis=1) > ret[:, 0] + 0.4), ret
     assert len(traces) == 1
+    short = dataclasses.replace(cfg, num_updates=3)
+    train = make_train(short)
+    v3 = jax.jit(jax.vmap(train, in_axes=(0, 0, None)))(keys, hp, params)
+    for i, k in enumerate(KEYS):
+        ri, mi = jax.jit(train)(jax.random.key(k), HP, params)
+        for a, b in zip(jax.tree.leaves(ri.params), jax.tree.leaves(v3[0].params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=0, atol=1e-5)
+        for name in ("q", "episode_return", "pg_loss"):
+            np.testing.assert_allclose(np.asarray(mi[name]), np.asarray(v3[1][name])[i],
+                                       rtol=1e-4, atol=1e-5)
 
 
 def test_stack_hparams_outer_product():
