@@ -24,6 +24,13 @@ mass (|cos| ≤ 0.13, arm 7.2–8.3 cm). The other two had the axis toward it: a
 and 16) no point near the centroid had a feasible pose on the observed mask. The exhaustive
 rule, tried there as a fallback after DRLR (not kept), found none there either. It only
 moved trial 16's grasp to another outer bar.
+
+Choosing by the lever does not help. I tried a cascade that did not stop at a feasible pose
+whose lever exceeded 3 cm (15 px) and took the feasible pose with the shortest lever (not
+kept). Over the frame family's dev objects, 200 trials per gripper (`tune_pipeline_dev.py
+--trials 200 --objects household-dev:frame`), it scored 74.5 % mean against 75.0 %: 2f 73.5 →
+71.0, 3f-v1 88.0 → 86.0, 3f-v2 89.0 → 89.5, 4f-v1 66.0 → 67.0, 4f-v2 58.5 → 59.0. The
+lever goes with the slips, but the short-lever grasps on offer were no better.
 """
 
 from __future__ import annotations
