@@ -9,7 +9,10 @@ checkpoints, ``k`` GR-ConvNet points (default 5). For each variant:
   after a warm-up (compilation excluded), with the default cascade (points evaluated in
   GR-ConvNet's order until one is feasible) and with ``cascade=False`` (all k evaluated);
 * ``stages``: ``HybGrasp.timed`` — prepare, localize, crop, pose, choose — medians;
-* ``batched``: a batch of ``--batch`` copies of the scene (flipped alternately), ms per image.
+* ``batched``: a batch of ``--batch`` copies of the scene (flipped alternately), ms per image;
+  then, for the first variant, that batch path (GR-ConvNet, points and patches vmapped, the
+  cascade mapped one image at a time) against the whole pipeline vmapped, interleaved, and
+  their ratio.
 
 Target (pipeline issue): ≤ 50 ms per grasp, batch 1, k = 5, on this 2-core CPU. The machine
 is shared: compare figures from one run only.
@@ -80,6 +83,19 @@ def main():
               f"({stages['points_evaluated']} pt)  {paper}", flush=True)
         res["variants"][v] = dict(fused_ms=fused, all_k_ms=allk, batched_ms_per_image=batched,
                                   stages_ms=stages, paper_ms=[lo, hi])
+    # the batch path (``hybgrax.pipeline.system._run_batch``: vmapped front, mapped back)
+    # against the whole of ``run_one`` vmapped, interleaved, for the first variant
+    m = HybGrasp.shipped(args.gripper, args.variants[0], k=args.k)
+    whole = jax.jit(lambda mm, a, b: jax.vmap(mm.run_one)(a, b))
+    pairs = [(_median_ms(lambda: m(rgbs, depths), 2) / args.batch,
+              _median_ms(lambda: whole(m, rgbs, depths), 2) / args.batch)
+             for _ in range(max(3, args.reps // 4))]
+    split_ms, whole_ms = (float(np.median([p[i] for p in pairs])) for i in (0, 1))
+    res["batch_paths"] = dict(split_ms_per_image=split_ms, whole_vmap_ms_per_image=whole_ms,
+                              ratio=split_ms / whole_ms)
+    print(f"{args.variants[0]} batch of {args.batch}: {split_ms:.1f} ms per image (front "
+          f"vmapped, back mapped) vs {whole_ms:.1f} (all vmapped): ratio "
+          f"{split_ms / whole_ms:.3f}", flush=True)
     if args.also:
         from tablelib import parse_value
 

@@ -354,15 +354,23 @@ class HybGrasp:
         return jax.tree.map(lambda v: v[order][:self.k], g)  # the k best of k + extra_points
 
     def run_one(self, rgb, depth) -> RankedGrasps:
-        """The whole pipeline on one input image (traceable; ``__call__`` jits and vmaps it):
+        """The whole pipeline on one input image (traceable; ``__call__`` jits it, and for a
+        batch vmaps its ``_front`` and maps its ``_back``: ``_run_batch``):
         rgb (H, W, 3) uint8 or float [0, 1], depth (H, W) float32 metres → RankedGrasps of
         (k,)."""
         shape = self.working_shape(rgb.shape)
         scale = (shape[0] / rgb.shape[0], shape[1] / rgb.shape[1])
-        rgb_t, depth_t = prepare_image(rgb, depth, shape)
+        return self._back(scale, *self._front(rgb, depth))
+
+    def _front(self, rgb, depth):
+        """``run_one``'s straight-line part: prepare, localize, crop (no branches)."""
+        rgb_t, depth_t = prepare_image(rgb, depth, self.working_shape(rgb.shape))
         plane = self.image_plane(depth_t)
         points = self.localize(rgb_t, depth_t, plane)
-        prgb, pdep, ptable = self.crop(rgb_t, depth_t, points, plane)
+        return (depth_t, plane, points, *self.crop(rgb_t, depth_t, points, plane))
+
+    def _back(self, scale, depth_t, plane, points, prgb, pdep, ptable):
+        """``run_one``'s branching part: the cascade, the heights and the ranking."""
         pose = self.evaluate_points(prgb, pdep, ptable, points)
         return self.choose(points, *pose, scale,
                            self.grasp_heights(depth_t, plane, points, *pose[:2]))
@@ -393,7 +401,15 @@ class HybGrasp:
 
 @jax.jit
 def _run_batch(model: HybGrasp, rgb, depth) -> RankedGrasps:
-    return jax.vmap(model.run_one)(rgb, depth)
+    """A batch: the straight-line front (GR-ConvNet, the points, the patches) vmapped, the
+    cascade's back one image at a time (``lax.map``). Under ``vmap`` its ``while_loop`` runs
+    until every image's cascade stops, and each ``cond`` computes both branches. Measured
+    (``experiments/bench_pipeline.py``, batch 8, 3f-v1): 53.0 ms per image with the whole of
+    ``run_one`` vmapped against 36.7 ms for batch 1."""
+    shape = model.working_shape(rgb.shape[1:])
+    scale = (shape[0] / rgb.shape[1], shape[1] / rgb.shape[2])
+    front = jax.vmap(model._front)(rgb, depth)
+    return jax.lax.map(lambda f: model._back(scale, *f), front)
 
 
 @jax.jit
