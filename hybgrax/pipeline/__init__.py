@@ -8,8 +8,12 @@ checkpoints; ``model(rgb, depth)`` returns the ``k`` candidate grasps ranked bes
 milliseconds of each stage. Layout: ``system`` (``HybGrasp`` and its stages),
 ``hybgrax.points`` (where to grasp), ``cascade`` (each variant's pose at a point, the loop
 over points), ``grasps`` (``RankedGrasps``, input checks), ``checks`` (the fields' ranges),
-``rules`` (the input scale and the collision margin), ``timing``. A batch of images (``rgb (B, H, W, 3)``) runs through one ``jax.vmap`` of the
-single-image function, so ``model(batch)[i] == model(batch[i])``.
+``rules`` (the input scale and the collision margin), ``timing``. A batch of images
+(``rgb (B, H, W, 3)``) runs through the single-image function compiled once: its
+straight-line front (prepare, GR-ConvNet, points, patches) under ``jax.vmap``, its cascade
+under ``jax.lax.map``, where a ``while_loop`` and ``cond`` keep their early stop
+(``system._run_batch``: 0.81× the time per image of vmapping it all). So
+``model(batch)[i] == model(batch[i])``.
 
 Stages, for one image (all inside one ``jax.jit``):
 
