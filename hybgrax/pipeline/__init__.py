@@ -12,7 +12,7 @@ over points), ``grasps`` (``RankedGrasps``, input checks), ``checks`` (the field
 (``rgb (B, H, W, 3)``) runs through the single-image function compiled once: its
 straight-line front (prepare, GR-ConvNet, points, patches) under ``jax.vmap``, its cascade
 under ``jax.lax.map``, where a ``while_loop`` and ``cond`` keep their early stop
-(``system._run_batch``: 0.81× the time per image of vmapping it all). So
+(``system._run_batch``: 0.63× the time per image of vmapping it all). So
 ``model(batch)[i] == model(batch[i])``.
 
 Stages, for one image (all inside one ``jax.jit``):

@@ -323,6 +323,13 @@ class HybGrasp:
         ``hybgrax.pipeline.rules.grasp_heights`` with this pipeline's fields."""
         return rules.grasp_heights(self, depth, plane, points, theta, width)
 
+    def ranking(self, points: GraspPeaks, feasible, evaluated):
+        """(n,) int32: the candidates' order, best first (``choose``; the ``hybgrax.pipeline``
+        docstring, step 6): valid, then feasible, then ``localize``'s order."""
+        fits = (feasible & evaluated) if self.variant != "pm" else jnp.zeros_like(feasible)
+        key = 2 * points.valid.astype(jnp.int32) + fits.astype(jnp.int32)
+        return jnp.argsort(-key, stable=True)  # points arrive in localize's order
+
     def choose(self, points: GraspPeaks, theta, width, score, feasible, evaluated,
                scale, heights=None) -> RankedGrasps:
         """Rank the candidates (the ``hybgrax.pipeline`` docstring, step 6) and map them to
@@ -338,9 +345,7 @@ class HybGrasp:
           RankedGrasps of (k,) arrays, best first.
         """
         valid = points.valid
-        fits = (feasible & evaluated) if self.variant != "pm" else jnp.zeros_like(feasible)
-        key = 2 * valid.astype(jnp.int32) + fits.astype(jnp.int32)
-        order = jnp.argsort(-key, stable=True)  # points arrive in localize's order
+        order = self.ranking(points, feasible, evaluated)
         sy, sx = scale
         px = width * self.patch_scale / sx
         # pixel centres, as the resize (``prepare_image``) maps them: u_in = (u + ½) / s − ½
@@ -370,10 +375,20 @@ class HybGrasp:
         return (depth_t, plane, points, *self.crop(rgb_t, depth_t, points, plane))
 
     def _back(self, scale, depth_t, plane, points, prgb, pdep, ptable):
-        """``run_one``'s branching part: the cascade, the heights and the ranking."""
+        """``run_one``'s branching part: the cascade, the ranking and the heights."""
         pose = self.evaluate_points(prgb, pdep, ptable, points)
+        return self.choose_top(depth_t, plane, points, pose, scale)
+
+    def choose_top(self, depth, plane, points: GraspPeaks, pose, scale) -> RankedGrasps:
+        """``choose`` on the ``k`` best candidates only, with their ``grasp_heights``: the
+        heights of all ``(centroid_first + k)·2 + extra_points`` slots cost 9.5 ms, of the
+        k = 5 best 2.8 ms (3f-v1, the sample scene). ``pose``: ``evaluate_points``' five
+        (n,) outputs."""
+        top = self.ranking(points, *pose[3:5])[:self.k]
+        points = jax.tree.map(lambda v: v[top], points)
+        pose = tuple(v[top] for v in pose)
         return self.choose(points, *pose, scale,
-                           self.grasp_heights(depth_t, plane, points, *pose[:2]))
+                           self.grasp_heights(depth, plane, points, *pose[:2]))
 
     # ---------------------------------------------------------------- entry points
 
@@ -403,9 +418,10 @@ class HybGrasp:
 def _run_batch(model: HybGrasp, rgb, depth) -> RankedGrasps:
     """A batch: the straight-line front (GR-ConvNet, the points, the patches) vmapped, the
     cascade's back one image at a time (``lax.map``). Under ``vmap`` its ``while_loop`` runs
-    until every image's cascade stops, and each ``cond`` computes both branches. Measured
-    (``experiments/bench_pipeline.py``, batch 8, 3f-v1): 53.0 ms per image with the whole of
-    ``run_one`` vmapped against 36.7 ms for batch 1."""
+    until every image's cascade stops, and each ``cond`` computes both branches. Measured by
+    ``experiments/bench_pipeline.py`` (batch 8, 3f-v1, ms per image): all of ``run_one``
+    vmapped 53.0 against batch 1's 36.7; this path 35.4 against all vmapped 55.9, batch 1
+    32.6, in one run."""
     shape = model.working_shape(rgb.shape[1:])
     scale = (shape[0] / rgb.shape[1], shape[1] / rgb.shape[2])
     front = jax.vmap(model._front)(rgb, depth)

@@ -68,7 +68,6 @@ def _stage_fns(shape):
         localize=jax.jit(_localize),  # the table's plane fitted once, as in run_one
         crop=jax.jit(lambda m, rgb, depth, pts, plane: m.crop(rgb, depth, pts, plane)),
         pose=jax.jit(lambda m, prgb, pdep, ptab, pts: m.evaluate_points(prgb, pdep, ptab, pts)),
-        choose=jax.jit(lambda m, depth, plane, pts, th, w, s, f, e, scale: m.choose(
-            pts, th, w, s, f, e, scale, m.grasp_heights(depth, plane, pts, th, w)),
-            static_argnums=9),
+        choose=jax.jit(lambda m, depth, plane, pts, th, w, s, f, e, scale: m.choose_top(
+            depth, plane, pts, (th, w, s, f, e), scale), static_argnums=9),
     )
