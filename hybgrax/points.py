@@ -195,12 +195,16 @@ def snap_to_object(maps, obj, points: GraspPeaks, inward: float = 0.0) -> GraspP
     the nearest object pixel: not the edge, where a sensor's depth and the object disagree
     by a pixel (item 4 of the module docstring)."""
     rows, cols = jnp.indices(obj.shape, dtype=jnp.float32)
-    inner = interior(obj)
+    inner = interior(obj) if inward > 0 else None  # static: no second search without it
 
     def nearest(x, y):
         d2 = jnp.square(cols - x) + jnp.square(rows - y)
-        d_obj, d_in = (jnp.where(m, d2, jnp.inf).reshape(-1) for m in (obj, inner))
-        flat, f_in = jnp.argmin(d_obj), jnp.argmin(d_in)
+        d_obj = jnp.where(obj, d2, jnp.inf).reshape(-1)
+        flat = jnp.argmin(d_obj)
+        if inner is None:
+            return flat, d_obj[flat]
+        d_in = jnp.where(inner, d2, jnp.inf).reshape(-1)
+        f_in = jnp.argmin(d_in)
         take = (d_obj[flat] > 0) & (jnp.sqrt(d_in[f_in]) <= jnp.sqrt(d_obj[flat]) + inward)
         return jnp.where(take, f_in, flat), d_obj[flat]
 

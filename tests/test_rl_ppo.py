@@ -125,8 +125,9 @@ def test_vmap_over_seeds_is_reproducible_and_matches_single_runs(disc, single_ru
     short = dataclasses.replace(cfg, num_updates=3)
     train = make_train(short)
     v3 = jax.jit(jax.vmap(train, in_axes=(0, 0, None)))(keys, hp, params)
+    single3 = jax.jit(train)
     for i, k in enumerate(KEYS):
-        ri, mi = jax.jit(train)(jax.random.key(k), HP, params)
+        ri, mi = single3(jax.random.key(k), HP, params)
         for a, b in zip(jax.tree.leaves(ri.params), jax.tree.leaves(v3[0].params)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=0, atol=1e-5)
         for name in ("q", "episode_return", "pg_loss"):

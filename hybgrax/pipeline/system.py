@@ -163,6 +163,12 @@ class HybGrasp:
         """``hybgrax.pipeline.rules.working_shape`` with this pipeline's ``input_px_per_m``."""
         return rules.working_shape(shape, self.input_px_per_m)
 
+    def prepared_scale(self, shape) -> tuple[float, float]:
+        """(rows, columns) of the prepared image per input pixel, for an input of ``shape``
+        ((H, W, …)): what ``choose`` maps the grasps back with."""
+        h, w = self.working_shape(shape)
+        return h / shape[0], w / shape[1]
+
     # ---------------------------------------------------------------- stages (one image)
 
     def image_plane(self, depth):
@@ -363,9 +369,7 @@ class HybGrasp:
         batch vmaps its ``_front`` and maps its ``_back``: ``_run_batch``):
         rgb (H, W, 3) uint8 or float [0, 1], depth (H, W) float32 metres → RankedGrasps of
         (k,)."""
-        shape = self.working_shape(rgb.shape)
-        scale = (shape[0] / rgb.shape[0], shape[1] / rgb.shape[1])
-        return self._back(scale, *self._front(rgb, depth))
+        return self._back(self.prepared_scale(rgb.shape), *self._front(rgb, depth))
 
     def _front(self, rgb, depth):
         """``run_one``'s straight-line part: prepare, localize, crop (no branches)."""
@@ -422,8 +426,7 @@ def _run_batch(model: HybGrasp, rgb, depth) -> RankedGrasps:
     ``experiments/bench_pipeline.py`` (batch 8, 3f-v1, ms per image): all of ``run_one``
     vmapped 53.0 against batch 1's 36.7; this path 35.4 against all vmapped 55.9, batch 1
     32.6, in one run."""
-    shape = model.working_shape(rgb.shape[1:])
-    scale = (shape[0] / rgb.shape[1], shape[1] / rgb.shape[2])
+    scale = model.prepared_scale(rgb.shape[1:])
     front = jax.vmap(model._front)(rgb, depth)
     return jax.lax.map(lambda f: model._back(scale, *f), front)
 

@@ -25,7 +25,7 @@ def timed(model, rgb, depth, repeats: int = 1) -> tuple:
         raise ValueError("timed takes one image")
     rgb, depth = rgb[0], depth[0]
     shape = model.working_shape(rgb.shape)
-    scale = (shape[0] / rgb.shape[0], shape[1] / rgb.shape[1])
+    scale = model.prepared_scale(rgb.shape)
     stages = _stage_fns(shape)
     times: dict[str, list] = {k: [] for k in ("prepare", "localize", "crop", "pose",
                                                "choose")}
