@@ -780,3 +780,42 @@ def test_point_box_sums_equal_the_per_pixel_sums():
             den = np.float32(max(near.sum(), 1))
             assert cx[i] == np.sum(np.where(near, c, 0), dtype=np.float32) / den
             assert cy[i] == np.sum(np.where(near, r, 0), dtype=np.float32) / den
+
+
+def test_tighten_closes_to_the_narrowest_contiguously_feasible_width(hybgrasp):
+    """``cascade.tighten`` against a plain loop over widths with ``score_pose``: a bar, a
+    second bar beside it (the fingers must not jump across the gap between them) and an
+    infeasible pose, which is left as it is."""
+    from hybgrax.pipeline.cascade import tighten
+    from hybgrax.quality import score_pose
+
+    m = hybgrasp.configured(tighten=True, tighten_slack=1.5)
+    spec, size = m.spec, m.gadanext_config.size
+    masks = np.zeros((3, size, size), bool)
+    c = size // 2
+    masks[0, :, c - 2:c + 2] = True  # a 4 px bar through the middle
+    masks[1, :, c - 2:c + 2] = True
+    masks[1, :, c + 12:c + 15] = True  # and a bar 10 px beside it
+    masks[2, :, :] = True  # all object: nothing is feasible
+    theta = np.full(3, 0.0, np.float32)  # closing along x, across the bars
+    width = np.array([spec.width_max, spec.width_max, 30.0], np.float32)
+
+    def ref(mask, th, w):
+        feas = lambda x: bool(score_pose(mask, spec, th, x, m.q_params).feasible)  # noqa: E731
+        if not feas(w):
+            return w
+        best = w
+        for x in np.arange(w - 1.0, float(spec.width_min) - 1.0, -1.0):
+            x = max(float(x), float(spec.width_min))
+            if not feas(x):
+                break
+            best = x
+        return min(best + m.tighten_slack, w)
+
+    _, got = tighten(m, jnp.asarray(masks), jnp.asarray(theta), jnp.asarray(width))
+    want = [ref(masks[i], theta[i], width[i]) for i in range(3)]
+    np.testing.assert_allclose(np.asarray(got), want, atol=1e-4)
+    assert want[0] < width[0] and want[2] == width[2]
+    assert want[1] > want[0]  # it stops before the second bar, short of the first's width
+    with pytest.raises(ValueError, match="tighten_slack"):
+        hybgrasp.configured(tighten_slack=-1.0)

@@ -3,13 +3,16 @@ at a point, and the cascade that stops at the first feasible one."""
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
 from hybgrax.models.grconvnet import GraspPeaks
 from hybgrax.quality import score_bank, score_pose
 
-__all__ = ["poses", "evaluate_points", "uniform_start", "pm_pose", "rule_pose", "feasible"]
+__all__ = ["poses", "evaluate_points", "uniform_start", "pm_pose", "rule_pose", "feasible",
+           "tighten"]
 
 
 def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
@@ -23,6 +26,8 @@ def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
         return th, w, jax.nn.sigmoid(q / 100.0)
     if m.variant == "drlr":
         th, w, q, _ = m.refine(masks, *uniform_start(m, index))
+        if m.tighten:
+            th, w = tighten(m, masks, th, w)
         return th, w, jax.nn.sigmoid(q / 100.0)
     th, w, score = m.adapt(prgb, pdep)
     if m.variant == "hybgrasp":
@@ -34,7 +39,43 @@ def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
                 return jnp.where(take, th2, th), jnp.where(take, w2, w)
 
             th, w = jax.lax.cond(jnp.all(feas), lambda _: (th, w), again, None)
+        if m.tighten:
+            th, w = tighten(m, masks, th, w)
     return th, w, score
+
+
+def tighten(m, masks, theta, width, step: float = 1.0):
+    """Close each feasible pose to the narrowest opening that stays feasible on the observed
+    mask, at the same θ (``HybGrasp.tighten``): the paper's principle 4 ("among multiple
+    feasible estimates of the gripper width, the smallest one should be preferred", its R4)
+    made exact along the one axis where it is monotone. The opening shrinks in ``step`` px
+    until the first infeasible width (or ``spec.width_min``): every width in between is
+    feasible, so the fingers never jump across an obstacle into a gap. The observed mask
+    already carries the collision margin (``QParams.margin`` / ``margin_px``), so the fingers
+    keep it. ``HybGrasp.tighten_slack`` px are then given back (never more than the pose
+    had). An infeasible pose is left as it is.
+
+    Why (and why it is not DRLR's job): GAdaNext's widths carry a clearance
+    (``hybgrax.models.inference``, c = 5: its pose must still be accepted 10 px narrower),
+    and the greedy policy, stepping 2 px with θ, seldom walks the width down far (on a
+    ladder's rung in the shared real samples it left GAdaNext's 21 px where 9 px was
+    feasible and had a higher Q). A pre-grasp opening wider than needed sweeps over more of
+    what is beside the object.
+
+    masks: (n, S, S) bool observed masks; theta, width: (n,) radians / patch px → (n,) each.
+    """
+    lo = m.spec.width_min
+    n_w = int(math.ceil(m.gadanext_config.size / step)) + 1  # no opening exceeds the patch
+    offsets = step * jnp.arange(n_w, dtype=jnp.float32)  # 0, 1, 2, … px narrower
+
+    def one(mask, th, w):
+        ws = jnp.maximum(w - offsets, lo)
+        ok = jax.vmap(lambda x: score_pose(mask, m.spec, th, x, m.q_params).feasible)(ws)
+        run = jnp.cumprod(ok.astype(jnp.int32)) > 0  # feasible all the way from w
+        j = jnp.maximum(jnp.sum(run) - 1, 0)
+        return jnp.where(ok[0], jnp.minimum(ws[j] + m.tighten_slack, w), w)
+
+    return theta, jax.vmap(one)(masks, theta, width)
 
 
 def evaluate_points(m, prgb, pdep, ptable, points: GraspPeaks):

@@ -45,6 +45,9 @@ def check_fields(m) -> None:
     if not (isinstance(m.snap_inward, (int, float)) and math.isfinite(m.snap_inward)
             and 0 <= m.snap_inward <= 16):
         raise ValueError(f"snap_inward must be in [0, 16] px, got {m.snap_inward!r}")
+    if not (isinstance(m.tighten_slack, (int, float)) and math.isfinite(m.tighten_slack)
+            and 0 <= m.tighten_slack <= 16):
+        raise ValueError(f"tighten_slack must be in [0, 16] px, got {m.tighten_slack!r}")
     if m.point_order not in ("quality", "centre", "nearest"):
         raise ValueError(f"point_order must be 'quality', 'centre' or 'nearest', got "
                          f"{m.point_order!r}")

@@ -79,6 +79,8 @@ class HybGrasp:
     centroid_first: bool = struct.field(pytree_node=False, default=True)
     extra_stride: int = struct.field(pytree_node=False, default=6)
     restart: bool = struct.field(pytree_node=False, default=True)
+    tighten: bool = struct.field(pytree_node=False, default=True)  # cascade.tighten
+    tighten_slack: float = struct.field(pytree_node=False, default=2.0)  # cascade.tighten
     level_depth: bool = struct.field(pytree_node=False, default=True)
     snap_points: bool = struct.field(pytree_node=False, default=True)
     skip_bare: bool = struct.field(pytree_node=False, default=True)
