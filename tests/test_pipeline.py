@@ -819,3 +819,26 @@ def test_tighten_closes_to_the_narrowest_contiguously_feasible_width(hybgrasp):
     assert want[1] > want[0]  # it stops before the second bar, short of the first's width
     with pytest.raises(ValueError, match="tighten_slack"):
         hybgrasp.configured(tighten_slack=-1.0)
+
+
+def test_the_pipelines_opening_is_the_narrowest_feasible_one_plus_the_slack(scene, hybgrasp):
+    """End to end (``HybGrasp.tighten``, default): on the observed mask at the grasp's point,
+    the answer's opening less ``tighten_slack`` is feasible and 1 px narrower is not. Without
+    tightening the sample scene's grasp opens 21 px, where 15 px are feasible, so this fails."""
+    import math
+
+    from hybgrax.observe import prepare_image
+    from hybgrax.quality import score_pose
+
+    rgb, depth, _ = scene
+    b = hybgrasp(rgb, depth).to_list()[0]
+    _, dep = prepare_image(rgb, depth, hybgrasp.working_shape(depth.shape))
+    mask = hybgrasp.observe(crop_patch_jax(dep, b["x"], b["y"], 1.0, 64)[None])[0]
+
+    def feas(w):
+        return bool(score_pose(mask, hybgrasp.spec, math.radians(b["theta_deg"]), w,
+                               hybgrasp.q_params).feasible)
+
+    tight = b["width_px"] - hybgrasp.tighten_slack
+    assert hybgrasp.tighten and feas(b["width_px"]) and feas(tight)
+    assert tight - 1.0 < hybgrasp.spec.width_min or not feas(tight - 1.0)
