@@ -800,8 +800,10 @@ def test_tighten_closes_to_the_narrowest_contiguously_feasible_width(hybgrasp):
     theta = np.full(3, 0.0, np.float32)  # closing along x, across the bars
     width = np.array([spec.width_max, spec.width_max, 30.0], np.float32)
 
+    one = jax.jit(lambda mask, th, x: score_pose(mask, spec, th, x, m.q_params).feasible)
+
     def ref(mask, th, w):
-        feas = lambda x: bool(score_pose(mask, spec, th, x, m.q_params).feasible)  # noqa: E731
+        feas = lambda x: bool(one(mask, th, x))  # noqa: E731
         if not feas(w):
             return w
         best = w
