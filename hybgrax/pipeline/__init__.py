@@ -70,11 +70,12 @@ Stages, for one image (all inside one ``jax.jit``):
    opening means. Physics ties (fifteenth session, dev objects, 100 trials per cell, mean SR
    over the five grippers; ``python experiments/tune_pipeline_dev.py --trials 100 --set
    off:tighten=false --set s0:tighten_slack=0 --set s4:tighten_slack=4``, measured before
-   the default changed): random-val 97.0
-   (off) / 95.6 (slack 0, 3 collisions) / 96.8 / 96.6 %, household-dev 90.6 / 91.4 / 91.0 /
-   91.0 %; slack 0 collides on small objects, so 2. The frame family (200 trials, slack 0):
-   75.2 → 75.5 %. Under the synthetic stereo sensor (``--sensor stereo --set off:tighten=false``, off / slack 2):
-   random-val 95.4 / 95.2 %, household-dev 86.8 / 86.2 %, no collisions either way.
+   the default changed): random-val 97.0 (off) / 95.6 (slack 0, 3 collisions) / 96.8
+   (slack 2) / 96.6 % (slack 4), household-dev 90.6 / 91.4 / 91.0 / 91.0 %; slack 0 collides
+   on small objects, so 2. The frame family (200 trials, slack 0): 75.2 → 75.5 %. Under the
+   synthetic stereo sensor (``--sensor stereo --set off:tighten=false``; off / slack 2):
+   random-val 95.4 / 95.2 %, household-dev 86.8 / 86.2 %, no collisions either way. For
+   ``drlr`` the score stays the refined pose's Q, before the tightening.
 6. **Choose.** Candidates are ranked by (a) a valid point: a GR-ConvNet peak above the
    threshold whose patch holds object pixels (``hybgrax.points.patch_has_object``, on the image's object
    mask; GR-ConvNet also fires on an empty table;
