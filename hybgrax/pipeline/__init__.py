@@ -72,7 +72,9 @@ Stages, for one image (all inside one ``jax.jit``):
    off:tighten=false --set s0:tighten_slack=0 --set s4:tighten_slack=4``, measured before
    the default changed): random-val 97.0 (off) / 95.6 (slack 0, 3 collisions) / 96.8
    (slack 2) / 96.6 % (slack 4), household-dev 90.6 / 91.4 / 91.0 / 91.0 %; slack 0 collides
-   on small objects, so 2. The frame family (200 trials, slack 0): 75.2 → 75.5 %. Under the
+   on small objects, so 2. The frame family (200 trials per cell, ``--objects
+   household-dev:frame --set off:tighten=false``): 75.2 % off (2 collisions), 75.5 % at
+   slack 0, 76.3 % at slack 2 (none). Under the
    synthetic stereo sensor (``--sensor stereo --set off:tighten=false``; off / slack 2):
    random-val 95.4 / 95.2 %, household-dev 86.8 / 86.2 %, no collisions either way. For
    ``drlr`` the score stays the refined pose's Q, before the tightening.
