@@ -814,7 +814,7 @@ def test_tighten_closes_to_the_narrowest_contiguously_feasible_width(hybgrasp):
             best = x
         return min(best + m.tighten_slack, w)
 
-    _, got = tighten(m, jnp.asarray(masks), jnp.asarray(theta), jnp.asarray(width))
+    got = tighten(m, jnp.asarray(masks), jnp.asarray(theta), jnp.asarray(width))
     want = [ref(masks[i], theta[i], width[i]) for i in range(3)]
     np.testing.assert_allclose(np.asarray(got), want, atol=1e-4)
     assert want[0] < width[0] and want[2] == width[2]

@@ -74,10 +74,10 @@ Stages, for one image (all inside one ``jax.jit``):
    (slack 2) / 96.6 % (slack 4), household-dev 90.6 / 91.4 / 91.0 / 91.0 %; slack 0 collides
    on small objects, so 2. The frame family (200 trials per cell, ``--objects
    household-dev:frame --set off:tighten=false``): 75.2 % off (2 collisions), 75.5 % at
-   slack 0, 76.3 % at slack 2 (none). Under the
-   synthetic stereo sensor (``--sensor stereo --set off:tighten=false``; off / slack 2):
-   random-val 95.4 / 95.2 %, household-dev 86.8 / 86.2 %, no collisions either way. For
-   ``drlr`` the score stays the refined pose's Q, before the tightening.
+   slack 0, 76.3 % at slack 2 (none). Under the synthetic stereo sensor (``--sensor stereo
+   --set off:tighten=false``; off / slack 2): random-val 95.4 / 95.2 %, household-dev 86.8 /
+   86.2 %, no collisions either way. ``drlr`` is tightened too; its score stays the refined
+   pose's Q, before the tightening.
 6. **Choose.** Candidates are ranked by (a) a valid point: a GR-ConvNet peak above the
    threshold whose patch holds object pixels (``hybgrax.points.patch_has_object``, on the image's object
    mask; GR-ConvNet also fires on an empty table;

@@ -26,10 +26,9 @@ def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
         return th, w, jax.nn.sigmoid(q / 100.0)
     if m.variant == "drlr":
         th, w, q, _ = m.refine(masks, *uniform_start(m, index))
-        if m.tighten:
-            th, w = tighten(m, masks, th, w)
-        return th, w, jax.nn.sigmoid(q / 100.0)
-    th, w, score = m.adapt(prgb, pdep)
+        score = jax.nn.sigmoid(q / 100.0)
+    else:
+        th, w, score = m.adapt(prgb, pdep)
     if m.variant == "hybgrasp":
         th, w, _, feas = m.refine(masks, th, w)
         if m.restart:  # the ``hybgrax.pipeline`` docstring, step 5
@@ -39,8 +38,8 @@ def poses(m, prgb, pdep, masks, points: GraspPeaks, index):
                 return jnp.where(take, th2, th), jnp.where(take, w2, w)
 
             th, w = jax.lax.cond(jnp.all(feas), lambda _: (th, w), again, None)
-        if m.tighten:
-            th, w = tighten(m, masks, th, w)
+    if m.tighten and m.variant != "gadanext":  # the refined variants
+        w = tighten(m, masks, th, w)
     return th, w, score
 
 
@@ -62,7 +61,8 @@ def tighten(m, masks, theta, width, step: float = 1.0):
     feasible and had a higher Q). A pre-grasp opening wider than needed sweeps over more of
     what is beside the object.
 
-    masks: (n, S, S) bool observed masks; theta, width: (n,) radians / patch px → (n,) each.
+    masks: (n, S, S) bool observed masks; theta, width: (n,) radians / patch px → the
+    tightened width (n,), patch px.
     """
     lo = m.spec.width_min
     n_w = int(math.ceil(m.gadanext_config.size / step)) + 1  # no opening exceeds the patch
@@ -75,7 +75,7 @@ def tighten(m, masks, theta, width, step: float = 1.0):
         j = jnp.maximum(jnp.sum(run) - 1, 0)
         return jnp.where(ok[0], jnp.minimum(ws[j] + m.tighten_slack, w), w)
 
-    return theta, jax.vmap(one)(masks, theta, width)
+    return jax.vmap(one)(masks, theta, width)
 
 
 def evaluate_points(m, prgb, pdep, ptable, points: GraspPeaks):
