@@ -75,7 +75,8 @@ def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int 
                  + ([sensor] if sensor != "perfect" else []))  # old keys unchanged
     tag = hashlib.sha256(json.dumps(key_parts, sort_keys=True,
                                     default=str).encode()).hexdigest()
-    opt = "".join(f"__{k}={v}" for k, v in sorted(options.items()))
+    # a value that is a path (``grconvnet=runs/gr``) must not make folders of the file name
+    opt = "".join(f"__{k}={str(v).replace(os.sep, '%')}" for k, v in sorted(options.items()))
     opt += "".join(f"__sim.{k}={v}" for k, v in sorted(sim.items()))
     opt += f"__look={look}" if look != "plain" else ""
     opt += f"__tilt={max_tilt_deg:g}" if max_tilt_deg is not None else ""

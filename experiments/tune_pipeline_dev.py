@@ -12,6 +12,10 @@ defaults) is run unless ``--no-base``.
     python experiments/tune_pipeline_dev.py --trials 100 --look jacquard
     python experiments/tune_pipeline_dev.py --trials 100 --look jacquard --max-tilt 0
     python experiments/tune_pipeline_dev.py --trials 100 --sensor stereo
+    python experiments/tune_pipeline_dev.py --trials 100 --set new:grconvnet=runs/gr-new
+
+(``grconvnet=WORKDIR`` runs a GR-ConvNet training workdir in place of the shipped one:
+``hybgrax.eval.rgbd.PipelineMethod``.)
 
 Results: one line per (set, objects, gripper), then the mean SR / CFR per set; runs are cached
 in ``results/runs/`` like the tables'.

@@ -132,3 +132,30 @@ def test_demo_quick_runs_and_draws(tmp_path, capsys):
     import cv2
     img = cv2.imread(str(out))
     assert img.shape == (2 * 200, 2 * 200, 3)  # one row per gripper: image + lifted frame
+
+
+def test_pipeline_method_takes_a_grconvnet_workdir(tmp_path):
+    """``grconvnet=WORKDIR`` runs that checkpoint in place of the shipped one; its files'
+    digest is in ``config()`` (the physics cache key), so another checkpoint is another run;
+    a path that is not a folder is refused."""
+    import shutil
+    from importlib import resources
+
+    import jax
+
+    shipped = str(resources.files("hybgrax") / "checkpoints" / "grconvnet")
+    work = tmp_path / "gr"
+    shutil.copytree(shipped, work)
+    spec = get_gripper("2f")
+    m = PipelineMethod("hybgrasp", grconvnet=str(work))
+    base = PipelineMethod("hybgrasp")
+    assert "grconvnet" not in base.config() and len(m.config()["grconvnet"]) == 16
+    same = jax.tree.map(lambda a, b: bool(np.array_equal(a, b)),
+                        m.model(spec, 500.0).grconvnet, base.model(spec, 500.0).grconvnet)
+    assert all(jax.tree.leaves(same))
+    digest = m.config()["grconvnet"]
+    with open(work / "metrics.jsonl", "a") as fh:
+        fh.write("\n")
+    assert PipelineMethod("hybgrasp", grconvnet=str(work)).config()["grconvnet"] != digest
+    with pytest.raises(ValueError, match="grconvnet"):
+        PipelineMethod("hybgrasp", grconvnet=str(tmp_path / "missing"))

@@ -8,7 +8,10 @@ the world yaw, the opening ``width_px / spec.px_per_m`` metres, and the fingerti
 the height the pipeline planned (``RankedGrasps.height``; the trial's own rule reads the same
 3 × 3 pixels of its untilted heights: the same height to within 2 µm, plain or tilted, on 20
 household-dev scenes). The camera's ``px_per_m`` is
-given to the pipeline, so GR-ConvNet sees the image at its training scale.
+given to the pipeline, so GR-ConvNet sees the image at its training scale. ``grconvnet=WORKDIR``
+puts a GR-ConvNet training workdir (``hybgrax train grconvnet --workdir``) in place of the
+shipped one, to judge a candidate checkpoint in physics before it ships; its files' digest
+enters ``config()``, so a cached run is never reused for another checkpoint.
 
 Registered as ``hybgrasp``, ``gadanext``, ``drlr``, ``rule`` and ``pm`` (the pipeline's
 variants; all at GR-ConvNet's points, so that they differ only in θ and w). GR-ConvNet's
@@ -30,6 +33,8 @@ guess (what ``EvalReport.executed`` reports anyway).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import os
 
 import numpy as np
 
@@ -45,14 +50,17 @@ class PipelineMethod:
     DEFAULTS = {"threshold": 0.0}  # a trial always gets a grasp where the map has a peak
 
     def __init__(self, variant: str = "hybgrasp", k: int = 5, abstain: bool = True,
-                 **options):
+                 grconvnet: str | None = None, **options):
         from hybgrax.pipeline import VARIANTS
 
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+        if grconvnet is not None and not os.path.isdir(grconvnet):
+            raise ValueError(f"grconvnet must be a GR-ConvNet workdir, got {grconvnet!r}")
         self.name = variant
         self.variant, self.k, self.options = variant, int(k), dict(options)
         self.abstain = bool(abstain)
+        self.grconvnet = grconvnet  # a workdir to use instead of the shipped GR-ConvNet
         self._models: dict = {}
 
     def __getstate__(self):
@@ -72,6 +80,8 @@ class PipelineMethod:
         d = {f.name: f.default for f in dataclasses.fields(HybGrasp) if f.name not in skip}
         d.update(self.DEFAULTS, variant=self.variant, k=self.k, **self.options)
         d["abstain"] = self.abstain
+        if self.grconvnet is not None:  # its files' digest: a retrained one is a new run
+            d["grconvnet"] = _dir_digest(self.grconvnet)
         return d
 
     def model(self, spec, px_per_m: float):
@@ -81,8 +91,12 @@ class PipelineMethod:
         key = (spec.name, float(px_per_m))
         if key not in self._models:
             opts = dict(self.DEFAULTS, **self.options)
-            self._models[key] = HybGrasp.shipped(spec, self.variant, k=self.k,
-                                                 input_px_per_m=float(px_per_m), **opts)
+            model = HybGrasp.shipped(spec, self.variant, k=self.k,
+                                     input_px_per_m=float(px_per_m), **opts)
+            if self.grconvnet is not None:
+                from hybgrax.train.grconvnet import load_grconvnet
+                model = model.configured(grconvnet=load_grconvnet(self.grconvnet)[1])
+            self._models[key] = model
         return self._models[key]
 
     def propose(self, obs, spec, verify):
@@ -104,6 +118,18 @@ class PipelineMethod:
         declines = self.abstain and self.variant != "pm" and not info["feasible"]
         return Proposal(Grasp(float(x), float(y), th, w / float(spec.px_per_m)), info,
                         abstain=bool(declines), z=float(g["height"][0]))
+
+
+def _dir_digest(root: str) -> str:
+    """SHA-256 (16 hex digits) of every file under ``root``, by relative path and content."""
+    h = hashlib.sha256()
+    for d, dirs, files in os.walk(root):
+        dirs.sort()
+        for f in sorted(files):
+            path = os.path.join(d, f)
+            with open(path, "rb") as fh:
+                h.update(os.path.relpath(path, root).encode() + b"\0" + fh.read())
+    return h.hexdigest()[:16]
 
 
 PIPELINE_METHODS = {v: (lambda v: lambda **kw: PipelineMethod(v, **kw))(v)
