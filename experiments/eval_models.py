@@ -22,6 +22,9 @@
   native resolution and reports the top-1 grasp's rectangle metric, whether its centre is on
   the object's mask, and a contact sheet of every image with the grasp drawn. With
   ``--grconvnet DIR`` it runs that GR-ConvNet in the pipeline instead of the shipped one.
+  Our own Jacquard-look test split is in the same layout, so ``--real DATA/synthj/test
+  --min-grasps 1`` gives the same figures on 164 held-out images (a proxy that is not two
+  objects; its per-family hits are in the summary).
 
 ``--clearance 0 1 2 3 --widen 2 4`` on ``DATA/patches/val`` compares rules on val; ``--widen``
 scores the argmax pose opened a fixed number of px wider, the offset the clearance rule is
@@ -158,7 +161,7 @@ def angle_maps(variables, data, chunk: int = 8) -> dict:
 
 def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
               strict: bool = False, grconvnet: str | None = None,
-              options: dict | None = None) -> dict:
+              options: dict | None = None, min_grasps: int = 0) -> dict:
     """The pipeline (``hybgrax predict``'s ``HybGrasp.shipped``) on every sample of a
     Jacquard-layout folder at its native resolution: the top-1 grasp's rectangle metric
     (IoU > 0.25 and < 30° against any ground-truth rectangle; the prediction's jaw is half its
@@ -166,7 +169,11 @@ def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
     that cannot be read are named in ``skipped`` (``strict``: raise). ``sheet``: a PNG with
     every image, the grasp drawn (✓ / ✗ in the caption). ``grconvnet``: a GR-ConvNet workdir
     to use instead of the shipped one (the other stages stay the shipped ones). ``options``:
-    ``HybGrasp`` fields to change (``--set table=local``)."""
+    ``HybGrasp`` fields to change (``--set table=local``). ``min_grasps``: samples with fewer
+    ground-truth rectangles are left out of the rates and counted in ``unlabelled`` (every
+    real Jacquard sample has some; 35 of the 199 scenes of our Jacquard-look test split have
+    none, their object lifted by no jaw). ``by_object``: (images, rectangle hits, centres on
+    the object) per object id, or per family for our synthetic ids (``mug_3`` → ``mug``)."""
     import cv2
 
     from hybgrax.data.jacquard import DatasetFormatError, read_sample, scan
@@ -179,7 +186,7 @@ def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
         from hybgrax.train.grconvnet import load_grconvnet
         model = model.configured(grconvnet=load_grconvnet(grconvnet)[1])
     part = f"{depth}_depth"
-    rows, skipped, tiles = [], {}, []
+    rows, skipped, tiles, unlabelled = [], {}, [], []
     t0 = time.perf_counter()
     for ref in scan(root):
         name = f"{ref.index}_{ref.object_id}"
@@ -189,6 +196,9 @@ def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
             if strict:
                 raise
             skipped[name] = str(e)
+            continue
+        if len(s.grasps.as_array()) < min_grasps:
+            unlabelled.append(name)
             continue
         t = time.perf_counter()
         g = model(s.rgb, getattr(s, part)).to_list()
@@ -221,7 +231,16 @@ def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
         grid = np.vstack([np.hstack(tiles[i:i + cols]) for i in range(0, len(tiles), cols)])
         cv2.imwrite(sheet, grid)
     n = len(rows)
+    by_object: dict = {}
+    for r in rows:
+        obj = r["sample"].split("_", 1)[1]
+        fam = obj.rsplit("_", 1)[0] if obj.rsplit("_", 1)[-1].isdigit() else obj
+        c = by_object.setdefault(fam, [0, 0, 0])
+        c[0] += 1
+        c[1] += bool(r.get("rect", False))
+        c[2] += bool(r.get("on_object", False))
     return {"images": n, "gripper": gripper, "variant": variant, "depth": depth,
+            "unlabelled": len(unlabelled), "by_object": by_object,
             "rect_accuracy": sum(r.get("rect", False) for r in rows) / n if n else None,
             "on_object": sum(r.get("on_object", False) for r in rows) / n if n else None,
             "found": sum(r["found"] for r in rows), "skipped": skipped,
@@ -262,7 +281,7 @@ def main() -> None:
                     help="--jacquard: level the table plane out first (the pipeline's "
                          "level_depth)")
     ap.add_argument("--min-grasps", type=int, default=0,
-                    help="--jacquard: leave out images with fewer ground-truth grasps")
+                    help="--jacquard, --real: leave out images with fewer ground-truth grasps")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
                     help="--real: a HybGrasp field to change (repeatable), e.g. table=local")
     ap.add_argument("--json", action="store_true")
@@ -295,7 +314,7 @@ def main() -> None:
                           f"({v['mean_width']:.1f} px)")
     if args.real:
         r = eval_real(args.real, args.pipeline_gripper, args.depth, args.variant, args.sheet,
-                      args.strict, args.grconvnet, options)
+                      args.strict, args.grconvnet, options, args.min_grasps)
         if args.json:
             print(json.dumps({"model": "pipeline", **r}))
         else:
@@ -305,9 +324,14 @@ def main() -> None:
                       "no grasp") + f"  {s['ms']:.0f} ms")
             for name, why in r["skipped"].items():
                 print(f"  skipped {name}: {why}")
-            print(f"{r['variant']} {r['gripper']} on {r['images']} real images ({r['depth']} "
-                  f"depth): rectangle accuracy {100 * r['rect_accuracy']:.1f}%, centre on the "
-                  f"object {100 * r['on_object']:.1f}%, {r['found']} with a grasp")
+            if r["unlabelled"]:
+                print(f"  left out {r['unlabelled']} samples with fewer than "
+                      f"{args.min_grasps} rectangles")
+            print("  per object (images, rectangle hits, on the object): " + ", ".join(
+                f"{k} {v[0]}/{v[1]}/{v[2]}" for k, v in sorted(r["by_object"].items())))
+            print(f"{r['variant']} {r['gripper']} on {r['images']} images of {args.real} "
+                  f"({r['depth']} depth): rectangle accuracy {100 * r['rect_accuracy']:.1f}%, "
+                  f"centre on the object {100 * r['on_object']:.1f}%, {r['found']} with a grasp")
     if args.grconvnet and args.jacquard:
         r = eval_grconvnet(args.grconvnet, args.jacquard, args.limit, args.size,
                            tilt=args.tilt, level=args.level, min_grasps=args.min_grasps)

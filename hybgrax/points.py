@@ -57,7 +57,12 @@ cascade tries them:
    (Table III) one trial of 3f-v2's on household-test moved. It was written for the
    gap-centred ladder grasps of the shared real samples (twelfth session): on them the 2f's
    share of centres on the object went 75 → 100 % (perfect depth; stereo 100 → 100 %),
-   rectangles 25 → 25 %. Those 8 images informed it, so they no longer check it.
+   rectangles 25 → 25 %. Those 8 images informed it, so they no longer check it. Measured
+   again on the frame family, added after it (sixteenth session, 200 trials per cell,
+   ``--objects household-dev:frame --set nb:skip_bare=false``): trying the bare centroid
+   itself first, where a gripper could span the hole and close on the bars either side of
+   the centre of mass, loses 2f 74.5 → 70.0 % and 3f-v1 88.5 → 81.5 % (more slips; the run
+   was stopped there), so it stays on.
 6. **A bare centroid is snapped in place** (``HybGrasp.bare_centroid = "snap"``): where the
    centroid point is on bare table (5.), its snapped copy (4.) is tried first, in its place,
    rather than last. A frame-family object (a ladder, a trivet, a picture frame:

@@ -112,8 +112,8 @@ def test_shipped_model_cards_match_their_checkpoints_and_sizes():
            for ln in (CKPT / "grconvnet" / "metrics.jsonl").read_text().splitlines()]
     val = [f"{100 * r['rect_accuracy']:.1f}" for r in log if r["split"] == "val"]
     card = (CKPT / "grconvnet" / "MODEL_CARD.md").read_text()
-    assert re.search(r"\| ([\d. /]+) % \| logged in `metrics.jsonl`", card).group(1).split(
-        " / ") == val
+    row = re.search(r"\| validation [^|]*\| ([\d. /]+) % \|", card)  # the card's val row
+    assert row is not None and row.group(1).split(" / ") == val
     for f in glob.glob(str(CKPT / "**" / "*"), recursive=True):
         if os.path.isfile(f):
             total += os.path.getsize(f)
