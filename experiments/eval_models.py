@@ -234,7 +234,8 @@ def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
     by_object: dict = {}
     for r in rows:
         obj = r["sample"].split("_", 1)[1]
-        fam = obj.rsplit("_", 1)[0] if obj.rsplit("_", 1)[-1].isdigit() else obj
+        head, _, tail = obj.rpartition("_")
+        fam = head if head and tail.isdigit() else obj
         c = by_object.setdefault(fam, [0, 0, 0])
         c[0] += 1
         c[1] += bool(r.get("rect", False))

@@ -31,20 +31,10 @@ def _atomic(path: str, text: str) -> None:
 def _code_digest() -> str:
     """SHA-256 of the package's files (sources, shipped checkpoints, assets): a cached run is
     reused only by the code that made it."""
-    import hashlib
-
     import hybgrax
+    from hybgrax.cache import tree_digest
 
-    root = os.path.dirname(hybgrax.__file__)
-    h = hashlib.sha256()
-    for d, dirs, files in os.walk(root):
-        dirs[:] = sorted(x for x in dirs if x != "__pycache__")
-        for f in sorted(files):
-            if not f.endswith(".pyc"):
-                with open(os.path.join(d, f), "rb") as fh:
-                    h.update(os.path.relpath(os.path.join(d, f), root).encode() + b"\0"
-                             + fh.read())
-    return h.hexdigest()
+    return tree_digest(os.path.dirname(hybgrax.__file__))
 
 
 def physics_run(objects: str, gripper: str, method: str, trials: int, seed: int = 0,

@@ -33,11 +33,11 @@ guess (what ``EvalReport.executed`` reports anyway).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
 
 import numpy as np
 
+from hybgrax.cache import tree_digest
 from hybgrax.eval.methods import Proposal
 from hybgrax.sim.trials import Grasp
 
@@ -81,7 +81,7 @@ class PipelineMethod:
         d.update(self.DEFAULTS, variant=self.variant, k=self.k, **self.options)
         d["abstain"] = self.abstain
         if self.grconvnet is not None:  # its files' digest: a retrained one is a new run
-            d["grconvnet"] = _dir_digest(self.grconvnet)
+            d["grconvnet"] = tree_digest(self.grconvnet)[:16]
         return d
 
     def model(self, spec, px_per_m: float):
@@ -118,18 +118,6 @@ class PipelineMethod:
         declines = self.abstain and self.variant != "pm" and not info["feasible"]
         return Proposal(Grasp(float(x), float(y), th, w / float(spec.px_per_m)), info,
                         abstain=bool(declines), z=float(g["height"][0]))
-
-
-def _dir_digest(root: str) -> str:
-    """SHA-256 (16 hex digits) of every file under ``root``, by relative path and content."""
-    h = hashlib.sha256()
-    for d, dirs, files in os.walk(root):
-        dirs.sort()
-        for f in sorted(files):
-            path = os.path.join(d, f)
-            with open(path, "rb") as fh:
-                h.update(os.path.relpath(path, root).encode() + b"\0" + fh.read())
-    return h.hexdigest()[:16]
 
 
 PIPELINE_METHODS = {v: (lambda v: lambda **kw: PipelineMethod(v, **kw))(v)

@@ -70,7 +70,8 @@ def tighten(m, masks, theta, width, step: float = 1.0):
 
     def one(mask, th, w):
         ws = jnp.maximum(w - offsets, lo)
-        ok = jax.vmap(lambda x: score_pose(mask, m.spec, th, x, m.q_params).feasible)(ws)
+        ok = feasible(m, jnp.broadcast_to(mask, (n_w, *mask.shape)),
+                      jnp.broadcast_to(th, (n_w,)), ws)
         run = jnp.cumprod(ok.astype(jnp.int32)) > 0  # feasible all the way from w
         j = jnp.maximum(jnp.sum(run) - 1, 0)
         return jnp.where(ok[0], jnp.minimum(ws[j] + m.tighten_slack, w), w)
