@@ -159,6 +159,50 @@ def test_random_objects_are_hull_consistent(client):
         scene.close()
 
 
+def _uv_sphere_obj(path, r=0.02, n=10, stretch=(1.0, 1.0, 1.0)):
+    """A UV sphere (radius r m, n rings; axes scaled by ``stretch``: an ellipsoid) as an OBJ."""
+    rings = [(math.sin(math.pi * i / n), math.cos(math.pi * i / n)) for i in range(1, n)]
+    v = [(0.0, 0.0, r)] + [(r * s * math.cos(2 * math.pi * j / n), r * s * math.sin(
+        2 * math.pi * j / n), r * c) for s, c in rings for j in range(n)] + [(0.0, 0.0, -r)]
+    ring = lambda i, j: 2 + i * n + j % n  # noqa: E731  (1-based OBJ indices)
+    f = [(1, ring(0, j + 1), ring(0, j)) for j in range(n)]
+    f += [t for i in range(n - 2) for j in range(n) for t in (
+        (ring(i, j), ring(i, j + 1), ring(i + 1, j + 1)), (ring(i, j), ring(i + 1, j + 1),
+                                                           ring(i + 1, j)))]
+    last = len(v)
+    f += [(last, ring(n - 2, j), ring(n - 2, j + 1)) for j in range(n)]
+    with open(path, "w") as fh:
+        fh.writelines(f"v {a * stretch[0]:.6f} {b * stretch[1]:.6f} {c * stretch[2]:.6f}\n"
+                      for a, b, c in v)
+        fh.writelines(f"f {a} {c} {b}\n" for a, b, c in f)  # counter-clockwise from outside
+
+
+def test_a_folder_mesh_is_seen_as_it_collides(tmp_path, monkeypatch):
+    """The camera sees a mesh object's collision geometry (its V-HACD hulls): the mask's area
+    equals the collision hull's footprint. (With the mesh itself as the visual the mask was
+    4.7 % smaller than the footprint on this ball: the hulls stand 1–2 mm outside the mesh,
+    and tight grasps hit what the camera never showed.)"""
+    from scipy.spatial import ConvexHull
+
+    from hybgrax.sim.trials import Scene, SimParams
+
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    _uv_sphere_obj(str(tmp_path / "ball.obj"))
+    (obj,) = folder_objects(str(tmp_path))
+    scene = Scene(SimParams())
+    try:
+        obs = scene.setup([obj], seed=0)
+        b = obs.target
+        area_img = (obs.frame.seg == b).sum() / obs.camera.px_per_m ** 2
+        v = np.asarray(p.getMeshData(b, physicsClientId=scene.client)[1])
+        pos, orn = p.getBasePositionAndOrientation(b, physicsClientId=scene.client)
+        rot = np.asarray(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        area_hull = ConvexHull((v @ rot.T + pos)[:, :2]).volume
+        assert abs(area_img / area_hull - 1) < 0.025, area_img / area_hull
+    finally:
+        scene.close()
+
+
 def test_folder_reports_broken_files(tmp_path, client, monkeypatch):
     monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
     write_box_urdf(str(tmp_path / "good_box.urdf"), (0.04, 0.03, 0.03))

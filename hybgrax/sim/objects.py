@@ -21,7 +21,13 @@
 * a folder: every ``*.urdf``, ``*.obj`` and ``*.stl`` in it (not recursive), category = file stem.
   Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``hybgrax.cache``:
   ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded
-  with ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg. V-HACD
+  with ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg. The
+  camera sees the decomposition too (its hulls are the visual shape): V-HACD's hulls stand
+  1–2.3 mm outside the mesh (measured on robosuite's six grocery meshes: bottle, bread, can,
+  cereal, lemon, milk), so with the mesh itself as the visual the gripper hit geometry the
+  camera never showed, and a grasp planned with a 1–2 mm clearance collided (``hybgrax eval
+  sim --objects DIR``: 7 of 240 trials over 2f–4f-v1, 6 of them on the milk carton; none
+  with the hulls seen, and 12 failures → 0). A real camera sees what the gripper hits. V-HACD
   runs in a subprocess because pybullet 3.2.7's ``p.vhacd`` segfaults on some meshes (e.g.
   ``random_urdfs/009``); when it fails the mesh is used hull-consistent, with a warning naming the
   file.
@@ -224,10 +230,10 @@ def _load_object(obj, client, position, orientation):
                 return _check_size(obj, client, hull_body(
                     visual, [obj.scale] * 3, obj.mass, [0.2, 0.5, 0.8, 1], client, position,
                     orientation))
-            s = [obj.scale] * 3
+            s = [obj.scale] * 3  # seen as it collides: the decomposition is also the visual
             cs = p.createCollisionShape(p.GEOM_MESH, fileName=col, meshScale=s,
                                         physicsClientId=client)
-            vs = p.createVisualShape(p.GEOM_MESH, fileName=visual, meshScale=s,
+            vs = p.createVisualShape(p.GEOM_MESH, fileName=col, meshScale=s,
                                      rgbaColor=[0.2, 0.5, 0.8, 1], physicsClientId=client)
             if cs < 0:
                 raise ObjectLoadError(f"{obj.path}: pybullet could not make a collision shape")
