@@ -140,23 +140,29 @@ def test_named_objects_exist_and_load(client):
         named_objects(["no_such_thing"])
 
 
-def test_random_objects_are_hull_consistent(client):
-    """The camera sees what collides: mask area equals the hull's footprint."""
+def _seen_over_collision_area(objects, seed):
+    """The settled target's mask area over its collision mesh's footprint (convex hull of the
+    vertices seen from above), in a fresh ``Scene``."""
+    from scipy.spatial import ConvexHull
+
     from hybgrax.sim.trials import Scene, SimParams
 
     scene = Scene(SimParams())
     try:
-        obs = scene.setup(random_objects("test")[:1], seed=3)
+        obs = scene.setup(objects, seed=seed)
         b = obs.target
         area_img = (obs.frame.seg == b).sum() / obs.camera.px_per_m ** 2
         v = np.asarray(p.getMeshData(b, physicsClientId=scene.client)[1])
         pos, orn = p.getBasePositionAndOrientation(b, physicsClientId=scene.client)
         rot = np.asarray(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
-        from scipy.spatial import ConvexHull
-        area_hull = ConvexHull((v @ rot.T + pos)[:, :2]).volume
-        assert abs(area_img - area_hull) / area_hull < 0.05
+        return area_img / ConvexHull((v @ rot.T + pos)[:, :2]).volume
     finally:
         scene.close()
+
+
+def test_random_objects_are_hull_consistent(client):
+    """The camera sees what collides: mask area equals the hull's footprint."""
+    assert abs(_seen_over_collision_area(random_objects("test")[:1], 3) - 1) < 0.05
 
 
 def _uv_sphere_obj(path, r=0.02, n=10, stretch=(1.0, 1.0, 1.0)):
@@ -182,25 +188,10 @@ def test_a_folder_mesh_is_seen_as_it_collides(tmp_path, monkeypatch):
     equals the collision hull's footprint. (With the mesh itself as the visual the mask was
     4.7 % smaller than the footprint on this ball: the hulls stand 1–2 mm outside the mesh,
     and tight grasps hit what the camera never showed.)"""
-    from scipy.spatial import ConvexHull
-
-    from hybgrax.sim.trials import Scene, SimParams
-
     monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
     _uv_sphere_obj(str(tmp_path / "ball.obj"))
-    (obj,) = folder_objects(str(tmp_path))
-    scene = Scene(SimParams())
-    try:
-        obs = scene.setup([obj], seed=0)
-        b = obs.target
-        area_img = (obs.frame.seg == b).sum() / obs.camera.px_per_m ** 2
-        v = np.asarray(p.getMeshData(b, physicsClientId=scene.client)[1])
-        pos, orn = p.getBasePositionAndOrientation(b, physicsClientId=scene.client)
-        rot = np.asarray(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
-        area_hull = ConvexHull((v @ rot.T + pos)[:, :2]).volume
-        assert abs(area_img / area_hull - 1) < 0.025, area_img / area_hull
-    finally:
-        scene.close()
+    ratio = _seen_over_collision_area(folder_objects(str(tmp_path)), 0)
+    assert abs(ratio - 1) < 0.025, ratio
 
 
 def test_folder_reports_broken_files(tmp_path, client, monkeypatch):
