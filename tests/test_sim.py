@@ -210,6 +210,40 @@ def test_folder_reports_broken_files(tmp_path, client, monkeypatch):
         folder_objects(str(tmp_path / "cache"))
 
 
+def test_a_folder_of_per_object_folders_is_read_as_ycb_and_shapenet_lay_them_out(
+        tmp_path, client, monkeypatch):
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    root = tmp_path / "objects"
+    for sub in ("google_16k", "poisson", "tsdf"):  # YCB: several scans, the 16k one is meant
+        (root / "002_can" / sub).mkdir(parents=True)
+        _uv_sphere_obj(str(root / "002_can" / sub / "textured.obj"), r=0.02 if sub ==
+                       "google_16k" else 0.03)
+    (root / "chair_1" / "models").mkdir(parents=True)  # ShapeNetCore v2
+    _uv_sphere_obj(str(root / "chair_1" / "models" / "model_normalized.obj"))
+    (root / "box").mkdir()
+    write_box_urdf(str(root / "box" / "box.urdf"), (0.04, 0.03, 0.03))
+    (root / "two").mkdir()  # undecided: kept, and refused by name when loaded
+    for n in ("a.obj", "b.obj"):
+        _uv_sphere_obj(str(root / "two" / n))
+    (root / "empty").mkdir()
+    (root / "notes").mkdir()
+    (root / "notes" / "readme.txt").write_text("no object here")
+    _uv_sphere_obj(str(root / "loose.obj"))
+    (root / "cache").mkdir()
+    monkeypatch.setenv("HYBGRAX_CACHE", str(root / "cache"))  # its own cache is no object
+    _uv_sphere_obj(str(root / "cache" / "x_vhacd.obj"))
+    objs = {o.name: o for o in object_set(str(root))}
+    assert sorted(objs) == ["002_can", "box", "chair_1", "loose", "two"]
+    assert objs["002_can"].path.endswith(os.path.join("google_16k", "textured.obj"))
+    assert objs["chair_1"].path.endswith("model_normalized.obj") and objs["chair_1"].kind == "mesh"
+    assert objs["box"].kind == "urdf" and objs["002_can"].category == "002_can"
+    assert load_object(objs["box"], client) >= 0
+    with pytest.raises(ObjectLoadError, match=r"two: holds several object files \(a.obj, b.obj\)"):
+        load_object(objs["two"], client)
+    with pytest.raises(ValueError, match="or its subfolders"):
+        folder_objects(str(root / "empty"))
+
+
 def test_stl_mesh_is_converted_and_scaled(tmp_path, client, monkeypatch):
     monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
     # a 40 mm cube as an ASCII STL, in millimetres

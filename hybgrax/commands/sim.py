@@ -201,7 +201,8 @@ def register(sub) -> None:
                  help_="random-test, random-val, random-train, random, household-dev, "
                        "household-test, household (a subset after a colon: "
                        "household-dev:frame, household-test:mug,bowl), named, a named "
-                       "object, or a folder of URDF/OBJ/STL files")
+                       "object, or a folder of URDF/OBJ/STL files or of per-object "
+                       "subfolders (YCB, ShapeNet)")
     e.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     e.add_argument("--method", default="hybgrasp",
                    help="from the RGB-D image alone (hybgrax.eval.rgbd): hybgrasp (default), "

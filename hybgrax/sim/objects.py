@@ -18,7 +18,9 @@
   gripper opens) and ``mug`` at 0.8 (its body is 10 cm wide).
 * ``household-dev`` / ``household-test`` / ``household``: full-size kitchen and workshop shapes
   built from primitives (``hybgrax.sim.household``); category = ``household-<family kind>``.
-* a folder: every ``*.urdf``, ``*.obj`` and ``*.stl`` in it (not recursive), category = file stem.
+* a folder: every ``*.urdf``, ``*.obj`` and ``*.stl`` in it, and one object per subfolder
+  (``folder_objects``: YCB's, ShapeNet's and similar per-object layouts); category = the file
+  stem or the subfolder's name.
   Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``hybgrax.cache``:
   ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded
   with ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg. The
@@ -45,6 +47,7 @@ import warnings
 from typing import NamedTuple
 
 import numpy as np
+from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p, pybullet_data, quiet
 from hybgrax.sim.meshes import (COLLISION_MARGIN, ObjectLoadError, convex_decomposition,
                                 hull_body, obj_vertices, stl_to_obj, urdf_mesh)
@@ -52,7 +55,8 @@ from hybgrax.sim.meshes import (COLLISION_MARGIN, ObjectLoadError, convex_decomp
 __all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects",
            "named_objects",
            "folder_objects", "object_set", "load_object", "size_category", "NAMED_OBJECTS",
-           "OBJECT_SETS", "stl_to_obj", "write_box_urdf", "mesh_extent"]
+           "OBJECT_SETS", "stl_to_obj", "write_box_urdf", "mesh_extent", "object_file",
+           "KNOWN_MESHES"]
 
 DATA = pybullet_data.getDataPath()
 MIN_EXTENT, MAX_EXTENT = 0.003, 0.40  # m
@@ -127,24 +131,70 @@ def named_objects(names=None) -> list[ObjectSpec]:
 OBJECT_FILE_TYPES = (".urdf", ".obj", ".stl")  # what an object set's files may be
 
 
+# the mesh a per-object folder of a public object set means, by its path inside the folder
+# (YCB's 16k-point scan, ShapeNetCore v2, ShapeNetCore v1, a textured scan), first match wins
+KNOWN_MESHES = ("google_16k/textured.obj", "models/model_normalized.obj", "model.obj",
+                "textured.obj")
+
+
+def _object_files(folder: str) -> list[str]:
+    """Every object file under ``folder`` (any depth, hidden entries skipped), sorted."""
+    out = []
+    for root, dirs, files in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        out += [os.path.join(root, f) for f in sorted(files) if not f.startswith(".")
+                and os.path.splitext(f)[1].lower() in OBJECT_FILE_TYPES]
+    return out
+
+
+def object_file(folder: str) -> str | None:
+    """The one object a per-object folder holds (at any depth): its only URDF; else its
+    only mesh; else the first of ``KNOWN_MESHES`` it has. None when that does not decide."""
+    files = _object_files(folder)
+    urdfs = [f for f in files if f.lower().endswith(".urdf")]
+    if urdfs:
+        return urdfs[0] if len(urdfs) == 1 else None
+    if len(files) == 1:
+        return files[0]
+    rel = {os.path.relpath(f, folder).replace(os.sep, "/"): f for f in files}
+    for known in KNOWN_MESHES:
+        hits = [f for r, f in rel.items() if r == known or r.endswith("/" + known)]
+        if len(hits) == 1:
+            return hits[0]
+    return None
+
+
 def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0.1
                    ) -> list[ObjectSpec]:
-    """Every URDF / OBJ / STL file directly in ``folder`` (sorted by name)."""
+    """Every URDF / OBJ / STL file directly in ``folder``, then one object per subfolder that
+    holds object files at any depth (``object_file``: the layout of YCB, ShapeNet and most
+    downloaded object sets, ``ycb/002_master_chef_can/google_16k/textured.obj``), named after
+    the subfolder; sorted by name. A subfolder whose object is not decided (several URDFs,
+    or several meshes and none of ``KNOWN_MESHES``) is kept as an object whose loading fails
+    with a message listing its files, so that a run reports it by name."""
     if not os.path.isdir(folder):
         raise ValueError(f"object folder not found: {folder}")
     if not mesh_scale > 0 or not mesh_mass > 0:
         raise ValueError(f"scale and mass must be positive, got {mesh_scale}, {mesh_mass}")
     out = []
+    cache = os.path.realpath(os.path.dirname(cache_dir("vhacd")))  # hybgrax's own cache
     for path in sorted(glob.glob(os.path.join(folder, "*"))):
         ext = os.path.splitext(path)[1].lower()
         stem = os.path.splitext(os.path.basename(path))[0]
+        if os.path.isdir(path):
+            if os.path.realpath(path) == cache or not _object_files(path):
+                continue
+            stem, path = os.path.basename(path), object_file(path) or path
+            # an undecided folder stays a folder: a mesh object that ``load_object`` refuses
+            ext = os.path.splitext(path)[1].lower() if os.path.isfile(path) else ".obj"
         if ext == ".urdf":
             out.append(ObjectSpec(name=stem, path=path, category=stem))
         elif ext in (".obj", ".stl"):
             out.append(ObjectSpec(name=stem, path=path, kind="mesh", scale=mesh_scale,
                                   mass=mesh_mass, category=stem))
     if not out:
-        raise ValueError(f"no {', '.join(OBJECT_FILE_TYPES)} files in {folder}")
+        raise ValueError(f"no {', '.join(OBJECT_FILE_TYPES)} files in {folder} or its "
+                         f"subfolders")
     return out
 
 
@@ -212,6 +262,11 @@ def load_object(obj: ObjectSpec, client: int, position=(0, 0, 0.1), orientation=
 
 
 def _load_object(obj, client, position, orientation):
+    if os.path.isdir(obj.path):  # a per-object folder that ``object_file`` could not decide
+        files = [os.path.relpath(f, obj.path) for f in _object_files(obj.path)]
+        shown = ", ".join(files[:6]) + (f", … ({len(files)} files)" if len(files) > 6 else "")
+        raise ObjectLoadError(f"{obj.path}: holds several object files ({shown}) and none "
+                              f"of {', '.join(KNOWN_MESHES)}; keep one, or name the file")
     if not os.path.isfile(obj.path):
         raise ObjectLoadError(f"{obj.path}: file not found")
     try:
