@@ -844,3 +844,52 @@ def test_the_pipelines_opening_is_the_narrowest_feasible_one_plus_the_slack(scen
     tight = b["width_px"] - hybgrasp.tighten_slack
     assert hybgrasp.tighten and feas(b["width_px"]) and feas(tight)
     assert tight - 1.0 < hybgrasp.spec.width_min or not feas(tight - 1.0)
+
+
+def test_an_enclosing_grasp_is_widened_to_the_masks_clearance_in_numpy(hybgrasp):
+    """``rules.enclose_widths`` against a NumPy copy of its rule (``render_pose_np``'s open
+    fingers dilated ``CLEARANCE_PX``, over bare table): three 4 cm blocks, a 2f closing
+    across each. Fingers that clear the 12 px block by 1 px but not 2 are opened to the
+    first width that clears it by 2 (14 → 16 px); a pose already clear keeps its width; a
+    pose that no width up to ``enclose_widen`` clears keeps its width, and so does one that
+    only a width past ``width_max`` would clear (48 px across a 46 px block, 2f's limit 49)."""
+    from hybgrax.numpy_ref import render_pose_np, spec_to_np
+    from hybgrax.pipeline.rules import CLEARANCE_PX, enclose_widths
+
+    d = np.full((64, 272), 0.8, np.float32)
+    for c0, side in ((26, 12), (90, 12), (149, 20), (210, 46)):  # centres 31.5, 95.5, ...
+        d[26:38, c0:c0 + side] -= 0.04
+    plane = jnp.full(d.shape, 0.8)
+    xs = np.array([31.5, 95.5, 158.5, 232.5])
+    pts = GraspPeaks(x=jnp.asarray(xs), y=jnp.full(4, 31.5), theta=jnp.zeros(4),
+                     width=jnp.zeros(4), height=jnp.zeros(4), quality=jnp.zeros(4),
+                     valid=jnp.ones(4, bool))
+    theta, width = np.zeros(4, np.float32), np.array([14.0, 20.0, 14.0, 48.0], np.float32)
+    m = hybgrasp.configured(spec=get_gripper("2f"), enclose_widen=4)
+    got = np.asarray(jax.jit(enclose_widths)(
+        m, jnp.asarray(d), plane, pts, jnp.asarray(theta), jnp.asarray(width)))
+
+    fingers, _, cd = spec_to_np(m.spec)
+    up = 0.8 - d
+
+    def clear(x, w):
+        box = up[:, int(x - 31.5):int(x + 32.5)]
+        open_mask, _ = render_pose_np(fingers, None, cd, 0.0, w, 64, float(CLEARANCE_PX))
+        return box[open_mask].max() < m.tip_clearance
+
+    want = []
+    for x, w in zip(xs, width):
+        ws = [min(w + i, float(m.spec.width_max)) for i in range(5)]
+        ok = [clear(x, v) for v in ws]
+        want.append(w if ok[0] or not any(ok) else ws[ok.index(True)])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got, [16.0, 20.0, 14.0, 48.0])  # as the docstring says
+    # 0 leaves the widths alone; out of range is refused by name
+    off = jax.jit(enclose_widths)(m.configured(enclose_widen=0), jnp.asarray(d), plane, pts,
+                                  jnp.asarray(theta), jnp.asarray(width))
+    np.testing.assert_array_equal(off, width)
+    for bad in (5, -1, 1.5):
+        with pytest.raises(ValueError, match="enclose_widen"):
+            hybgrasp.configured(enclose_widen=bad)
+    with pytest.raises(ValueError, match="enclose_margin"):
+        hybgrasp.configured(enclose_margin=float("nan"))

@@ -379,10 +379,12 @@ class GAdaNextMethod:
 
 def _enclosing_height(obs, spec, x, y, theta, width, size):
     """The pipeline's enclosing rule (``hybgrax.pipeline.rules.grasp_heights``, with its
-    ``max_grasp_depth`` and ``tip_clearance`` defaults) on the frame's rendered heights at
-    world (x, y): ``max(h − max_depth, tip)`` when every open finger (dilated 1 px) is over
-    bare table (< ``tip`` high; rendered heights have no noise, so the pipeline's 3σ term is
-    0), else None (the trial's own 3 cm rule)."""
+    ``max_grasp_depth``, ``tip_clearance`` and ``enclose_margin`` defaults) on the frame's
+    rendered heights at world (x, y): ``max(h − max_depth, tip)`` when every open finger
+    (dilated ``enclose_margin`` px) is over bare table (< ``tip`` high; rendered heights have
+    no noise, so the pipeline's 3σ term is 0), else None (the trial's own 3 cm rule). The
+    pipeline's widening of such grasps (``rules.enclose_widths``) is not mirrored: an
+    oracle's opening is its own."""
     import dataclasses
 
     from hybgrax.pipeline import HybGrasp
@@ -390,9 +392,10 @@ def _enclosing_height(obs, spec, x, y, theta, width, size):
 
     defaults = {f.name: f.default for f in dataclasses.fields(HybGrasp)}
     max_depth, tip = defaults["max_grasp_depth"], defaults["tip_clearance"]
+    margin = float(defaults["enclose_margin"])
     ppm, f, cam = float(spec.px_per_m), obs.frame, obs.camera
     heights = crop_world_patch(f.height, cam, x, y, ppm, size, nearest=True, fill=0.0)
-    fingers = np.asarray(render_fingers(spec, theta, width, size, 1.0))
+    fingers = np.asarray(render_fingers(spec, theta, width, size, margin))
     if heights[fingers].max() >= tip:
         return None
     col, row = cam.world_to_pixel(x, y)

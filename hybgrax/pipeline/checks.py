@@ -48,6 +48,12 @@ def check_fields(m) -> None:
     if not (isinstance(m.tighten_slack, (int, float)) and math.isfinite(m.tighten_slack)
             and 0 <= m.tighten_slack <= 16):
         raise ValueError(f"tighten_slack must be in [0, 16] px, got {m.tighten_slack!r}")
+    if not (isinstance(m.enclose_margin, (int, float)) and math.isfinite(m.enclose_margin)
+            and 0 <= m.enclose_margin <= 8):
+        raise ValueError(f"enclose_margin must be in [0, 8] px, got {m.enclose_margin!r}")
+    if not (isinstance(m.enclose_widen, (int, np.integer)) and 0 <= m.enclose_widen <= 4):
+        raise ValueError(f"enclose_widen must be an integer in [0, 4] px (twice the "
+                         f"clearance: rules.enclose_widths), got {m.enclose_widen!r}")
     if m.point_order not in ("quality", "centre", "nearest"):
         raise ValueError(f"point_order must be 'quality', 'centre' or 'nearest', got "
                          f"{m.point_order!r}")

@@ -33,7 +33,7 @@ from hybgrax.quality import QParams
 from hybgrax.render import render_fingers, render_palm
 
 __all__ = ["MAX_WORKING_SIDE", "CLEARANCE_PX", "image_scale", "working_shape",
-           "default_margin_px", "bare_table", "grasp_heights"]
+           "default_margin_px", "bare_table", "enclose_widths", "grasp_heights"]
 
 MAX_WORKING_SIDE = 1024  # px a side at the training scale (2 m of table): ``working_shape``
 
@@ -106,6 +106,48 @@ def bare_table(m, depth, plane):
     return up < jnp.maximum(m.tip_clearance, m.bare_sigmas * noise)
 
 
+def enclose_widths(m, depth, plane, points, theta, width):
+    """Openings widened so that an enclosing grasp keeps the collision clearance where it
+    closes (``HybGrasp.enclose_widen``). An enclosing grasp (``grasp_heights``) goes lower
+    than the 3 cm the observed masks were made for, and its own test at that depth is the
+    open fingers' footprint dilated ``enclose_margin`` (1) px over bare table: against an
+    object wider below than at 3 cm (a carton under its sloping top) the fingers kept 1 px
+    where the masks give 2 (``CLEARANCE_PX``). Each pose whose fingers, dilated
+    ``CLEARANCE_PX``, are not all over bare table is opened by 1, 2, … ``enclose_widen`` px
+    (at most ``width_max``) to the first width where they are; a pose that no such width
+    clears keeps its width (and ``grasp_heights`` decides as before). Widening by at most
+    2 × ``CLEARANCE_PX`` keeps the swept band between the old and the new finger faces
+    inside the new footprint's dilation, so it too is bare table.
+
+    Chosen in physics: on the dev objects (``python experiments/tune_pipeline_dev.py
+    --trials 100 --set w4:enclose_widen=4``) 4 px gave 97.0 / 89.4 % mean SR (random-val /
+    household-dev) against 0's 96.8 / 89.4 %, CFR 0 both; on robosuite's six grocery meshes
+    seen as meshes but colliding as their 1–2.3 mm larger hulls (``experiments/README.md``,
+    "Objects we did not make", with a6175b6's one line reverted) 0 px collided 7 times in
+    240 trials over 2f–4f-v1 (SR 93.3 / 93.3 / 95.0 / 98.3 / 100 % over the five
+    grippers), 4 px gave 100 / 98.3 / 100 / 100 / 100 %. ``enclose_margin`` 2 instead
+    removed those collisions but made slips (86.7 / 90 / 90 / 95 / 100 %): it sends such
+    grasps back to the surface rule, where widening keeps them low.
+
+    Args: as ``grasp_heights`` (theta, width (n,) radians / patch px). Returns: width (n,).
+    """
+    n_w = int(m.enclose_widen) + 1
+    size, s = m.gadanext_config.size, m.patch_scale
+    up = plane - depth
+
+    def one(x, y, th, w):
+        hp = crop_patch_jax(up, x, y, s, size)
+        bare_below = jnp.maximum(m.tip_clearance, 3.0 * table_noise(
+            hp, jnp.ones(hp.shape, bool), min_height=m.min_height))
+        ws = jnp.minimum(w + jnp.arange(n_w, dtype=jnp.float32), m.spec.width_max)
+        clear = jax.vmap(lambda ww: jnp.max(jnp.where(render_fingers(
+            m.spec, th, ww, size, float(CLEARANCE_PX)), hp, -jnp.inf)) < bare_below)(ws)
+        j = jnp.argmax(clear)  # the first clear width
+        return jnp.where(clear[0] | ~clear[j], w, ws[j])
+
+    return jax.vmap(one)(points.x, points.y, theta, width)
+
+
 def grasp_heights(m, depth, plane, points, theta=None, width=None):
     """How deep each grasp goes, as a robot executes it (``RankedGrasps.height``,
     ``tip_depth``): the open fingers are lowered to ``height`` above the table, then close.
@@ -114,10 +156,10 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     (``hybgrax.depth.reach_mask``, ``hybgrax.sim.trials``), ``height = max(h −
     grasp_depth, tip_clearance)``, h the highest surface in the 3 × 3 pixels at the
     point. ``"enclose"`` (default; needs the poses ``theta``, ``width``): where every open
-    finger (its footprint dilated 1 px) comes down on bare table (lower than ``tip_clearance``,
-    the bare-table test of ``skip_bare``, or than 3σ of the sensor's noise around the patch,
-    ``hybgrax.depth.table_noise``: a stereo table never reads within 3 mm under every
-    finger; σ is 0 for rendered depth), an enclosing grasp, the fingers go as low as
+    finger (its footprint dilated ``enclose_margin`` px, 1 by default) comes down on bare
+    table (lower than ``tip_clearance``, the bare-table test of ``skip_bare``, or than 3σ of
+    the sensor's noise around the patch, ``hybgrax.depth.table_noise``: a stereo table never
+    reads within 3 mm under every finger; σ is 0 for rendered depth), an enclosing grasp, the fingers go as low as
     they can: ``tip_clearance`` above the table, at most ``max_grasp_depth`` below h, and
     with a palm no lower than ``REACH_TOLERANCE`` above what is under it less
     ``finger_height``; a small object is then gripped at its base. Any other grasp (a
@@ -131,11 +173,13 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     grasp's fingers meet nothing lower either, since they come down on bare table. h and
     the footprint read the whole image's plane (``plane``); the masks measure the table on
     a window around the patch (``local_table``), which on a real table differs by
-    millimetres.
+    millimetres. ``enclose_margin`` 2 (the masks' ``CLEARANCE_PX``) was no better on the dev
+    objects (96.6 / 89.4 % against 1 px's 96.8 / 89.4 %, ``--set m2:enclose_margin=2``): the
+    grasps it moves back to the surface rule slip more often than the 1 px ones collide.
 
     Args:
       m: the ``HybGrasp`` (its spec, gadanext_config.size, patch_scale, descend, grasp_depth,
-        max_grasp_depth, tip_clearance, finger_height).
+        max_grasp_depth, tip_clearance, finger_height, enclose_margin).
       depth: (h, w) float32 metres, the prepared image's (not levelled). plane: its
         ``image_plane``. points: GraspPeaks of (n,), prepared-image px. theta, width:
         (n,) the poses (radians, patch px), for ``"enclose"``.
@@ -158,7 +202,7 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
             hp = crop_patch_jax(up, x, y, s, size)  # the sensor's noise there (reach_mask's)
             noise = table_noise(hp, jnp.ones(hp.shape, bool), min_height=m.min_height)
             highest = lambda mask: jnp.max(jnp.where(mask, hp, -jnp.inf))  # noqa: E731
-            return (highest(render_fingers(m.spec, th, w, size, 1.0)),
+            return (highest(render_fingers(m.spec, th, w, size, m.enclose_margin)),
                     highest(render_palm(m.spec, th, size, 1.0)), noise)
 
         fingers, palm, noise = jax.vmap(under)(points.x, points.y, theta, width)

@@ -89,6 +89,8 @@ class HybGrasp:
     snap_inward: float = struct.field(pytree_node=False, default=2.0)  # points, item 4
     descend: str = struct.field(pytree_node=False, default="enclose")
     max_grasp_depth: float = struct.field(pytree_node=False, default=0.04)
+    enclose_margin: float = struct.field(pytree_node=False, default=1.0)  # rules.grasp_heights
+    enclose_widen: int = struct.field(pytree_node=False, default=4)  # rules.enclose_widths
     finger_height: float = struct.field(pytree_node=False, default=0.05)  # the simulator's
 
     # ---------------------------------------------------------------- construction
@@ -393,6 +395,9 @@ class HybGrasp:
         top = self.ranking(points, *pose[3:5])[:self.k]
         points = jax.tree.map(lambda v: v[top], points)
         pose = tuple(v[top] for v in pose)
+        if self.enclose_widen and self.descend == "enclose" and self.variant != "pm":
+            pose = (pose[0], rules.enclose_widths(self, depth, plane, points, *pose[:2]),
+                    *pose[2:])
         return self.choose(points, *pose, scale,
                            self.grasp_heights(depth, plane, points, *pose[:2]))
 
