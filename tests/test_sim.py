@@ -194,6 +194,74 @@ def test_a_folder_mesh_is_seen_as_it_collides(tmp_path, monkeypatch):
     assert abs(ratio - 1) < 0.025, ratio
 
 
+def _box_obj(path, size, low=(0.0, 0.0, 0.0), name=None, append=False):
+    """A closed box as OBJ triangles, from ``low`` to ``low + size`` in the file's frame
+    (``name``: an ``o`` group, as V-HACD writes its parts)."""
+    lo, s = np.asarray(low, float), np.asarray(size, float)
+    v = [lo + s * np.array(c) for c in np.ndindex(2, 2, 2)]
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    mode, first = ("a", 1) if append else ("w", 1), 1
+    if append:
+        first += sum(1 for line in open(path) if line.startswith("v "))
+    with open(path, mode[0]) as fh:
+        if name:
+            fh.write(f"o {name}\n")
+        fh.writelines("v %.9g %.9g %.9g\n" % tuple(x) for x in v)
+        for a, b, c, d in quads:
+            fh.write(f"f {a + first} {b + first} {c + first}\nf {a + first} {c + first} "
+                     f"{d + first}\n")
+
+
+def test_solid_centroid_weighs_the_parts_by_volume(tmp_path):
+    """``meshes.solid_centroid``: a 1 × 1 × 1 box at the origin and a 2 × 1 × 1 one at
+    x = 3…5 (two ``o`` parts): the centre of mass is at x = (1 · 0.5 + 2 · 4) / 3."""
+    from hybgrax.sim.meshes import solid_centroid
+
+    f = str(tmp_path / "two.obj")
+    _box_obj(f, (1, 1, 1), name="convex_0")
+    _box_obj(f, (2, 1, 1), low=(3, 0, 0), name="convex_1", append=True)
+    np.testing.assert_allclose(solid_centroid(f), [8.5 / 3, 0.5, 0.5], atol=1e-9)
+    _box_obj(f, (0.04, 0.02, 0.01), low=(-0.07, 0.0, 0.0))  # one part, no ``o`` line
+    np.testing.assert_allclose(solid_centroid(f), [-0.05, 0.01, 0.005], atol=1e-12)
+
+
+def test_a_folder_mesh_turns_about_its_middle_not_the_files_origin(tmp_path, monkeypatch):
+    """A folder mesh's centre of mass is its solid's centroid, not the file's origin
+    (``meshes.solid_centroid``; a downloaded mesh's origin is wherever its author put it):
+    a 4 cm cube whose file starts at a corner has its centre of mass in its middle,
+    ``Scene.setup`` sets it on the table, and a 2f grasp across its middle at the
+    pipeline's enclosing height (3 mm above the table) lifts it in every one of 8 scenes, as
+    it does the same cube centred in its file. With the centre of mass at the corner, 1 of
+    these 8 slipped (3 of seeds 0–39; the pipeline's own grasps, ``hybgrax eval sim``, 4 of
+    40)."""
+    from hybgrax.sim.trials import Grasp, Scene
+
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    for name, low in (("corner", (0, 0, 0)), ("centred", (-0.02, -0.02, -0.02))):
+        (tmp_path / name).mkdir()
+        _box_obj(str(tmp_path / name / "cube.obj"), (0.04, 0.04, 0.04), low=low)
+    spec = get_gripper("2f")
+    scene = Scene()
+    try:
+        for name in ("corner", "centred"):
+            objs = folder_objects(str(tmp_path / name))
+            lifted = []
+            for seed in range(8):
+                obs = scene.setup(objs, seed, grippers=[spec])
+                c = scene.client
+                pos, orn = p.getBasePositionAndOrientation(obs.target, physicsClientId=c)
+                lo, hi = (np.asarray(v) for v in p.getAABB(obs.target, physicsClientId=c))
+                np.testing.assert_allclose(pos[:2], (lo[:2] + hi[:2]) / 2, atol=1e-3)
+                assert -0.004 < lo[2] < 0.003, (name, seed, lo)  # on the table, not in it
+                yaw = p.getEulerFromQuaternion(orn)[2]
+                x, y = obs.target_centroid()
+                r = scene.trial(spec, Grasp(x, y, yaw, 0.058), z=0.003)
+                lifted.append(r.success)
+            assert all(lifted), (name, lifted)
+    finally:
+        scene.close()
+
+
 def test_folder_reports_broken_files(tmp_path, client, monkeypatch):
     monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
     write_box_urdf(str(tmp_path / "good_box.urdf"), (0.04, 0.03, 0.03))

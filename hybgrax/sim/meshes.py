@@ -22,7 +22,8 @@ from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p
 
 __all__ = ["ObjectLoadError", "stl_to_obj", "convex_decomposition", "obj_vertices",
-           "check_solid", "hull_body", "urdf_mesh", "COLLISION_MARGIN", "VHACD_TIMEOUT"]
+           "check_solid", "solid_centroid", "centred_mesh", "hull_body", "urdf_mesh",
+           "COLLISION_MARGIN", "VHACD_TIMEOUT"]
 
 COLLISION_MARGIN = 0.001  # m
 VHACD_TIMEOUT = 120  # s; past it the mesh's convex hull is used (with a warning)
@@ -131,6 +132,83 @@ def obj_vertices(path: str) -> np.ndarray:
         return np.asarray(verts, np.float64).reshape(-1, 3)
     except ValueError:
         raise ObjectLoadError(f"{path}: unreadable vertices") from None
+
+
+def solid_centroid(path: str) -> np.ndarray:
+    """(3,) the centre of mass of an OBJ's convex parts filled uniformly, in the file's units:
+    each part's (V-HACD writes one ``o`` group per hull) convex-hull volume and centroid,
+    volume-weighted. A part that spans no volume is left out; with none, the vertices' mean.
+
+    ``createMultiBody`` puts the centre of mass at the file's origin unless told otherwise, and
+    a downloaded mesh's origin is wherever its author put it (a corner, the base, the CAD
+    part's datum): the body then turns in the gripper about a point off its middle.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    parts, cur = [], []
+    with open(path, "rb") as fh:
+        for line in fh:
+            if line.startswith(b"o ") and cur:
+                parts.append(cur)
+                cur = []
+            elif line.startswith(b"v "):
+                cur.append(line.split()[1:4])
+    parts.append(cur)
+    vols, cents, every = [], [], []
+    for part in parts:
+        try:
+            v = np.asarray(part, np.float64).reshape(-1, 3)
+        except ValueError:
+            raise ObjectLoadError(f"{path}: unreadable vertices") from None
+        v = v[np.all(np.isfinite(v), axis=1)]
+        every.append(v)
+        if v.shape[0] < 4:
+            continue
+        try:
+            hull = ConvexHull(v)
+        except QhullError:
+            continue
+        apex = v[hull.vertices].mean(0)  # inside the hull: a fan of tetrahedra from it
+        tri = v[hull.simplices]  # (F, 3, 3)
+        tv = np.abs(np.einsum("ij,ij->i", tri[:, 0] - apex,
+                              np.cross(tri[:, 1] - apex, tri[:, 2] - apex))) / 6.0
+        if tv.sum() <= 0:
+            continue
+        vols.append(tv.sum())
+        cents.append((tv[:, None] * (tri.sum(1) + apex) / 4.0).sum(0) / tv.sum())
+    if vols:
+        return np.average(np.asarray(cents), axis=0, weights=np.asarray(vols))
+    every = np.concatenate(every)
+    if every.shape[0] == 0:
+        raise ObjectLoadError(f"{path}: mesh has no vertices")
+    return every.mean(0)
+
+
+def centred_mesh(path: str) -> str:
+    """An OBJ whose origin is its ``solid_centroid``: ``path`` itself when it already is
+    (within 1 µm of file units), else a shifted copy beside it (``*_centred.obj``, written
+    once, atomically). A body made from it has its centre of mass in the solid's middle and
+    its link frame there too. (``createMultiBody``'s ``baseInertialFramePosition`` would do
+    the first, but wraps the shape in a compound whose reported AABB is 1 mm looser a side;
+    the collision geometry is the same either way.)"""
+    com = solid_centroid(path)
+    if np.all(np.abs(com) < 1e-6):
+        return path
+    out = path[:-4] + "_centred.obj"
+    if os.path.exists(out):
+        return out
+    lines = []
+    with open(path) as fh:
+        for line in fh:
+            if line.startswith("v "):
+                x, y, z = (float(t) for t in line.split()[1:4])
+                line = f"v {x - com[0]:.9g} {y - com[1]:.9g} {z - com[2]:.9g}\n"
+            lines.append(line)
+    tmp = f"{out}.{os.getpid()}.tmp"
+    with open(tmp, "w") as fh:
+        fh.writelines(lines)
+    os.replace(tmp, out)
+    return out
 
 
 def check_solid(path: str, v: np.ndarray) -> None:

@@ -29,7 +29,11 @@
   cereal, lemon, milk), so with the mesh itself as the visual the gripper hit geometry the
   camera never showed, and a grasp planned with a 1–2 mm clearance collided (``hybgrax eval
   sim --objects DIR``: 7 of 240 trials over 2f–4f-v1, 6 of them on the milk carton; none
-  with the hulls seen, and 12 failures → 0). A real camera sees what the gripper hits. V-HACD
+  with the hulls seen, and 12 failures → 0). A real camera sees what the gripper hits. The
+  body's centre of mass and frame are the decomposition's solid centroid
+  (``meshes.centred_mesh``), not the file's origin, which a downloaded mesh may have at a
+  corner or its base: a 4 cm cube with its origin at a corner slipped from the pipeline's 2f
+  grasps 4 times in 40 (``hybgrax eval sim``), and from none once centred. V-HACD
   runs in a subprocess because pybullet 3.2.7's ``p.vhacd`` segfaults on some meshes (e.g.
   ``random_urdfs/009``); when it fails the mesh is used hull-consistent, with a warning naming the
   file.
@@ -50,7 +54,8 @@ import numpy as np
 from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p, pybullet_data, quiet
 from hybgrax.sim.meshes import (COLLISION_MARGIN, ObjectLoadError, convex_decomposition,
-                                hull_body, obj_vertices, stl_to_obj, urdf_mesh)
+                                centred_mesh, hull_body, obj_vertices, stl_to_obj,
+                                urdf_mesh)
 
 __all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects",
            "named_objects",
@@ -286,6 +291,7 @@ def _load_object(obj, client, position, orientation):
                     visual, [obj.scale] * 3, obj.mass, [0.2, 0.5, 0.8, 1], client, position,
                     orientation))
             s = [obj.scale] * 3  # seen as it collides: the decomposition is also the visual
+            col = centred_mesh(col)  # the centre of mass in the middle, not at the file's 0
             cs = p.createCollisionShape(p.GEOM_MESH, fileName=col, meshScale=s,
                                         physicsClientId=client)
             vs = p.createVisualShape(p.GEOM_MESH, fileName=col, meshScale=s,

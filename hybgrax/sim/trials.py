@@ -232,9 +232,14 @@ class Scene:
             except ObjectLoadError as e:
                 e.object_name = obj.name
                 raise
+            # the base pybullet reports and resets is the centre of mass, which a file may put
+            # off the link origin it was loaded at (duck_vhacd's by 2 cm, a folder mesh's
+            # wherever solid_centroid finds it): lift from where it is, not from 0.5 m
             lo, hi = p.getAABB(body, -1, physicsClientId=c)
-            z0 = 0.5 - lo[2] + 0.005 + 0.1 * len(self.objects)
-            p.resetBasePositionAndOrientation(body, [xy[0], xy[1], z0], orn, physicsClientId=c)
+            com = p.getBasePositionAndOrientation(body, physicsClientId=c)[0]
+            z0 = com[2] - lo[2] + 0.005 + 0.1 * len(self.objects)
+            p.resetBasePositionAndOrientation(body, [com[0], com[1], z0], orn,
+                                              physicsClientId=c)
             if prm.object_mass is not None:
                 p.changeDynamics(body, -1, mass=prm.object_mass, physicsClientId=c)
             own = p.getDynamicsInfo(body, -1, physicsClientId=c)  # the file's frictions
