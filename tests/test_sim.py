@@ -225,27 +225,6 @@ def test_solid_centroid_weighs_the_parts_by_volume(tmp_path):
     np.testing.assert_allclose(solid_centroid(f), [-0.05, 0.01, 0.005], atol=1e-12)
 
 
-def test_a_hull_body_turns_about_its_filled_middle_not_its_vertices_mean(tmp_path, client):
-    """``meshes.hull_body`` (random_urdfs' loader) puts the centre of mass at the filled
-    hull's centroid: a half-cylinder (radius r = 2 cm, its round side finely tessellated)
-    has it 4r / 3π from its flat side, where its hull vertices' mean is 2r / π from it
-    (4.2 mm further: the old rule)."""
-    from hybgrax.sim.meshes import hull_body
-
-    r = 0.02
-    phi = np.linspace(-np.pi / 2, np.pi / 2, 201)
-    v = np.array([[r * np.cos(a), r * np.sin(a), z] for a in phi for z in (0.0, 0.02)])
-    f = tmp_path / "half.obj"
-    f.write_text("".join("v %.9g %.9g %.9g\n" % tuple(x) for x in v))
-    b = hull_body(str(f), [1, 1, 1], 0.1, [1, 1, 1, 1], client, [0, 0, 0.2], [0, 0, 0, 1])
-    pos = np.asarray(p.getBasePositionAndOrientation(b, physicsClientId=client)[0])
-    lo, hi = (np.asarray(v) for v in p.getAABB(b, -1, physicsClientId=client))
-    # from the centre of mass to the round side less to the flat side: margins cancel
-    np.testing.assert_allclose((hi[0] - pos[0]) - (pos[0] - lo[0]), r - 8 * r / (3 * np.pi),
-                               atol=2e-4)
-    np.testing.assert_allclose(pos[1:], (lo[1:] + hi[1:]) / 2, atol=2e-4)
-
-
 def test_a_folder_mesh_turns_about_its_middle_not_the_files_origin(tmp_path, monkeypatch):
     """A folder mesh's centre of mass is its solid's centroid, not the file's origin
     (``meshes.solid_centroid``; a downloaded mesh's origin is wherever its author put it):

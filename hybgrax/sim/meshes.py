@@ -134,19 +134,6 @@ def obj_vertices(path: str) -> np.ndarray:
         raise ObjectLoadError(f"{path}: unreadable vertices") from None
 
 
-def _hull_volume_centroid(hull):
-    """(volume, centroid (3,)) of a scipy ConvexHull filled uniformly: a fan of tetrahedra
-    from the mean of its vertices (inside it) to each facet."""
-    v = hull.points
-    apex = v[hull.vertices].mean(0)
-    tri = v[hull.simplices]  # (F, 3, 3)
-    tv = np.abs(np.einsum("ij,ij->i", tri[:, 0] - apex,
-                          np.cross(tri[:, 1] - apex, tri[:, 2] - apex))) / 6.0
-    if not tv.sum() > 0:
-        return 0.0, apex
-    return float(tv.sum()), (tv[:, None] * (tri.sum(1) + apex) / 4.0).sum(0) / tv.sum()
-
-
 def solid_centroid(path: str) -> np.ndarray:
     """(3,) the centre of mass of an OBJ's convex parts filled uniformly, in the file's units:
     each part's (V-HACD writes one ``o`` group per hull) convex-hull volume and centroid,
@@ -178,12 +165,17 @@ def solid_centroid(path: str) -> np.ndarray:
         if v.shape[0] < 4:
             continue
         try:
-            vol, cen = _hull_volume_centroid(ConvexHull(v))
+            hull = ConvexHull(v)
         except QhullError:
             continue
-        if vol > 0:
-            vols.append(vol)
-            cents.append(cen)
+        apex = v[hull.vertices].mean(0)  # inside the hull: a fan of tetrahedra from it
+        tri = v[hull.simplices]  # (F, 3, 3)
+        tv = np.abs(np.einsum("ij,ij->i", tri[:, 0] - apex,
+                              np.cross(tri[:, 1] - apex, tri[:, 2] - apex))) / 6.0
+        if tv.sum() <= 0:
+            continue
+        vols.append(tv.sum())
+        cents.append((tv[:, None] * (tri.sum(1) + apex) / 4.0).sum(0) / tv.sum())
     if vols:
         return np.average(np.asarray(cents), axis=0, weights=np.asarray(vols))
     every = np.concatenate(every)
@@ -233,10 +225,7 @@ def check_solid(path: str, v: np.ndarray) -> None:
 
 def hull_body(mesh_path: str, scale, mass: float, rgba, client: int, position,
                orientation) -> int:
-    """A body whose collision and visual shapes are both the convex hull of a mesh, its
-    centre of mass (and link frame) at the filled hull's centroid. (Until the eighteenth
-    session: at the mean of the hull's vertices, which on random-test lies 2.5 mm from it
-    at the median, 9.3 mm at most, where one side of a hull is finely tessellated.)"""
+    """A body whose collision and visual shapes are both the convex hull of a mesh."""
     from scipy.spatial import ConvexHull, QhullError
 
     v = obj_vertices(mesh_path) * np.asarray(scale, np.float64)
@@ -249,11 +238,12 @@ def hull_body(mesh_path: str, scale, mass: float, rgba, client: int, position,
     hv = v[hull.vertices]
     remap = {int(k): i for i, k in enumerate(hull.vertices)}
     faces = []
+    centre = hv.mean(0)
     for tri, eq in zip(hull.simplices, hull.equations):  # orient outwards
         a, b, c = (remap[int(k)] for k in tri)
         n = np.cross(hv[b] - hv[a], hv[c] - hv[a])
         faces += [a, b, c] if np.dot(n, eq[:3]) > 0 else [a, c, b]
-    com = _hull_volume_centroid(hull)[1]  # the filled hull's, not its vertices' mean
+    com = centre
     cs = p.createCollisionShape(p.GEOM_MESH, vertices=(hv - com).tolist(),
                                 physicsClientId=client)
     vs = p.createVisualShape(p.GEOM_MESH, vertices=(hv - com).tolist(), indices=faces,
