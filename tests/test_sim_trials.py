@@ -415,3 +415,22 @@ def test_stereo_sensor_noise_holes_and_determinism():
     with pytest.raises(ValueError, match="sensor must be one of"):
         evaluate(named_objects(["cube_small"]), get_gripper("2f"), RuleBased(), trials=1,
                  sensor="kinect")
+
+
+def test_finger_spinning_friction_reaches_the_finger_links():
+    """``SimParams.finger_spinning_friction`` is set on every finger link (pybullet's dynamics
+    info, index 7), and the default leaves Bullet's 0: no torsional friction of the pads."""
+    from hybgrax.sim import gripper_urdf as gu
+
+    spec = get_gripper("3f-v1")
+    for value in (0.0, 0.002):
+        scene = Scene(SimParams(finger_spinning_friction=value))
+        try:
+            scene.setup(named_objects(["cube_small"]), seed=0, grippers=[spec])
+            g = scene._grippers[spec.name][0]
+            got = [p.getDynamicsInfo(g, j, physicsClientId=scene.client)[7]
+                   for j in gu.finger_joints(spec)]
+            assert len(got) == 3 and np.allclose(got, value), (value, got)
+        finally:
+            scene.close()
+    assert SimParams().finger_spinning_friction == 0.0

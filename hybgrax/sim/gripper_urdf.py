@@ -161,8 +161,10 @@ def write_gripper_urdf(spec: GripperSpec, path: str | os.PathLike | None = None,
 def load_gripper_body(spec: GripperSpec, client: int, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
                       *, finger_height: float = FINGER_HEIGHT, finger_force: float = 20.0,
                       finger_velocity: float = 0.25, friction: float = 1.0,
-                      palm_plate: bool = True) -> int:
+                      spinning_friction: float = 0.0, palm_plate: bool = True) -> int:
     """Load ``spec``'s URDF into pybullet ``client`` (fixed base) and add the finger gears.
+    ``friction`` and ``spinning_friction`` are the fingers' (Bullet combines a contact's
+    torsional friction as spin_a · μ_b + spin_b · μ_a, a length times the normal force).
 
     Returns:
       The body id; joint ``LIFT_JOINT`` is the lift, ``finger_joints(spec)`` the fingers.
@@ -179,7 +181,8 @@ def load_gripper_body(spec: GripperSpec, client: int, position=(0.0, 0.0, 0.0), 
         os.unlink(path)
     fj = finger_joints(spec)
     for j in fj:
-        p.changeDynamics(g, j, lateralFriction=friction, physicsClientId=client)
+        p.changeDynamics(g, j, lateralFriction=friction, spinningFriction=spinning_friction,
+                         physicsClientId=client)
     for j in fj[1:]:  # q_j = q_0: the fingers stay synchronised under contact
         cid = p.createConstraint(g, fj[0], g, j, p.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0],
                                  physicsClientId=client)

@@ -70,6 +70,9 @@ class SimParams:
     finger_force: float = 15.0  # N per finger
     finger_velocity: float = 0.2  # m/s
     finger_friction: float = 1.0
+    # torsional friction of the finger pads, m (× normal force; 0: Bullet's point contacts,
+    # which resist a turn about the closing line only through several contact points)
+    finger_spinning_friction: float = 0.0
     object_friction: float = 1.0
     object_mass: float | None = 0.1  # kg for every object; None keeps the files' masses
     rolling_friction: float = 1e-4  # objects, so that spheres settle
@@ -182,7 +185,8 @@ class Scene:
         g = gu.load_gripper_body(spec, self.client, finger_height=prm.finger_height,
                                  finger_force=prm.finger_force,
                                  finger_velocity=prm.finger_velocity,
-                                 friction=prm.finger_friction)
+                                 friction=prm.finger_friction,
+                                 spinning_friction=prm.finger_spinning_friction)
         self._park(g, spec, slot)
         return g
 
