@@ -434,3 +434,41 @@ def test_finger_spinning_friction_reaches_the_finger_links():
         finally:
             scene.close()
     assert SimParams().finger_spinning_friction == 0.0
+
+
+def test_a_scene_that_does_not_settle_is_dropped_again_from_the_same_seed(monkeypatch):
+    """``Scene.setup`` drops the objects again, at poses drawn next from the seed's generator,
+    when they do not settle in view (``SETTLE_DROPS`` times at most, then ``SettleError``
+    saying so). A scene that settles at once is the scene it always was."""
+    from hybgrax.sim import trials
+    from hybgrax.sim.objects import SettleError
+
+    objs = named_objects(["cube_small"])
+    scene = Scene()
+    try:
+        scene.setup(objs, seed=3)
+        pos = lambda: p.getBasePositionAndOrientation(  # noqa: E731
+            scene.objects[0], physicsClientId=scene.client)[0]
+        at_once = pos()
+        real, calls = Scene._settle, []
+
+        def settle_later(self, rng):  # the first drop "rolls out of view"
+            calls.append(1)
+            if len(calls) == 1:
+                raise SettleError("rolled away")
+            return real(self, rng)
+
+        monkeypatch.setattr(Scene, "_settle", settle_later)
+        again = scene.setup(objs, seed=3)
+        assert len(calls) == 2 and len(scene.objects) == 1
+        assert np.hypot(*np.subtract(pos()[:2], at_once[:2])) > 1e-3  # a new pose
+        assert (again.frame.seg == again.target).any()  # rendered after the second drop
+        monkeypatch.setattr(Scene, "_settle", lambda self, rng: (_ for _ in ()).throw(
+            SettleError("rolled away")))
+        with pytest.raises(SettleError, match=f"{trials.SETTLE_DROPS} drops tried"):
+            scene.setup(objs, seed=3)
+        monkeypatch.setattr(Scene, "_settle", real)
+        scene.setup(objs, seed=3)
+        np.testing.assert_allclose(pos(), at_once, atol=1e-9)  # deterministic, as before
+    finally:
+        scene.close()

@@ -59,6 +59,10 @@ from hybgrax.sim.objects import (ObjectLoadError, ObjectSpec, SettleError, load_
 __all__ = ["SimParams", "Grasp", "TrialResult", "Observation", "Scene", "CAUSES"]
 
 CAUSES = ("ok", "collision", "empty", "slipped")
+# a scene whose objects do not settle in view (a tall mesh that falls over and rolls out of
+# the camera's ±15 cm, a target pushed off by clutter) is dropped again, at poses drawn
+# next from the same seed, up to this many times before ``SettleError``
+SETTLE_DROPS = 3
 
 
 @dataclass(frozen=True)
@@ -209,11 +213,11 @@ class Scene:
 
         Raises:
           ObjectLoadError: an object cannot be loaded or is degenerate; its subclass
-            SettleError: the objects did not settle (``object_name`` says which).
+            SettleError: the objects did not settle in view in ``SETTLE_DROPS`` drops
+            (``object_name`` says which).
         """
         if not objects:
             raise ValueError("a scene needs at least one object")
-        self._reset_world()
         c, prm = self.client, self.params
         from hybgrax.grippers import gripper_to_dict
         seen = {}
@@ -223,9 +227,33 @@ class Scene:
                 raise ValueError(f"two different grippers are both named {spec.name!r}; "
                                  f"give them distinct names")
             seen[spec.name] = d
-        for i, spec in enumerate({s.name: s for s in grippers}.values()):
-            self._grippers[spec.name] = (self._add_gripper(spec, i), spec)
         rng = np.random.default_rng(seed)
+        for drop in range(1, SETTLE_DROPS + 1):  # the same rng: deterministic for a seed
+            self._reset_world()
+            for i, spec in enumerate({s.name: s for s in grippers}.values()):
+                self._grippers[spec.name] = (self._add_gripper(spec, i), spec)
+            self._drop(objects, rng)
+            try:
+                self._settle(rng)
+                break
+            except SettleError as e:
+                if drop == SETTLE_DROPS:
+                    e.args = (f"{e.args[0]}; {SETTLE_DROPS} drops tried",)
+                    raise
+        self._state = p.saveState(physicsClientId=c)
+        frame = render(prm.camera, c)
+        for body, obj in zip(self.objects, objects):  # size class from the visible extent
+            rows, cols = np.nonzero(frame.seg == body)
+            ext = (max(np.ptp(rows), np.ptp(cols)) + 1) / prm.camera.px_per_m if rows.size else 0
+            self.categories.append(obj.category or size_category(ext))
+        self.obs = Observation(frame=frame, camera=prm.camera, object_ids=tuple(self.objects),
+                               target=self.objects[0])
+        return self.obs
+
+    def _drop(self, objects, rng):
+        """Load ``objects`` above the table at poses drawn from ``rng``, each set down 5 mm
+        above the last."""
+        c, prm = self.client, self.params
         self.objects, self.specs, self.categories = [], list(objects), []
         for obj in objects:
             xy = rng.uniform(-prm.drop_region, prm.drop_region, 2)
@@ -236,9 +264,9 @@ class Scene:
             except ObjectLoadError as e:
                 e.object_name = obj.name
                 raise
-            # the base pybullet reports and resets is the centre of mass, which a file may put
-            # off the link origin it was loaded at (duck_vhacd's by 2 cm, a folder mesh's
-            # wherever solid_centroid finds it): lift from where it is, not from 0.5 m
+            # the base pybullet reports and resets is the centre of mass, which a URDF's
+            # inertial origin may put off the link origin it was loaded at (teddy_vhacd's:
+            # 1.5 cm up at half scale): lift from where it is, not from 0.5 m
             lo, hi = p.getAABB(body, -1, physicsClientId=c)
             com = p.getBasePositionAndOrientation(body, physicsClientId=c)[0]
             z0 = com[2] - lo[2] + 0.005 + 0.1 * len(self.objects)
@@ -251,16 +279,6 @@ class Scene:
             p.changeDynamics(body, -1, lateralFriction=prm.object_friction,
                              rollingFriction=roll, spinningFriction=spin, physicsClientId=c)
             self.objects.append(body)
-        self._settle(rng)
-        self._state = p.saveState(physicsClientId=c)
-        frame = render(prm.camera, c)
-        for body, obj in zip(self.objects, objects):  # size class from the visible extent
-            rows, cols = np.nonzero(frame.seg == body)
-            ext = (max(np.ptp(rows), np.ptp(cols)) + 1) / prm.camera.px_per_m if rows.size else 0
-            self.categories.append(obj.category or size_category(ext))
-        self.obs = Observation(frame=frame, camera=prm.camera, object_ids=tuple(self.objects),
-                               target=self.objects[0])
-        return self.obs
 
     def _settle(self, rng):
         c, prm = self.client, self.params
