@@ -159,12 +159,12 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     finger (its footprint dilated ``enclose_margin`` px, 1 by default) comes down on bare
     table (lower than ``tip_clearance``, the bare-table test of ``skip_bare``, or than 3σ of
     the sensor's noise around the patch, ``hybgrax.depth.table_noise``: a stereo table never
-    reads within 3 mm under every finger; σ is 0 for rendered depth), an enclosing grasp, the fingers go as low as
-    they can: ``tip_clearance`` above the table, at most ``max_grasp_depth`` below h, and
-    with a palm no lower than ``REACH_TOLERANCE`` above what is under it less
-    ``finger_height``; a small object is then gripped at its base. Any other grasp (a
-    finger inside a bowl, on a handle) keeps the surface rule. Chosen on the dev objects
-    (``python experiments/tune_pipeline_dev.py --trials 100 --set
+    reads within 3 mm under every finger; σ is 0 for rendered depth), an enclosing grasp,
+    the fingers go as low as they can: ``tip_clearance`` above the table, at most
+    ``max_grasp_depth`` below h, and with a palm no lower than ``REACH_TOLERANCE`` above
+    what is under it less ``finger_height``; a small object is then gripped at its base.
+    Any other grasp (a finger inside a bowl, on a handle) keeps the surface rule. Chosen on
+    the dev objects (``python experiments/tune_pipeline_dev.py --trials 100 --set
     s:descend=surface --set e5:max_grasp_depth=0.05``), mean SR over the five grippers,
     random-val / household-dev: surface 95.4 / 94.4 %; enclose at most 4 cm below the top
     97.0 / 94.6 % (no cell lower: the small random objects' slips, gripped 3 cm below their
@@ -174,8 +174,8 @@ def grasp_heights(m, depth, plane, points, theta=None, width=None):
     the footprint read the whole image's plane (``plane``); the masks measure the table on
     a window around the patch (``local_table``), which on a real table differs by
     millimetres. ``enclose_margin`` 2 (the masks' ``CLEARANCE_PX``) was no better on the dev
-    objects (96.6 / 89.4 % against 1 px's 96.8 / 89.4 %, ``--set m2:enclose_margin=2``): the
-    grasps it moves back to the surface rule slip more often than the 1 px ones collide.
+    objects (96.6 / 89.4 % against 1 px's 96.8 / 89.4 %, ``--set m2:enclose_margin=2``), and
+    on meshes larger than they look it traded collisions for slips (``enclose_widths``).
 
     Args:
       m: the ``HybGrasp`` (its spec, gadanext_config.size, patch_scale, descend, grasp_depth,
