@@ -1,9 +1,10 @@
-"""Mesh files for the object loader: STL → OBJ, V-HACD convex decomposition (cached, in a
-subprocess), hull-consistent bodies and the single-mesh URDFs of ``random_urdfs``.
+"""Mesh files for the object loader: V-HACD convex decomposition (cached, in a subprocess) of
+OBJ files and of the STL, PLY and OFF files ``mesh_formats`` converts, hull-consistent bodies
+and the single-mesh URDFs of ``random_urdfs``.
 
 Split out of ``hybgrax.sim.objects`` (which says which objects there are and loads them); the
-rules are unchanged and documented there. ``ObjectLoadError`` lives here, the lowest module
-that raises it, and ``objects`` re-exports it.
+rules are unchanged and documented there. ``ObjectLoadError`` lives in ``mesh_formats``, the
+lowest module that raises it; this module and ``objects`` re-export it.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import struct as _struct
 import subprocess
 import sys
 import warnings
@@ -20,6 +20,7 @@ import numpy as np
 
 from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p
+from hybgrax.sim.mesh_formats import MESH_FORMATS, ObjectLoadError, stl_to_obj, to_obj
 
 __all__ = ["ObjectLoadError", "stl_to_obj", "convex_decomposition", "obj_vertices",
            "check_solid", "solid_centroid", "centred_mesh", "hull_body", "urdf_mesh",
@@ -27,45 +28,6 @@ __all__ = ["ObjectLoadError", "stl_to_obj", "convex_decomposition", "obj_vertice
 
 COLLISION_MARGIN = 0.001  # m
 VHACD_TIMEOUT = 120  # s; past it the mesh's convex hull is used (with a warning)
-
-
-class ObjectLoadError(ValueError):
-    """An object file that cannot be used; the message names the file. ``object_name`` is set
-    by ``Scene.setup`` to the ObjectSpec's name."""
-
-    object_name: str | None = None
-
-
-def stl_to_obj(stl_path: str, obj_path: str) -> None:
-    """Convert a binary or ASCII STL to a (vertex-duplicating) OBJ. Raises ObjectLoadError."""
-    with open(stl_path, "rb") as fh:
-        data = fh.read()
-    tris = None
-    if len(data) >= 84:
-        n = _struct.unpack("<I", data[80:84])[0]
-        if 84 + 50 * n == len(data) and n > 0:
-            rec = np.frombuffer(data[84:], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)),
-                                                           ("a", "<u2")]), count=n)
-            tris = rec["v"].astype(np.float64)
-    if tris is None:
-        text = data.decode("ascii", errors="replace")
-        verts = [line.split()[1:4] for line in text.splitlines()
-                 if line.strip().startswith("vertex")]
-        try:
-            v = np.asarray(verts, np.float64)
-        except ValueError:
-            v = np.zeros((0, 3))
-        if v.ndim != 2 or v.shape[0] < 3 or v.shape[0] % 3:
-            raise ObjectLoadError(f"{stl_path}: not a readable STL file")
-        tris = v.reshape(-1, 3, 3)
-    if not np.all(np.isfinite(tris)):
-        raise ObjectLoadError(f"{stl_path}: STL has non-finite vertices")
-    lines = [f"v {x:.7g} {y:.7g} {z:.7g}" for x, y, z in tris.reshape(-1, 3)]
-    lines += [f"f {3 * i + 1} {3 * i + 2} {3 * i + 3}" for i in range(tris.shape[0])]
-    tmp = obj_path + ".tmp"
-    with open(tmp, "w") as fh:
-        fh.write("\n".join(lines) + "\n")
-    os.replace(tmp, obj_path)
 
 
 def _cache_dir() -> str:
@@ -88,10 +50,10 @@ def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
         digest = hashlib.sha1(fh.read()).hexdigest()[:16]
     d = _cache_dir()
     visual = mesh_path
-    if mesh_path.lower().endswith(".stl"):
+    if os.path.splitext(mesh_path)[1].lower() in MESH_FORMATS:  # STL, PLY, OFF: made an OBJ
         visual = os.path.join(d, f"{digest}_mesh.obj")
         if not os.path.exists(visual):
-            stl_to_obj(mesh_path, visual)
+            to_obj(mesh_path, visual)
     if not _obj_has_faces(visual):
         raise ObjectLoadError(f"{mesh_path}: mesh has no faces")
     check_solid(mesh_path, obj_vertices(visual))  # before V-HACD, which can take minutes

@@ -18,7 +18,8 @@
   gripper opens) and ``mug`` at 0.8 (its body is 10 cm wide).
 * ``household-dev`` / ``household-test`` / ``household``: full-size kitchen and workshop shapes
   built from primitives (``hybgrax.sim.household``); category = ``household-<family kind>``.
-* a folder: every ``*.urdf``, ``*.obj`` and ``*.stl`` in it, and one object per subfolder
+* a folder: every ``*.urdf``, ``*.obj``, ``*.stl``, ``*.ply`` and ``*.off`` in it (the last
+  three converted to OBJ by ``hybgrax.sim.mesh_formats``), and one object per subfolder
   (``folder_objects``: YCB's, ShapeNet's and similar per-object layouts); category = the file
   stem or the subfolder's name.
   Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``hybgrax.cache``:
@@ -53,6 +54,7 @@ from typing import NamedTuple
 import numpy as np
 from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p, pybullet_data, quiet
+from hybgrax.sim.mesh_formats import MESH_FORMATS
 from hybgrax.sim.meshes import (COLLISION_MARGIN, ObjectLoadError, convex_decomposition,
                                 centred_mesh, hull_body, obj_vertices, stl_to_obj,
                                 urdf_mesh)
@@ -133,7 +135,8 @@ def named_objects(names=None) -> list[ObjectSpec]:
     return out
 
 
-OBJECT_FILE_TYPES = (".urdf", ".obj", ".stl")  # what an object set's files may be
+MESH_FILE_TYPES = (".obj",) + MESH_FORMATS  # OBJ, and what mesh_formats converts to OBJ
+OBJECT_FILE_TYPES = (".urdf",) + MESH_FILE_TYPES  # what an object set's files may be
 
 
 # the mesh a per-object folder of a public object set means, by its path inside the folder
@@ -171,10 +174,11 @@ def object_file(folder: str) -> str | None:
 
 def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0.1
                    ) -> list[ObjectSpec]:
-    """Every URDF / OBJ / STL file directly in ``folder``, then one object per subfolder that
-    holds object files at any depth (``object_file``: the layout of YCB, ShapeNet and most
-    downloaded object sets, ``ycb/002_master_chef_can/google_16k/textured.obj``), named after
-    the subfolder; sorted by name. A subfolder whose object is not decided (several URDFs,
+    """Every URDF / OBJ / STL / PLY / OFF file directly in ``folder``, then one object per
+    subfolder that holds object files at any depth (``object_file``: the layout of YCB,
+    ShapeNet and most downloaded object sets,
+    ``ycb/002_master_chef_can/google_16k/textured.obj``), named after the subfolder; sorted by
+    name. A subfolder whose object is not decided (several URDFs,
     or several meshes and none of ``KNOWN_MESHES``) is kept as an object whose loading fails
     with a message listing its files, so that a run reports it by name."""
     if not os.path.isdir(folder):
@@ -194,7 +198,7 @@ def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0
             ext = os.path.splitext(path)[1].lower() if os.path.isfile(path) else ".obj"
         if ext == ".urdf":
             out.append(ObjectSpec(name=stem, path=path, category=stem))
-        elif ext in (".obj", ".stl"):
+        elif ext in MESH_FILE_TYPES:
             out.append(ObjectSpec(name=stem, path=path, kind="mesh", scale=mesh_scale,
                                   mass=mesh_mass, category=stem))
     if not out:

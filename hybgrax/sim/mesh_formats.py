@@ -1,0 +1,298 @@
+"""Mesh files converted to OBJ for the object loader: STL, PLY and OFF.
+
+The loader hands pybullet OBJ files (its V-HACD, ``p.vhacd``, reads nothing else), while
+downloaded object sets come in other formats too: PLY holds the scans (the Stanford bunny,
+BigBIRD, YCB's ``google_16k/nontextured.ply``), OFF the CAD benchmarks (ModelNet, the
+Princeton Shape Benchmark). Each reader returns ``(vertices (V, 3) float64, triangles (F, 3)
+int64)``, polygons fan-triangulated; ``to_obj`` writes them as an OBJ (atomically). Whatever
+a file does not hold or holds wrongly (no faces, an index past the vertices, a non-finite
+coordinate, a truncated body) is an ``ObjectLoadError`` naming the file, never a garbage mesh.
+
+The PLY reader is written here rather than taken from a package (``plyfile``, ``trimesh``,
+``meshio``) to keep the dependencies those of the simulator; it reads the three encodings
+(ascii, binary little- and big-endian), any element and property layout (elements other than
+``vertex`` and ``face`` are skipped, as are colours and normals), a fixed-size face list in one
+NumPy read and a mixed one record by record.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import struct as _struct
+
+import numpy as np
+
+__all__ = ["ObjectLoadError", "MESH_FORMATS", "read_mesh", "read_stl", "read_ply", "read_off",
+           "to_obj", "stl_to_obj"]
+
+MESH_FORMATS = (".stl", ".ply", ".off")  # what ``to_obj`` converts
+
+
+class ObjectLoadError(ValueError):
+    """An object file that cannot be used; the message names the file. ``object_name`` is set
+    by ``Scene.setup`` to the ObjectSpec's name. (Defined here, the lowest module that raises
+    it; ``meshes`` and ``objects`` re-export it.)"""
+
+    object_name: str | None = None
+
+
+def _error(path: str, what: str) -> ObjectLoadError:
+    return ObjectLoadError(f"{path}: {what}")
+
+
+def _checked(path: str, fmt: str, v: np.ndarray, faces: list | np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Fan-triangulate ``faces`` (an (F, k) array or a list of index sequences) and check them
+    against ``v``."""
+    if isinstance(faces, np.ndarray) and faces.ndim == 2:
+        k = faces.shape[1]
+        tris = (np.stack([faces[:, [0, j, j + 1]] for j in range(1, k - 1)], 1).reshape(-1, 3)
+                if k >= 3 else np.zeros((0, 3), np.int64))
+    else:
+        tris = [(f[0], f[j], f[j + 1]) for f in faces for j in range(1, len(f) - 1)]
+        tris = np.asarray(tris, np.int64).reshape(-1, 3)
+    tris = tris.astype(np.int64)
+    if v.shape[0] == 0 or not np.all(np.isfinite(v)):
+        raise _error(path, f"{fmt} has no vertices" if v.shape[0] == 0
+                     else f"{fmt} has non-finite vertices")
+    if tris.shape[0] == 0:
+        raise _error(path, f"{fmt} has no faces (a point cloud is not an object)")
+    bad = tris[(tris < 0) | (tris >= v.shape[0])]
+    if bad.size:
+        raise _error(path, f"{fmt} face index {int(bad[0])} outside its {v.shape[0]} vertices")
+    return v, tris
+
+
+# ----------------------------------------------------------------------------------- STL
+
+def read_stl(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """A binary or ASCII STL: each triangle's three vertices (not merged)."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    tris = None
+    if len(data) >= 84:
+        n = _struct.unpack("<I", data[80:84])[0]
+        if 84 + 50 * n == len(data) and n > 0:
+            rec = np.frombuffer(data[84:], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)),
+                                                           ("a", "<u2")]), count=n)
+            tris = rec["v"].astype(np.float64)
+    if tris is None:
+        text = data.decode("ascii", errors="replace")
+        verts = [line.split()[1:4] for line in text.splitlines()
+                 if line.strip().startswith("vertex")]
+        try:
+            v = np.asarray(verts, np.float64)
+        except ValueError:
+            v = np.zeros((0, 3))
+        if v.ndim != 2 or v.shape[0] < 3 or v.shape[0] % 3:
+            raise _error(path, "not a readable STL file")
+        tris = v.reshape(-1, 3, 3)
+    v = tris.reshape(-1, 3)
+    return _checked(path, "STL", v, np.arange(v.shape[0]).reshape(-1, 3))
+
+
+# ----------------------------------------------------------------------------------- PLY
+
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2",
+              "int16": "i2", "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4",
+              "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4", "double": "f8",
+              "float64": "f8"}
+
+
+def _ply_header(path: str, data: bytes):
+    """(encoding, [(element, count, [(property, type | (count type, item type))])], body
+    offset)."""
+    end = re.search(rb"end_header\r?\n", data[:1 << 16])
+    if not data.startswith(b"ply") or end is None:
+        raise _error(path, "not a PLY file (no 'ply' … 'end_header' header)")
+    encoding, elements = None, []
+    for line in data[:end.start()].decode("ascii", errors="replace").splitlines()[1:]:
+        w = line.split()
+        if not w or w[0] in ("comment", "obj_info"):
+            continue
+        try:
+            if w[0] == "format":
+                encoding = w[1]
+            elif w[0] == "element":
+                elements.append((w[1], int(w[2]), []))
+            elif w[0] == "property" and w[1] == "list":
+                elements[-1][2].append((w[4], (_PLY_TYPES[w[2]], _PLY_TYPES[w[3]])))
+            elif w[0] == "property":
+                elements[-1][2].append((w[2], _PLY_TYPES[w[1]]))
+            else:
+                raise ValueError
+        except (IndexError, KeyError, ValueError):
+            raise _error(path, f"PLY header line {line.strip()!r} not understood") from None
+    if encoding not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise _error(path, f"PLY format {encoding!r} not one of ascii, binary_little_endian, "
+                           f"binary_big_endian")
+    return encoding, elements, end.end()
+
+
+def _ply_binary(path, data, offset, elements, order):
+    """{element: structured array, or a list of records when its lists vary in length}."""
+    out = {}
+
+    def take(name, dt, n=1):  # n items of dt at the offset, which moves past them
+        nonlocal offset
+        dt = np.dtype(dt)
+        if offset + n * dt.itemsize > len(data):
+            raise _error(path, f"PLY body ends inside element {name!r}")
+        a = np.frombuffer(data, dt, n, offset)
+        offset += n * dt.itemsize
+        return a
+
+    for name, count, props in elements:
+        if count == 0:
+            out[name] = []
+            continue
+        # one record's layout, each list as long as the first record's (all of them, in the
+        # usual all-triangles file: then the element is one NumPy read)
+        fields, at = [], offset
+        for pn, t in props:
+            if isinstance(t, tuple):
+                if at + np.dtype(t[0]).itemsize > len(data):
+                    raise _error(path, f"PLY body ends inside element {name!r}")
+                n = int(np.frombuffer(data, order + t[0], 1, at)[0])
+                fields += [(pn + "#", order + t[0]), (pn, order + t[1], (n,))]
+                at += np.dtype(t[0]).itemsize + n * np.dtype(t[1]).itemsize
+            else:
+                fields.append((pn, order + t))
+                at += np.dtype(t).itemsize
+        dt = np.dtype(fields)
+        if offset + dt.itemsize * count <= len(data):
+            rec = np.frombuffer(data, dt, count, offset)
+            if all(np.all(rec[f[0] + "#"] == f[2][0]) for f in fields if len(f) == 3):
+                out[name] = rec
+                offset += dt.itemsize * count
+                continue
+        records = []  # lists of several lengths: record by record
+        for _ in range(count):
+            rec = {}
+            for pn, t in props:
+                if isinstance(t, tuple):
+                    rec[pn] = take(name, order + t[1], int(take(name, order + t[0])[0]))
+                else:
+                    rec[pn] = take(name, order + t)[0]
+            records.append(rec)
+        out[name] = records
+    return out
+
+
+def _ply_ascii(path, data, offset, elements):
+    lines = iter(data[offset:].decode("ascii", errors="replace").splitlines())
+    out = {}
+    for name, count, props in elements:
+        records = []
+        for _ in range(count):
+            w = next((ln.split() for ln in lines if ln.strip()), None)
+            if w is None:
+                raise _error(path, f"PLY body ends inside element {name!r}")
+            rec, i = {}, 0
+            try:
+                for pn, t in props:
+                    if isinstance(t, tuple):
+                        n = int(w[i])
+                        rec[pn] = np.asarray(w[i + 1:i + 1 + n], np.float64)
+                        if rec[pn].shape[0] != n:
+                            raise ValueError
+                        i += 1 + n
+                    else:
+                        rec[pn] = float(w[i])
+                        i += 1
+            except (IndexError, ValueError):
+                raise _error(path, f"PLY {name} line {' '.join(w)!r} does not match the "
+                                   f"header") from None
+            records.append(rec)
+        out[name] = records
+    return out
+
+
+def read_ply(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """A PLY mesh: ``vertex`` x, y, z and ``face`` ``vertex_indices`` (or ``vertex_index``)."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    encoding, elements, offset = _ply_header(path, data)
+    names = {e[0]: {pn for pn, _ in e[2]} for e in elements}
+    if not {"x", "y", "z"} <= names.get("vertex", set()):
+        raise _error(path, "PLY has no vertex element with x, y, z")
+    index = next((k for k in ("vertex_indices", "vertex_index") if k in names.get("face", ())),
+                 None)
+    if index is None:
+        raise _error(path, "PLY has no faces (a point cloud is not an object)")
+    body = (_ply_ascii(path, data, offset, elements) if encoding == "ascii" else
+            _ply_binary(path, data, offset, elements,
+                        "<" if encoding == "binary_little_endian" else ">"))
+    vert, face = body["vertex"], body["face"]
+    if isinstance(vert, np.ndarray):
+        v = np.stack([vert[c].astype(np.float64) for c in "xyz"], 1)
+    else:
+        v = np.asarray([[r[c] for c in "xyz"] for r in vert], np.float64).reshape(-1, 3)
+    if isinstance(face, np.ndarray):
+        faces = face[index].astype(np.int64)
+    else:
+        faces = [np.asarray(r[index]) for r in face]
+        if any(np.any(f != np.round(f)) for f in faces):
+            raise _error(path, "PLY face indices are not integers")
+        faces = [f.astype(np.int64) for f in faces]
+    return _checked(path, "PLY", v, faces)
+
+
+# ----------------------------------------------------------------------------------- OFF
+
+def read_off(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """An OFF mesh (``OFF``, ``COFF``, ``NOFF``…; ``#`` comments; ModelNet's header run into the
+    counts, ``OFF490 518 0``, is read too). Colours after a face's indices are ignored."""
+    with open(path, "rb") as fh:
+        text = fh.read().decode("ascii", errors="replace")
+    lines = [ln.split("#", 1)[0].split() for ln in text.splitlines()]
+    lines = [w for w in lines if w]
+    m = re.fullmatch(r"(ST)?(C)?(N)?(4)?OFF(.*)", lines[0][0]) if lines else None
+    if m is None or m.group(4):
+        raise _error(path, "not an OFF file (its first word is not OFF, COFF, NOFF …)")
+    head = ([m.group(5)] if m.group(5) else []) + lines[0][1:]
+    rest = lines[1:]
+    if not head:
+        head, rest = (rest[0], rest[1:]) if rest else ([], [])
+    try:
+        nv, nf = int(head[0]), int(head[1])
+        v = np.asarray([w[:3] for w in rest[:nv]], np.float64).reshape(-1, 3)
+        faces = [[int(i) for i in w[1:1 + int(w[0])]] for w in rest[nv:nv + nf]]
+        short = [f for f, w in zip(faces, rest[nv:nv + nf]) if len(f) != int(w[0])]
+    except (IndexError, ValueError):
+        raise _error(path, "OFF counts, vertices or faces not readable") from None
+    if v.shape[0] != nv or len(faces) != nf or short:
+        raise _error(path, f"OFF says {nv} vertices and {nf} faces; the file holds "
+                           f"{v.shape[0]} and {len(faces) - len(short)}")
+    return _checked(path, "OFF", v, faces)
+
+
+# ----------------------------------------------------------------------------------- OBJ
+
+def read_mesh(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles of an STL, PLY or OFF file (by its extension)."""
+    ext = os.path.splitext(path)[1].lower()
+    readers = {".stl": read_stl, ".ply": read_ply, ".off": read_off}
+    if ext not in readers:
+        raise _error(path, f"no reader for {ext!r} (converted: {', '.join(MESH_FORMATS)})")
+    return readers[ext](path)
+
+
+def to_obj(mesh_path: str, obj_path: str) -> None:
+    """Convert an STL, PLY or OFF file to an OBJ at ``obj_path`` (written atomically)."""
+    _write_obj(*read_mesh(mesh_path), obj_path)
+
+
+def _write_obj(v: np.ndarray, tris: np.ndarray, obj_path: str) -> None:
+    lines = [f"v {x:.7g} {y:.7g} {z:.7g}" for x, y, z in v]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in tris]
+    tmp = f"{obj_path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    os.replace(tmp, obj_path)
+
+
+def stl_to_obj(stl_path: str, obj_path: str) -> None:
+    """Convert a binary or ASCII STL to a (vertex-duplicating) OBJ. Raises ObjectLoadError."""
+    _write_obj(*read_stl(stl_path), obj_path)

@@ -1,0 +1,141 @@
+"""PLY and OFF object files (``hybgrax.sim.mesh_formats``): read against a hand-built cube in
+every encoding and layout the readers claim, refused by name when broken, and loaded into
+pybullet from an object folder at the cube's size."""
+
+import struct
+
+import numpy as np
+import pytest
+
+from hybgrax.sim.mesh_formats import ObjectLoadError, read_off, read_ply, to_obj
+from hybgrax.sim.objects import load_object, object_set
+
+# a 2 × 3 × 4 box: 8 corners, faces as quads except the top, which is split in two triangles,
+# so that a file holds polygons of two sizes
+CORNERS = np.array([[x, y, z] for x in (0, 2) for y in (0, 3) for z in (0, 4)], float)
+FACES = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7), (1, 7, 3)]
+
+
+def _fan(faces):
+    """The expected triangles, fan-triangulated in plain Python."""
+    return np.array([(f[0], f[j], f[j + 1]) for f in faces for j in range(1, len(f) - 1)])
+
+
+def _ply(path, encoding, faces=FACES, corners=CORNERS, count_type="uchar", extra=True):
+    """Write the box as PLY; ``extra`` adds a normal and a colour per vertex, an ``edge``
+    element between vertices and faces, and a per-face flag after the index list."""
+    head = [f"ply", f"format {encoding} 1.0", "comment hand-built box",
+            f"element vertex {len(corners)}", "property float x", "property float y",
+            "property double z"]
+    if extra:
+        head += ["property float nx", "property uchar red"]
+        head += ["element edge 2", "property int vertex1", "property int vertex2"]
+    head += [f"element face {len(faces)}", f"property list {count_type} int vertex_indices"]
+    if extra:
+        head += ["property uchar flag"]
+    head += ["end_header"]
+    out = ("\n".join(head) + "\n").encode()
+    if encoding == "ascii":
+        rows = [" ".join(f"{c:g}" for c in v) + (" 0.5 200" if extra else "") for v in corners]
+        rows += ["0 1", "2 3"] if extra else []
+        rows += [f"{len(f)} " + " ".join(map(str, f)) + (" 7" if extra else "") for f in faces]
+        out += ("\n".join(rows) + "\n").encode()
+    else:
+        o = "<" if encoding == "binary_little_endian" else ">"
+        ct = {"uchar": "B", "int": "i"}[count_type]
+        for v in corners:
+            out += struct.pack(o + "ffd", *v) + (struct.pack(o + "fB", 0.5, 200) if extra else b"")
+        out += struct.pack(o + "iiii", 0, 1, 2, 3) if extra else b""
+        for f in faces:
+            out += struct.pack(o + ct + "i" * len(f), len(f), *f)
+            out += struct.pack(o + "B", 7) if extra else b""
+    path.write_bytes(out)
+    return str(path)
+
+
+@pytest.mark.parametrize("encoding", ["ascii", "binary_little_endian", "binary_big_endian"])
+@pytest.mark.parametrize("extra", [False, True])
+def test_a_ply_box_reads_as_its_corners_and_fanned_faces(tmp_path, encoding, extra):
+    v, tris = read_ply(_ply(tmp_path / "box.ply", encoding, extra=extra))
+    np.testing.assert_array_equal(v, CORNERS)
+    np.testing.assert_array_equal(tris, _fan(FACES))
+
+
+@pytest.mark.parametrize("encoding", ["binary_little_endian", "binary_big_endian"])
+def test_a_binary_ply_of_triangles_only_is_read_in_one_block(tmp_path, encoding):
+    """All faces of one size (the fast path: one structured read), with an ``int`` count."""
+    faces = [tuple(t) for t in _fan(FACES)]
+    v, tris = read_ply(_ply(tmp_path / "tri.ply", encoding, faces=faces, count_type="int"))
+    np.testing.assert_array_equal(tris, np.array(faces))
+    np.testing.assert_array_equal(v, CORNERS)
+
+
+def test_an_off_box_reads_in_its_header_variants(tmp_path):
+    body = [" ".join(f"{c:g}" for c in v) for v in CORNERS]
+    faces = [f"{len(f)} " + " ".join(map(str, f)) for f in FACES]
+    files = {
+        "plain.off": ["OFF", "# a comment", f"{len(CORNERS)} {len(FACES)} 0", *body, *faces],
+        "modelnet.off": [f"OFF{len(CORNERS)} {len(FACES)} 0", *body, *faces],  # run together
+        "colour.off": ["COFF", f"{len(CORNERS)} {len(FACES)} 0",
+                       *(b + " 255 0 0 255" for b in body), *(f + " 1 0 0" for f in faces)],
+    }
+    for name, lines in files.items():
+        (tmp_path / name).write_text("\n".join(lines) + "\n")
+        v, tris = read_off(str(tmp_path / name))
+        np.testing.assert_array_equal(v, CORNERS, err_msg=name)
+        np.testing.assert_array_equal(tris, _fan(FACES), err_msg=name)
+
+
+def test_broken_mesh_files_are_refused_by_name(tmp_path):
+    cases = {
+        "index.ply": (lambda f: _ply(f, "ascii", faces=FACES + [(0, 1, 8)]), "face index 8"),
+        "cloud.ply": (lambda f: f.write_text("ply\nformat ascii 1.0\nelement vertex 1\n"
+                                             "property float x\nproperty float y\n"
+                                             "property float z\nend_header\n0 0 0\n"),
+                      "no faces"),
+        "cut.ply": (lambda f: f.write_bytes(
+            open(_ply(tmp_path / "whole.ply", "binary_little_endian"), "rb").read()[:-9]),
+            "ends inside element 'face'"),
+        "nan.ply": (lambda f: _ply(f, "ascii", corners=np.vstack([CORNERS[:-1], [np.nan] * 3])),
+                    "non-finite"),
+        "format.ply": (lambda f: f.write_text("ply\nformat ebcdic 1.0\nend_header\n"), "ebcdic"),
+        "short.off": (lambda f: f.write_text("OFF\n8 7 0\n0 0 0\n"), "says 8 vertices"),
+        "nope.off": (lambda f: f.write_text("solid box\n"), "not an OFF file"),
+    }
+    for name, (write, said) in cases.items():
+        write(tmp_path / name)
+        reader = read_ply if name.endswith(".ply") else read_off
+        with pytest.raises(ObjectLoadError, match=said) as e:
+            reader(str(tmp_path / name))
+        assert name in str(e.value)
+        with pytest.raises(ObjectLoadError, match=name):
+            to_obj(str(tmp_path / name), str(tmp_path / "out.obj"))
+        assert not (tmp_path / "out.obj").exists()
+
+
+def test_ply_and_off_objects_load_from_a_folder_at_their_size(tmp_path, monkeypatch):
+    """A folder of a PLY and an OFF file is an object set of two; each loads into pybullet
+    (converted, convex-decomposed) at the box's size and orientation at ``--scale 0.01``
+    (2 × 3 × 4 cm): its bounding box stands the same few mm outside the box on every axis
+    (V-HACD's hulls, ≤ 1 mm here, and Bullet's margins on a mesh shape)."""
+    from hybgrax.sim.bullet import p
+
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "set").mkdir()
+    _ply(tmp_path / "set" / "box_a.ply", "binary_little_endian")
+    lines = ["OFF", f"{len(CORNERS)} {len(FACES)} 0"]
+    lines += [" ".join(f"{c:g}" for c in v) for v in CORNERS]
+    lines += [f"{len(f)} " + " ".join(map(str, f)) for f in FACES]
+    (tmp_path / "set" / "box_b.off").write_text("\n".join(lines) + "\n")
+    objs = object_set(str(tmp_path / "set"), mesh_scale=0.01)
+    assert [o.name for o in objs] == ["box_a", "box_b"]
+    client = p.connect(p.DIRECT)
+    try:
+        for o in objs:
+            body = load_object(o, client)
+            lo, hi = (np.asarray(x) for x in p.getAABB(body, -1, physicsClientId=client))
+            over = hi - lo - [0.02, 0.03, 0.04]
+            assert np.all((over > 0) & (over < 0.006)), (o.name, over)
+            np.testing.assert_allclose(over, over.mean(), atol=1e-3, err_msg=o.name)
+    finally:
+        p.disconnect(client)
