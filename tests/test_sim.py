@@ -278,6 +278,31 @@ def test_folder_reports_broken_files(tmp_path, client, monkeypatch):
         folder_objects(str(tmp_path / "cache"))
 
 
+def test_an_objects_size_check_does_not_depend_on_the_pose_it_is_dropped_in(tmp_path, client):
+    """The 3 mm – 40 cm check reads the body's own extent: a 39 × 20 cm board turned 45° has
+    a 42 cm bounding box in the world and was refused at some seeds' yaws (pyvista's toy
+    airplane, 2 scenes in 10); now it loads at every yaw, and a 41 cm board at none."""
+    from hybgrax.sim.objects import MAX_EXTENT, ObjectSpec
+
+    for length, ok in ((0.39, True), (0.41, False)):
+        path = write_box_urdf(str(tmp_path / f"board_{length}.urdf"), (length, 0.2, 0.02))
+        spec = ObjectSpec(name="board", path=path, category="board")
+        for yaw in (0, 30, 45, 90):
+            orn = p.getQuaternionFromEuler((0, 0, np.radians(yaw)))
+            if ok:
+                body = load_object(spec, client, orientation=orn)
+                lo, hi = (np.asarray(v) for v in p.getAABB(body, -1, physicsClientId=client))
+                if yaw == 45:  # what the world-frame check read, and refused
+                    assert (hi - lo)[:2].max() > MAX_EXTENT
+                np.testing.assert_allclose(  # left at the pose it was given
+                    p.getBasePositionAndOrientation(body, physicsClientId=client)[1], orn,
+                    atol=1e-6)
+                p.removeBody(body, physicsClientId=client)
+            else:
+                with pytest.raises(ObjectLoadError, match="own frame"):
+                    load_object(spec, client, orientation=orn)
+
+
 def test_a_folder_of_per_object_folders_is_read_as_ycb_and_shapenet_lay_them_out(
         tmp_path, client, monkeypatch):
     monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))

@@ -315,12 +315,17 @@ def _check_size(obj: ObjectSpec, client: int, body: int) -> int:
     # Bullet's default convex margin (4 cm for shapes made from vertices) inflates the collision
     # geometry far beyond what the camera sees; keep it at 1 mm.
     p.changeDynamics(body, -1, collisionMargin=COLLISION_MARGIN, physicsClientId=client)
+    # the size in the body's own frame: at the pose it is dropped in, the bounding box of a
+    # 30 cm object turned 45° is 42 cm, and it would be refused for some seeds and not others
+    pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=client)
+    p.resetBasePositionAndOrientation(body, pos, (0, 0, 0, 1), physicsClientId=client)
     lo, hi = (np.asarray(v) for v in p.getAABB(body, -1, physicsClientId=client))
+    p.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=client)
     ext = hi - lo
     if not np.all(np.isfinite(ext)) or ext.min() < MIN_EXTENT or ext.max() > MAX_EXTENT:
         p.removeBody(body, physicsClientId=client)
-        raise ObjectLoadError(f"{obj.path}: degenerate size {np.round(ext, 4).tolist()} m "
-                              f"(allowed {MIN_EXTENT}–{MAX_EXTENT} m per axis)")
+        raise ObjectLoadError(f"{obj.path}: degenerate size {np.round(ext, 4).tolist()} m in "
+                              f"its own frame (allowed {MIN_EXTENT}–{MAX_EXTENT} m per axis)")
     return body
 
 
