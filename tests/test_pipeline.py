@@ -310,6 +310,39 @@ def test_no_grasp_on_an_empty_table_none_on_the_border_and_clear_errors(scene, h
         hybgrasp.configured(clearance=-1)
 
 
+def test_images_in_other_units_are_refused_not_guessed(scene, hybgrasp):
+    """``check_images``: RGB that is neither 8-bit nor float [0, 1], and float depth in
+    millimetres, are one-line errors; before, float 0–255 RGB (or a list of ints) saturated
+    to white and float millimetre depth gave a silent "no grasp found". Integer 0–255 RGB
+    is uint8; float [0, 1] is as uint8 / 255."""
+    from hybgrax.pipeline.grasps import check_images
+
+    rgb, depth, _ = scene
+    refused = {
+        "float rgb must lie in \\[0, 1\\], got values 0…255; divide by 255":
+            (np.broadcast_to(np.float32([0, 128, 255]), rgb.shape), depth),
+        "got int16 with values -300…": (rgb.astype(np.int16) - 300 - rgb.min(), depth),
+        "got uint16 with values": (rgb.astype(np.uint16) * 257, depth),
+        "got bool": (rgb > 100, depth),
+        "NaN": (np.where(rgb > rgb.mean(), np.nan, rgb / 255.0), depth),
+        "median valid reading is 600: in millimetres that is 0.6 m; multiply by 0.001":
+            (rgb, np.where(depth > 0, 0.6, 0) * 1000),
+        "image 1's median": (np.stack([rgb, rgb]), np.stack([depth, depth * 100])),
+    }
+    for said, (a, b) in refused.items():
+        with pytest.raises(ValueError, match=said):
+            check_images(a, b)
+    as_list = check_images(rgb.astype(np.int64).tolist(), depth)[0]
+    assert as_list.dtype == np.uint8 and np.array_equal(as_list[0], rgb)
+    unit = check_images(rgb / 255.0 + 1e-4, depth)[0]  # rounding past 1 is clipped
+    assert unit.dtype == np.float32 and unit.max() <= 1
+    holes = check_images(rgb, np.full_like(depth, np.nan))[1]  # left to "no grasp found"
+    assert np.all(np.isnan(holes))
+    g = hybgrasp(rgb.astype(np.int64).tolist(), depth.tolist())
+    ref = hybgrasp(rgb, depth)
+    np.testing.assert_allclose(np.asarray(g.x), np.asarray(ref.x))
+
+
 def test_postprocess_excludes_border_peaks():
     q = np.zeros((32, 32), np.float32)
     q[1, 16], q[16, 16] = 5.0, 1.0  # a strong peak 1 px from the border, a weak one inside

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hybgrax.images import MIN_IMAGE_SIDE, integer_depth_hint
+from hybgrax.images import DEPTH_RANGE_M, MIN_IMAGE_SIDE, guess_depth_unit, integer_depth_hint
 
 __all__ = ["RankedGrasps", "check_images"]
 
@@ -63,8 +63,16 @@ class RankedGrasps:
 
 
 def check_images(rgb, depth):
-    """(rgb (B, H, W, 3), depth (B, H, W) float32, single) from one image or a batch;
-    ValueError naming what is wrong with them."""
+    """(rgb (B, H, W, 3) uint8 or float32 [0, 1], depth (B, H, W) float32, single) from one
+    image or a batch; ValueError naming what is wrong with them.
+
+    Refused rather than guessed, because each would otherwise give a silent "no grasp" or a
+    grasp computed on a saturated image: RGB that is neither 8-bit nor float in [0, 1]
+    (float 0–255, uint16, negative values, NaN, bool; integer 0–255, e.g. from a list, is
+    taken as uint8), and float depth whose median valid reading is no tabletop camera's
+    distance (``DEPTH_RANGE_M``, as ``images.read_depth``: millimetres passed as metres).
+    Depth without a valid reading is left to the pipeline: "no grasp found".
+    """
     rgb, depth = np.asarray(rgb), np.asarray(depth)
     single = rgb.ndim == 3
     if single:
@@ -80,4 +88,46 @@ def check_images(rgb, depth):
     if not np.issubdtype(depth.dtype, np.floating):
         raise ValueError(f"depth must be float metres, got {depth.dtype} ("
                          + integer_depth_hint(depth, "multiply by {unit}") + ")")
-    return rgb, depth.astype(np.float32), single
+    return _checked_rgb(rgb), _checked_depth(depth), single
+
+
+def _checked_rgb(rgb: np.ndarray) -> np.ndarray:
+    if rgb.dtype == np.uint8:
+        return rgb
+    kind = "8-bit (uint8, 0–255) or float in [0, 1]"
+    if np.issubdtype(rgb.dtype, np.integer):
+        lo, hi = int(rgb.min()), int(rgb.max())
+        if lo < 0 or hi > 255:
+            raise ValueError(f"rgb must be {kind}; got {rgb.dtype} with values {lo}…{hi}")
+        return rgb.astype(np.uint8)
+    if not np.issubdtype(rgb.dtype, np.floating):
+        raise ValueError(f"rgb must be {kind}; got {rgb.dtype}")
+    if not np.all(np.isfinite(rgb)):
+        raise ValueError(f"rgb holds NaN or ±inf; it must be {kind}")
+    lo, hi = float(rgb.min()), float(rgb.max())
+    if lo < -RGB_SLACK or hi > 1 + RGB_SLACK:
+        hint = "; divide by 255, or pass uint8" if hi <= 255 and lo >= 0 else ""
+        raise ValueError(f"float rgb must lie in [0, 1], got values {lo:g}…{hi:g}{hint}")
+    return np.clip(rgb, 0, 1).astype(np.float32)
+
+
+RGB_SLACK = 1e-3  # float rgb this far outside [0, 1] is rounding, clipped; beyond, refused
+
+
+def _checked_depth(depth: np.ndarray) -> np.ndarray:
+    depth = depth.astype(np.float32)
+    for i, d in enumerate(depth):
+        sample = d[::4, ::4]  # 1/16 of the pixels: the median's check costs < 0.1 ms
+        sample = sample[np.isfinite(sample) & (sample > 0)]
+        if not sample.size:
+            continue  # no valid reading: the pipeline's "no grasp found"
+        med = float(np.median(sample))
+        if not DEPTH_RANGE_M[0] <= med <= DEPTH_RANGE_M[1]:
+            where = f"image {i}'s" if depth.shape[0] > 1 else "its"
+            unit = guess_depth_unit(np.round(sample).astype(np.int64))
+            hint = (f"in {unit[1]} that is {med * unit[0]:.3g} m; multiply by {unit[0]:g}"
+                    if unit else "multiply by the metres per unit it is stored in")
+            raise ValueError(f"depth must be metres from the camera, a tabletop distance "
+                             f"({DEPTH_RANGE_M[0]:g}–{DEPTH_RANGE_M[1]:g} m), but {where} "
+                             f"median valid reading is {med:g}: {hint}")
+    return depth
