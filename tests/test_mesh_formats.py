@@ -139,3 +139,53 @@ def test_ply_and_off_objects_load_from_a_folder_at_their_size(tmp_path, monkeypa
             np.testing.assert_allclose(over, over.mean(), atol=1e-3, err_msg=o.name)
     finally:
         p.disconnect(client)
+
+
+def _obj_spellings(path, relative):
+    """The box as an OBJ in the format's other spellings: ``v/vt/vn`` faces, polygons,
+    colours after a vertex, and relative (negative) indices if ``relative``."""
+    lines = ["mtllib box.mtl", "o box"] + [" ".join(f"{c:g}" for c in v) for v in CORNERS]
+    lines = lines[:2] + ["v " + ln + " 0.5 0.5 0.5" for ln in lines[2:]] + ["vt 0 0", "vn 0 0 1"]
+    for f in FACES:
+        ids = [i - len(CORNERS) if relative else i + 1 for i in f]
+        lines.append("f " + " ".join(f"{i}/1/1" for i in ids))
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def test_an_obj_reads_in_its_other_spellings(tmp_path):
+    from hybgrax.sim.mesh_formats import read_obj
+
+    for relative in (False, True):
+        v, tris = read_obj(_obj_spellings(tmp_path / "box.obj", relative))
+        np.testing.assert_array_equal(v, CORNERS)
+        np.testing.assert_array_equal(tris, _fan(FACES))
+    (tmp_path / "bad.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n")
+    with pytest.raises(ObjectLoadError, match="bad.obj: OBJ line 4"):
+        read_obj(str(tmp_path / "bad.obj"))
+
+
+def test_an_obj_with_relative_indices_is_decomposed_not_left_a_hull(tmp_path, monkeypatch):
+    """V-HACD fails on an OBJ whose faces count back from the last vertex (``f -8 -7 -5``,
+    valid OBJ, written by some exporters); the loader then fell back to the convex hull with
+    a warning, losing every concavity. It now decomposes the mesh rewritten plainly."""
+    import warnings
+
+    from hybgrax.sim.bullet import p
+    from hybgrax.sim.meshes import convex_decomposition, obj_vertices
+
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "set").mkdir()
+    _obj_spellings(tmp_path / "set" / "box.obj", relative=True)
+    client = p.connect(p.DIRECT)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # "V-HACD failed; using the mesh's convex hull"
+            body = load_object(object_set(str(tmp_path / "set"), mesh_scale=0.01)[0], client)
+        visual, col = convex_decomposition(str(tmp_path / "set" / "box.obj"), client)
+        assert col is not None and visual != str(tmp_path / "set" / "box.obj")
+        np.testing.assert_array_equal(obj_vertices(visual), CORNERS)
+        assert body >= 0
+    finally:
+        p.disconnect(client)
+

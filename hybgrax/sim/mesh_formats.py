@@ -24,7 +24,7 @@ import struct as _struct
 import numpy as np
 
 __all__ = ["ObjectLoadError", "MESH_FORMATS", "read_mesh", "read_stl", "read_ply", "read_off",
-           "to_obj", "stl_to_obj"]
+           "read_obj", "to_obj", "stl_to_obj"]
 
 MESH_FORMATS = (".stl", ".ply", ".off")  # what ``to_obj`` converts
 
@@ -270,17 +270,41 @@ def read_off(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 # ----------------------------------------------------------------------------------- OBJ
 
+def read_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """An OBJ's ``v`` and ``f`` lines in any of the format's spellings: ``f 1 2 3``, ``1/1``,
+    ``1//1``, ``1/1/1``, negative (relative) indices, polygons, colours after a vertex.
+    Used to rewrite an OBJ that V-HACD cannot read (it fails on relative indices)."""
+    verts, faces = [], []
+    with open(path, "rb") as fh:
+        for n, line in enumerate(fh, 1):
+            w = line.split()
+            try:
+                if w[:1] == [b"v"]:
+                    verts.append([float(x) for x in w[1:4]])
+                    if len(verts[-1]) != 3:
+                        raise ValueError
+                elif w[:1] == [b"f"]:
+                    ids = [int(t.split(b"/")[0]) for t in w[1:]]
+                    faces.append([i - 1 if i > 0 else len(verts) + i for i in ids])
+                    if len(ids) < 3 or 0 in ids:
+                        raise ValueError
+            except ValueError:
+                raise _error(path, f"OBJ line {n} not readable: {line.strip()[:60]!r}") from None
+    return _checked(path, "OBJ", np.asarray(verts, np.float64).reshape(-1, 3), faces)
+
+
 def read_mesh(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and triangles of an STL, PLY or OFF file (by its extension)."""
+    """Vertices and triangles of an STL, PLY, OFF or OBJ file (by its extension)."""
     ext = os.path.splitext(path)[1].lower()
-    readers = {".stl": read_stl, ".ply": read_ply, ".off": read_off}
+    readers = {".stl": read_stl, ".ply": read_ply, ".off": read_off, ".obj": read_obj}
     if ext not in readers:
-        raise _error(path, f"no reader for {ext!r} (converted: {', '.join(MESH_FORMATS)})")
+        raise _error(path, f"no reader for {ext!r} (read: {', '.join(readers)})")
     return readers[ext](path)
 
 
 def to_obj(mesh_path: str, obj_path: str) -> None:
-    """Convert an STL, PLY or OFF file to an OBJ at ``obj_path`` (written atomically)."""
+    """Convert an STL, PLY, OFF (or OBJ) file to a plain OBJ at ``obj_path`` (written
+    atomically)."""
     _write_obj(*read_mesh(mesh_path), obj_path)
 
 

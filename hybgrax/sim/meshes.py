@@ -61,26 +61,47 @@ def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
     failed = out + ".failed"
     if os.path.exists(failed):
         return visual, None
-    if not os.path.exists(out):
-        tmp = os.path.join(d, f"{digest}_{os.getpid()}_tmp.obj")
-        log = os.path.join(d, f"{digest}_{os.getpid()}.log")
-        code = ("import sys, pybullet as p; p.connect(p.DIRECT); "
-                "p.vhacd(sys.argv[1], sys.argv[2], sys.argv[3], resolution=100000)")
-        try:
-            subprocess.run([sys.executable, "-c", code, visual, tmp, log], timeout=VHACD_TIMEOUT,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        except subprocess.TimeoutExpired:
-            warnings.warn(f"{mesh_path}: V-HACD took over {VHACD_TIMEOUT} s", stacklevel=2)
-        for f in (log,):
-            if os.path.exists(f):
-                os.unlink(f)
-        if not _obj_has_faces(tmp):
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+    if not os.path.exists(out) and not _vhacd(mesh_path, visual, out):
+        if visual != mesh_path:  # made by us: nothing else to try
             open(failed, "w").close()
             return visual, None
-        os.replace(tmp, out)
+        # an OBJ as its author wrote it; V-HACD fails on relative ("f -4 -3 -2") indices, so
+        # try once more on the same mesh rewritten plainly
+        try:
+            to_obj(mesh_path, os.path.join(d, f"{digest}_mesh.obj"))
+        except ObjectLoadError:  # a line our reader refuses: the convex hull, as before
+            open(failed, "w").close()
+            return visual, None
+        visual = os.path.join(d, f"{digest}_mesh.obj")
+        if not _vhacd(mesh_path, visual, out):
+            open(failed, "w").close()
+            return visual, None
+    if os.path.exists(os.path.join(d, f"{digest}_mesh.obj")):
+        visual = os.path.join(d, f"{digest}_mesh.obj")
     return visual, out
+
+
+def _vhacd(mesh_path: str, obj: str, out: str) -> bool:
+    """Run V-HACD on ``obj`` into ``out`` in a subprocess (``p.vhacd`` segfaults on some
+    meshes); True when it wrote a decomposition."""
+    d, stem = os.path.dirname(out), os.path.basename(out)[:-4]
+    tmp = os.path.join(d, f"{stem}_{os.getpid()}_tmp.obj")
+    log = os.path.join(d, f"{stem}_{os.getpid()}.log")
+    code = ("import sys, pybullet as p; p.connect(p.DIRECT); "
+            "p.vhacd(sys.argv[1], sys.argv[2], sys.argv[3], resolution=100000)")
+    try:
+        subprocess.run([sys.executable, "-c", code, obj, tmp, log], timeout=VHACD_TIMEOUT,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        warnings.warn(f"{mesh_path}: V-HACD took over {VHACD_TIMEOUT} s", stacklevel=3)
+    if os.path.exists(log):
+        os.unlink(log)
+    if not _obj_has_faces(tmp):
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        return False
+    os.replace(tmp, out)
+    return True
 
 
 def obj_vertices(path: str) -> np.ndarray:
