@@ -2,6 +2,7 @@
 
 import math
 import os
+import warnings
 
 import numpy as np
 import pybullet as p
@@ -376,12 +377,25 @@ def test_camera_geometry(client):
 
 
 def test_vhacd_crash_falls_back_to_hull_with_a_warning(tmp_path, client, monkeypatch):
-    """pybullet 3.2.7's p.vhacd segfaults on random_urdfs/009.obj; it runs in a subprocess."""
+    """pybullet 3.2.7's p.vhacd segfaults on random_urdfs/009.obj as it stands; it runs in a
+    subprocess, and the mesh rewritten plainly (``mesh_formats.read_obj``) decomposes. A
+    V-HACD that crashes on the rewrite too (a segfault, forced here) leaves the convex hull,
+    with a warning, and is not retried next time."""
     import shutil
+
+    import hybgrax.sim.meshes as meshes
+
     monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
     src = os.path.join(pybullet_data.getDataPath(), "random_urdfs", "009", "009.obj")
     shutil.copy(src, tmp_path / "blob.obj")
     (obj,) = folder_objects(str(tmp_path), mesh_scale=0.01)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_object(obj, client, (0, 0, 0.2)) >= 0
+    assert list((tmp_path / "cache" / "vhacd").glob("*_vhacd.obj"))
+    shutil.rmtree(tmp_path / "cache")
+    monkeypatch.setattr(meshes, "VHACD_CODE", "import os, signal; os.kill(os.getpid(), "
+                                              "signal.SIGSEGV)")
     with pytest.warns(UserWarning, match="blob.obj: V-HACD failed"):
         body = load_object(obj, client, (0, 0, 0.2))
     assert body >= 0

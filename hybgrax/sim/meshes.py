@@ -28,6 +28,8 @@ __all__ = ["ObjectLoadError", "stl_to_obj", "convex_decomposition", "obj_vertice
 
 COLLISION_MARGIN = 0.001  # m
 VHACD_TIMEOUT = 120  # s; past it the mesh's convex hull is used (with a warning)
+VHACD_CODE = ("import sys, pybullet as p; p.connect(p.DIRECT); "  # run as python -c IN OUT LOG
+              "p.vhacd(sys.argv[1], sys.argv[2], sys.argv[3], resolution=100000)")
 
 
 def _cache_dir() -> str:
@@ -65,8 +67,8 @@ def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
         if visual != mesh_path:  # made by us: nothing else to try
             open(failed, "w").close()
             return visual, None
-        # an OBJ as its author wrote it; V-HACD fails on relative ("f -4 -3 -2") indices, so
-        # try once more on the same mesh rewritten plainly
+        # an OBJ as its author wrote it: V-HACD fails on relative ("f -4 -3 -2") indices and
+        # crashes on random_urdfs/009.obj, and both decompose rewritten plainly
         try:
             to_obj(mesh_path, os.path.join(d, f"{digest}_mesh.obj"))
         except ObjectLoadError:  # a line our reader refuses: the convex hull, as before
@@ -87,10 +89,8 @@ def _vhacd(mesh_path: str, obj: str, out: str) -> bool:
     d, stem = os.path.dirname(out), os.path.basename(out)[:-4]
     tmp = os.path.join(d, f"{stem}_{os.getpid()}_tmp.obj")
     log = os.path.join(d, f"{stem}_{os.getpid()}.log")
-    code = ("import sys, pybullet as p; p.connect(p.DIRECT); "
-            "p.vhacd(sys.argv[1], sys.argv[2], sys.argv[3], resolution=100000)")
     try:
-        subprocess.run([sys.executable, "-c", code, obj, tmp, log], timeout=VHACD_TIMEOUT,
+        subprocess.run([sys.executable, "-c", VHACD_CODE, obj, tmp, log], timeout=VHACD_TIMEOUT,
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:
         warnings.warn(f"{mesh_path}: V-HACD took over {VHACD_TIMEOUT} s", stacklevel=3)
