@@ -38,9 +38,8 @@
   runs in a subprocess because pybullet 3.2.7's ``p.vhacd`` segfaults on some meshes (e.g.
   ``random_urdfs/009``); when it fails on an OBJ as its author wrote it (it cannot read
   relative ``f -3 -2 -1`` indices, and crashes on 009 as it stands), it is run once more on
-  the mesh rewritten plainly
-  (``mesh_formats.read_obj``), and when that fails too the mesh is used hull-consistent, with
-  a warning naming the file.
+  the mesh rewritten plainly (``mesh_formats.read_obj``), and when that fails too the mesh is
+  used hull-consistent, with a warning naming the file.
 
 Files that cannot be loaded or are degenerate (an extent under 3 mm or over 40 cm after scaling)
 raise ``ObjectLoadError``; the trial runner reports them by name and counts them, never silently.
