@@ -148,7 +148,7 @@ def test_flat_and_tiny_meshes_are_refused_before_vhacd(tmp_path, monkeypatch):
     tet = tmp_path / "tet.obj"
     tet.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
     objects.convex_decomposition(str(tet), client=None)  # V-HACD "fails" (mocked): hull
-    assert len(called) == 1
+    assert len(called) == 2  # on the file, then on its plain rewrite (``read_obj``)
 
 
 def test_vhacd_past_its_time_limit_falls_back_to_the_hull_with_a_warning(tmp_path,
@@ -850,7 +850,8 @@ def test_files_of_the_wrong_kind_are_named_for_what_they_are(tmp_path, monkeypat
         (["predict", "--gripper", "2f", "--rgb", rgb, "--depth", "trunc.tiff"],
          "not an image (or an unsupported format, or truncated): trunc.tiff"),
         (["sim", "trial", "--gripper", "2f", "--object", "image.png", "--width", "0.05"],
-         "image.png: not an object file (objects are .urdf, .obj, .stl, .ply, .off files"),
+         "image.png: not an object file (objects are .urdf, .obj, .stl, .ply, .off, .glb, .gltf "
+         "files"),
         (["eval", "sim", "--objects", "image.png", "--gripper", "2f", "--trials", "1"],
          "image.png: not an object file"),
         (["score", "--gripper", "2f", "--mask", "nanmask.tiff"],

@@ -114,10 +114,11 @@ def test_broken_mesh_files_are_refused_by_name(tmp_path):
 
 
 def test_ply_and_off_objects_load_from_a_folder_at_their_size(tmp_path, monkeypatch):
-    """A folder of a PLY and an OFF file is an object set of two; each loads into pybullet
-    (converted, convex-decomposed) at the box's size and orientation at ``--scale 0.01``
-    (2 × 3 × 4 cm): its bounding box stands the same few mm outside the box on every axis
-    (V-HACD's hulls, ≤ 1 mm here, and Bullet's margins on a mesh shape)."""
+    """A folder of a PLY, an OFF and a GLB file is an object set of three; each loads into
+    pybullet (converted, convex-decomposed) at the box's size and orientation at ``--scale
+    0.01`` (2 × 3 × 4 cm; the GLB's doubled and turned Z up, 4 × 8 × 6 cm): its bounding
+    box stands the same few mm outside the box on every axis (V-HACD's hulls, ≤ 1 mm here,
+    and Bullet's margins on a mesh shape)."""
     from hybgrax.sim.bullet import p
 
     monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
@@ -127,14 +128,15 @@ def test_ply_and_off_objects_load_from_a_folder_at_their_size(tmp_path, monkeypa
     lines += [" ".join(f"{c:g}" for c in v) for v in CORNERS]
     lines += [f"{len(f)} " + " ".join(map(str, f)) for f in FACES]
     (tmp_path / "set" / "box_b.off").write_text("\n".join(lines) + "\n")
+    _gltf(tmp_path / "set" / "box_c.glb", scene=(0,))  # the box alone, doubled, Y up
     objs = object_set(str(tmp_path / "set"), mesh_scale=0.01)
-    assert [o.name for o in objs] == ["box_a", "box_b"]
+    assert [o.name for o in objs] == ["box_a", "box_b", "box_c"]
     client = p.connect(p.DIRECT)
     try:
         for o in objs:
             body = load_object(o, client)
             lo, hi = (np.asarray(x) for x in p.getAABB(body, -1, physicsClientId=client))
-            over = hi - lo - [0.02, 0.03, 0.04]
+            over = hi - lo - ([0.04, 0.08, 0.06] if o.name == "box_c" else [0.02, 0.03, 0.04])
             assert np.all((over > 0) & (over < 0.006)), (o.name, over)
             np.testing.assert_allclose(over, over.mean(), atol=1e-3, err_msg=o.name)
     finally:
@@ -189,3 +191,83 @@ def test_an_obj_with_relative_indices_is_decomposed_not_left_a_hull(tmp_path, mo
     finally:
         p.disconnect(client)
 
+
+
+def _gltf(path, binary=True, extensions=(), cut=0, scene=(0, 2)):
+    """A glTF 2.0 file written by hand: the box (indexed, uint16) under a parent node that
+    translates and a child that scales by 2, and one triangle of it again (not indexed, in a
+    view padded to a 16-byte stride) under a node with a matrix turning 90° about z; plus a
+    line primitive, which is no surface. Returns the vertices the reader must give: the
+    scene's frame turned from +Y up to +Z up."""
+    import base64
+    import json
+
+    box_v = CORNERS.astype("<f4")
+    box_i = _fan(FACES).astype("<u2")
+    tri = box_v[:3]
+    padded = np.zeros((3, 4), "<f4")
+    padded[:, :3] = tri
+    blobs = [box_v.tobytes(), box_i.tobytes(), padded.tobytes()]
+    offsets = np.cumsum([0] + [len(b) for b in blobs])
+    bin_ = b"".join(blobs)
+    bin_ = bin_[:len(bin_) - cut] if cut else bin_
+    views = [dict(buffer=0, byteOffset=int(offsets[0]), byteLength=len(blobs[0])),
+             dict(buffer=0, byteOffset=int(offsets[1]), byteLength=len(blobs[1])),
+             dict(buffer=0, byteOffset=int(offsets[2]), byteLength=len(blobs[2]), byteStride=16)]
+    acc = [dict(bufferView=0, componentType=5126, count=8, type="VEC3"),
+           dict(bufferView=1, componentType=5123, count=len(box_i) * 3, type="SCALAR"),
+           dict(bufferView=2, componentType=5126, count=3, type="VEC3")]
+    turn = np.array([[0, -1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0.5, 0, 0, 1]], float)  # cols
+    doc = dict(asset=dict(version="2.0"), scene=0, scenes=[dict(nodes=list(scene))],
+               nodes=[dict(translation=[1, 2, 3], children=[1]), dict(scale=[2, 2, 2], mesh=0),
+                      dict(matrix=turn.ravel().tolist(), mesh=1)],
+               meshes=[dict(primitives=[dict(attributes=dict(POSITION=0), indices=1)]),
+                       dict(primitives=[dict(attributes=dict(POSITION=2)),
+                                        dict(attributes=dict(POSITION=2), mode=1)])],
+               accessors=acc, bufferViews=views, buffers=[dict(byteLength=len(bin_))])
+    if extensions:
+        doc["extensionsUsed"] = list(extensions)
+    if binary:
+        js = json.dumps(doc).encode()
+        js += b" " * (-len(js) % 4)
+        bin_ += b"\0" * (-len(bin_) % 4)
+        body = (struct.pack("<II", len(js), 0x4E4F534A) + js
+                + struct.pack("<II", len(bin_), 0x004E4942) + bin_)
+        path.write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
+    else:
+        doc["buffers"][0]["uri"] = ("data:application/octet-stream;base64,"
+                                    + base64.b64encode(bin_).decode())
+        path.write_text(json.dumps(doc))
+    y_up = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float)
+    box_world = (CORNERS * 2 + [1, 2, 3]) @ y_up.T
+    tri_world = (tri.astype(float) @ turn[:3, :3] + turn[3, :3]) @ y_up.T  # row vectors
+    return str(path), np.vstack([box_world, tri_world])
+
+
+def test_a_gltf_model_reads_in_its_scene_frame_z_up(tmp_path):
+    from hybgrax.sim.mesh_formats import read_gltf
+
+    for name, binary in (("m.glb", True), ("m.gltf", False)):
+        path, want = _gltf(tmp_path / name, binary)
+        v, tris = read_gltf(path)
+        np.testing.assert_allclose(v, want, atol=1e-6, err_msg=name)
+        np.testing.assert_array_equal(tris, np.vstack([_fan(FACES), [[8, 9, 10]]]))
+
+
+def test_broken_or_compressed_gltf_is_refused_by_name(tmp_path):
+    from hybgrax.sim.mesh_formats import read_gltf
+
+    cases = {
+        "draco.glb": (dict(extensions=["KHR_draco_mesh_compression"]), "compressed"),
+        "cut.glb": (dict(cut=40), "runs past its buffer"),
+    }
+    for name, (kw, said) in cases.items():
+        path, _ = _gltf(tmp_path / name, **kw)
+        with pytest.raises(ObjectLoadError, match=said) as e:
+            read_gltf(path)
+        assert name in str(e.value)
+    (tmp_path / "v1.gltf").write_text('{"asset": {"version": "1.0"}}')
+    (tmp_path / "junk.glb").write_bytes(b"glTF\x02\0\0\0junk")
+    for name, said in (("v1.gltf", "not a glTF 2.0"), ("junk.glb", "not a readable glTF")):
+        with pytest.raises(ObjectLoadError, match=said):
+            read_gltf(str(tmp_path / name))

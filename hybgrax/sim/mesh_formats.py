@@ -1,15 +1,19 @@
-"""Mesh files converted to OBJ for the object loader: STL, PLY and OFF.
+"""Mesh files converted to OBJ for the object loader: STL, PLY, OFF and glTF.
 
 The loader hands pybullet OBJ files (its V-HACD, ``p.vhacd``, reads nothing else), while
 downloaded object sets come in other formats too: PLY holds the scans (the Stanford bunny,
 BigBIRD, YCB's ``google_16k/nontextured.ply``), OFF the CAD benchmarks (ModelNet, the
-Princeton Shape Benchmark). Each reader returns ``(vertices (V, 3) float64, triangles (F, 3)
-int64)``, polygons fan-triangulated; ``to_obj`` writes them as an OBJ (atomically). Whatever
-a file does not hold or holds wrongly (no faces, an index past the vertices, a non-finite
-coordinate, a truncated body) is an ``ObjectLoadError`` naming the file, never a garbage mesh.
+Princeton Shape Benchmark), glTF / GLB the large web collections (Objaverse, Sketchfab).
+Each reader returns ``(vertices (V, 3) float64, triangles (F, 3) int64)``, polygons
+fan-triangulated; ``to_obj`` writes them as an OBJ (atomically). Whatever a file does not
+hold or holds wrongly (no faces, an index past the vertices, a non-finite coordinate, a
+truncated body, compressed glTF data) is an ``ObjectLoadError`` naming the file, never a
+garbage mesh.
 
-The PLY reader is written here rather than taken from a package (``plyfile``, ``trimesh``,
-``meshio``) to keep the dependencies those of the simulator; it reads the three encodings
+The readers are written here rather than taken from a package (``plyfile``, ``trimesh``,
+``meshio``, ``pygltflib``) to keep the dependencies those of the simulator; checked against
+``plyfile`` on pyvista's and pymeshfix's PLY files and against ``trimesh``'s GLB export of
+a scene with transforms (equal vertices, area and volume). The PLY reader reads the three encodings
 (ascii, binary little- and big-endian), any element and property layout (elements other than
 ``vertex`` and ``face`` are skipped, as are colours and normals), a fixed-size face list in one
 NumPy read and a mixed one record by record.
@@ -24,9 +28,9 @@ import struct as _struct
 import numpy as np
 
 __all__ = ["ObjectLoadError", "MESH_FORMATS", "read_mesh", "read_stl", "read_ply", "read_off",
-           "read_obj", "to_obj", "stl_to_obj"]
+           "read_gltf", "read_obj", "to_obj", "stl_to_obj"]
 
-MESH_FORMATS = (".stl", ".ply", ".off")  # what ``to_obj`` converts
+MESH_FORMATS = (".stl", ".ply", ".off", ".glb", ".gltf")  # what ``to_obj`` converts
 
 
 class ObjectLoadError(ValueError):
@@ -268,6 +272,150 @@ def read_off(path: str) -> tuple[np.ndarray, np.ndarray]:
     return _checked(path, "OFF", v, faces)
 
 
+# ------------------------------------------------------------------------------- glTF
+
+_GLTF_TYPES = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+_GLTF_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+_GLTF_COMPRESSED = ("KHR_draco_mesh_compression", "EXT_meshopt_compression")
+Y_UP_TO_Z_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], float)
+
+
+def _gltf_document(path: str) -> tuple[dict, list[bytes]]:
+    """(the JSON, every buffer's bytes) of a ``.glb`` or a ``.gltf`` (buffers embedded as
+    base64 ``data:`` URIs or in files beside it)."""
+    import base64
+    import json
+    from urllib.parse import unquote
+
+    with open(path, "rb") as fh:
+        data = fh.read()
+    chunks = []
+    try:
+        if data[:4] == b"glTF":  # binary: a 12-byte header, then JSON and BIN chunks
+            at = 12
+            while at + 8 <= len(data):
+                n, kind = _struct.unpack("<II", data[at:at + 8])
+                chunks.append((kind, data[at + 8:at + 8 + n]))
+                at += 8 + n
+            doc = json.loads(chunks[0][1].decode("utf-8"))
+        else:
+            doc = json.loads(data.decode("utf-8"))
+    except (IndexError, UnicodeDecodeError, ValueError):
+        raise _error(path, "not a readable glTF / GLB file") from None
+    version = str(doc.get("asset", {}).get("version", "")) if isinstance(doc, dict) else ""
+    if not version.startswith("2"):
+        raise _error(path, "not a glTF 2.0 file (its asset.version is not 2.x)")
+    used = set(doc.get("extensionsUsed", [])) & set(_GLTF_COMPRESSED)
+    if used:
+        raise _error(path, f"its meshes are compressed ({', '.join(sorted(used))}); write it "
+                           f"uncompressed first (e.g. gltf-transform copy)")
+    buffers = []
+    for i, b in enumerate(doc.get("buffers", [])):
+        uri = b.get("uri")
+        if uri is None:  # the GLB's own BIN chunk
+            bins = [c for k, c in chunks if k == 0x004E4942]
+            if not bins:
+                raise _error(path, f"buffer {i} has no data (no BIN chunk)")
+            buffers.append(bins[0])
+        elif uri.startswith("data:"):
+            buffers.append(base64.b64decode(uri.split(",", 1)[1]))
+        else:
+            ext = os.path.join(os.path.dirname(path), unquote(uri))
+            if not os.path.isfile(ext):
+                raise _error(path, f"buffer file {uri!r} not found beside it")
+            with open(ext, "rb") as fh:
+                buffers.append(fh.read())
+    return doc, buffers
+
+
+def _gltf_accessor(path, doc, buffers, i) -> np.ndarray:
+    a = doc["accessors"][i]
+    if "sparse" in a or "bufferView" not in a:
+        raise _error(path, f"accessor {i} is sparse or has no data; not supported")
+    view = doc["bufferViews"][a["bufferView"]]
+    dt = np.dtype(_GLTF_TYPES[a["componentType"]])
+    width = _GLTF_WIDTH[a["type"]]
+    buf = buffers[view["buffer"]]
+    start = view.get("byteOffset", 0) + a.get("byteOffset", 0)
+    stride = view.get("byteStride") or dt.itemsize * width
+    count = a["count"]
+    end = start + stride * (count - 1) + dt.itemsize * width if count else start
+    if end > min(len(buf), view.get("byteOffset", 0) + view["byteLength"]):
+        raise _error(path, f"accessor {i} runs past its buffer")
+    out = (np.ndarray((count, width), dt, buffer=buf, offset=start,
+                      strides=(stride, dt.itemsize)).copy() if count else np.zeros((0, width), dt))
+    if a.get("normalized") and dt.kind in "iu":  # quantized positions (KHR_mesh_quantization)
+        out = np.maximum(out / float(np.iinfo(dt).max), -1.0)
+    return out
+
+
+def _node_matrix(node: dict) -> np.ndarray:
+    if "matrix" in node:
+        return np.asarray(node["matrix"], float).reshape(4, 4).T  # stored column-major
+    x, y, z, w = node.get("rotation", (0, 0, 0, 1))
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    m = np.eye(4)
+    m[:3, :3] = r * np.asarray(node.get("scale", (1, 1, 1)), float)
+    m[:3, 3] = node.get("translation", (0, 0, 0))
+    return m
+
+
+def read_gltf(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """A glTF 2.0 model (``.glb`` or ``.gltf``; Objaverse's and Sketchfab's format): every
+    triangle primitive of every mesh the default scene's nodes place, in the scene's frame
+    turned from glTF's +Y up to the simulator's +Z up, so that the object stands as its
+    author modelled it. Triangle strips and fans are unrolled; points and lines are no
+    surface and are skipped. Draco- or meshopt-compressed and sparse data are refused by name.
+    """
+    doc, buffers = _gltf_document(path)
+    try:
+        nodes = doc.get("nodes", [])
+        if "scenes" in doc and doc["scenes"]:
+            roots = doc["scenes"][doc.get("scene", 0)].get("nodes", [])
+        else:  # no scene: every node that is nobody's child
+            children = {c for n in nodes for c in n.get("children", [])}
+            roots = [i for i in range(len(nodes)) if i not in children]
+        placed = []  # (mesh index, world matrix), depth first in the file's order
+        stack = [(r, Y_UP_TO_Z_UP) for r in reversed(roots)]
+        while stack:
+            i, parent = stack.pop()
+            m = parent @ _node_matrix(nodes[i])
+            if "mesh" in nodes[i]:
+                placed.append((nodes[i]["mesh"], m))
+            stack += [(c, m) for c in reversed(nodes[i].get("children", []))]
+        if not nodes:  # meshes and no nodes at all: each mesh as it is
+            placed = [(j, Y_UP_TO_Z_UP) for j in range(len(doc.get("meshes", [])))]
+        verts, tris, base = [], [], 0
+        for j, m in placed:
+            for prim in doc["meshes"][j]["primitives"]:
+                mode = prim.get("mode", 4)
+                if mode not in (4, 5, 6) or "POSITION" not in prim.get("attributes", {}):
+                    continue
+                v = _gltf_accessor(path, doc, buffers, prim["attributes"]["POSITION"])
+                v = v[:, :3].astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+                idx = (_gltf_accessor(path, doc, buffers, prim["indices"])[:, 0].astype(np.int64)
+                       if "indices" in prim else np.arange(len(v)))
+                if mode == 4:
+                    t = idx[:len(idx) // 3 * 3].reshape(-1, 3)
+                elif mode == 5:  # strip: every other triangle turned back
+                    t = np.array([(idx[k], idx[k + 1 + k % 2], idx[k + 2 - k % 2])
+                                  for k in range(len(idx) - 2)]).reshape(-1, 3)
+                else:  # fan
+                    t = np.array([(idx[0], idx[k], idx[k + 1])
+                                  for k in range(1, len(idx) - 1)]).reshape(-1, 3)
+                if np.linalg.det(m[:3, :3]) < 0:  # a mirroring node: keep the faces outward
+                    t = t[:, ::-1]
+                verts.append(v)
+                tris.append(t + base)
+                base += len(v)
+    except (KeyError, IndexError, TypeError, ValueError) as e:
+        raise _error(path, f"glTF structure not readable ({type(e).__name__}: {e})") from None
+    v = np.concatenate(verts) if verts else np.zeros((0, 3))
+    return _checked(path, "glTF", v, np.concatenate(tris) if tris else np.zeros((0, 3), int))
+
+
 # ----------------------------------------------------------------------------------- OBJ
 
 def read_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -296,7 +444,8 @@ def read_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
 def read_mesh(path: str) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles of an STL, PLY, OFF or OBJ file (by its extension)."""
     ext = os.path.splitext(path)[1].lower()
-    readers = {".stl": read_stl, ".ply": read_ply, ".off": read_off, ".obj": read_obj}
+    readers = {".stl": read_stl, ".ply": read_ply, ".off": read_off, ".glb": read_gltf,
+               ".gltf": read_gltf, ".obj": read_obj}
     if ext not in readers:
         raise _error(path, f"no reader for {ext!r} (read: {', '.join(readers)})")
     return readers[ext](path)

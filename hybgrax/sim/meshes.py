@@ -63,8 +63,8 @@ def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
     failed = out + ".failed"
     if os.path.exists(failed):
         return visual, None
-    if not os.path.exists(out) and not _vhacd(mesh_path, visual, out):
-        if visual != mesh_path:  # made by us: nothing else to try
+    if not os.path.exists(out) and (done := _vhacd(mesh_path, visual, out)) != "ok":
+        if visual != mesh_path or done == "timeout":  # made by us, or slow: nothing to retry
             open(failed, "w").close()
             return visual, None
         # an OBJ as its author wrote it: V-HACD fails on relative ("f -4 -3 -2") indices and
@@ -75,7 +75,7 @@ def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
             open(failed, "w").close()
             return visual, None
         visual = os.path.join(d, f"{digest}_mesh.obj")
-        if not _vhacd(mesh_path, visual, out):
+        if _vhacd(mesh_path, visual, out) != "ok":
             open(failed, "w").close()
             return visual, None
     if os.path.exists(os.path.join(d, f"{digest}_mesh.obj")):
@@ -83,9 +83,10 @@ def convex_decomposition(mesh_path: str, client: int) -> tuple[str, str]:
     return visual, out
 
 
-def _vhacd(mesh_path: str, obj: str, out: str) -> bool:
+def _vhacd(mesh_path: str, obj: str, out: str) -> str:
     """Run V-HACD on ``obj`` into ``out`` in a subprocess (``p.vhacd`` segfaults on some
-    meshes); True when it wrote a decomposition."""
+    meshes): "ok" when it wrote a decomposition, "timeout" past ``VHACD_TIMEOUT`` (with a
+    warning), else "failed"."""
     d, stem = os.path.dirname(out), os.path.basename(out)[:-4]
     tmp = os.path.join(d, f"{stem}_{os.getpid()}_tmp.obj")
     log = os.path.join(d, f"{stem}_{os.getpid()}.log")
@@ -94,14 +95,17 @@ def _vhacd(mesh_path: str, obj: str, out: str) -> bool:
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:
         warnings.warn(f"{mesh_path}: V-HACD took over {VHACD_TIMEOUT} s", stacklevel=3)
+        timed_out = True
+    else:
+        timed_out = False
     if os.path.exists(log):
         os.unlink(log)
     if not _obj_has_faces(tmp):
         if os.path.exists(tmp):
             os.unlink(tmp)
-        return False
+        return "timeout" if timed_out else "failed"
     os.replace(tmp, out)
-    return True
+    return "ok"
 
 
 def obj_vertices(path: str) -> np.ndarray:

@@ -18,8 +18,9 @@
   gripper opens) and ``mug`` at 0.8 (its body is 10 cm wide).
 * ``household-dev`` / ``household-test`` / ``household``: full-size kitchen and workshop shapes
   built from primitives (``hybgrax.sim.household``); category = ``household-<family kind>``.
-* a folder: every ``*.urdf``, ``*.obj``, ``*.stl``, ``*.ply`` and ``*.off`` in it (the last
-  three converted to OBJ by ``hybgrax.sim.mesh_formats``), and one object per subfolder
+* a folder: every ``*.urdf``, ``*.obj``, ``*.stl``, ``*.ply``, ``*.off``, ``*.glb`` and
+  ``*.gltf`` in it (the meshes that are not OBJ converted to OBJ by
+  ``hybgrax.sim.mesh_formats``; glTF's +Y up turned to +Z up), and one object per subfolder
   (``folder_objects``: YCB's, ShapeNet's and similar per-object layouts); category = the file
   stem or the subfolder's name.
   Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``hybgrax.cache``:
@@ -176,7 +177,7 @@ def object_file(folder: str) -> str | None:
 
 def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0.1
                    ) -> list[ObjectSpec]:
-    """Every URDF / OBJ / STL / PLY / OFF file directly in ``folder``, then one object per
+    """Every URDF / OBJ / STL / PLY / OFF / glTF file directly in ``folder``, then one object per
     subfolder that holds object files at any depth (``object_file``: the layout of YCB,
     ShapeNet and most downloaded object sets,
     ``ycb/002_master_chef_can/google_16k/textured.obj``), named after the subfolder; sorted by
