@@ -271,3 +271,28 @@ def test_broken_or_compressed_gltf_is_refused_by_name(tmp_path):
     for name, said in (("v1.gltf", "not a glTF 2.0"), ("junk.glb", "not a readable glTF")):
         with pytest.raises(ObjectLoadError, match=said):
             read_gltf(str(tmp_path / name))
+
+
+def test_a_mesh_weighs_its_density_times_its_volume(tmp_path, monkeypatch):
+    """``--density`` (``ObjectSpec.density``): the mass is the density times the volume of
+    the convex decomposition at the mesh's scale, 1000 kg/m³ × 24 cm³ for the 2 × 3 × 4 cm
+    box (V-HACD's hulls stand ≤ 1 mm outside it: within 10 %); without it, ``mass``."""
+    from hybgrax.sim.bullet import p
+    from hybgrax.sim.objects import folder_objects
+
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "set").mkdir()
+    _ply(tmp_path / "set" / "box.ply", "ascii")
+    client = p.connect(p.DIRECT)
+    try:
+        for kw, want, rtol in ((dict(mesh_density=1000.0), 0.024, 0.1),
+                               (dict(mesh_density=2700.0), 2.7 * 0.024, 0.1),
+                               (dict(mesh_mass=0.3), 0.3, 1e-9)):
+            (obj,) = folder_objects(str(tmp_path / "set"), mesh_scale=0.01, **kw)
+            body = load_object(obj, client)
+            mass = p.getDynamicsInfo(body, -1, physicsClientId=client)[0]
+            assert want <= mass <= want * (1 + rtol), (kw, mass)
+    finally:
+        p.disconnect(client)
+    with pytest.raises(ValueError, match="density not negative"):
+        folder_objects(str(tmp_path / "set"), mesh_density=-1.0)

@@ -16,7 +16,8 @@ VIEW_M = 0.16
 def _objects(args):
     from hybgrax.sim.objects import object_set
 
-    return object_set(args.objects, mesh_scale=args.scale, mesh_mass=args.mass)
+    return object_set(args.objects, mesh_scale=args.scale, mesh_mass=args.mass,
+                      mesh_density=args.density or 0.0)
 
 
 def _trial(args) -> int:
@@ -162,8 +163,12 @@ def _object_args(p, *, flag: str, help_: str) -> None:
     p.add_argument(flag, required=True, help=help_)
     p.add_argument("--scale", type=number(0, 1000, open_lo=True), default=1.0,
                    help="scale of mesh files (OBJ/STL/PLY/OFF/glTF; 0.001 for millimetres)")
-    p.add_argument("--mass", type=number(0, 1000, open_lo=True), default=0.1,
-                   help="mass of mesh files, kg")
+    m = p.add_mutually_exclusive_group()
+    m.add_argument("--mass", type=number(0, 1000, open_lo=True), default=0.1,
+                   help="mass of mesh files, kg (default 0.1)")
+    m.add_argument("--density", type=number(0, 100_000, open_lo=True), default=None,
+                   help="mass of mesh files from their volume instead: kg/m³ (e.g. 500 for "
+                        "hollow plastic, 1000 for water-like, 2700 for aluminium)")
 
 
 def register(sub) -> None:

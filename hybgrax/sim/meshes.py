@@ -23,8 +23,8 @@ from hybgrax.sim.bullet import p
 from hybgrax.sim.mesh_formats import MESH_FORMATS, ObjectLoadError, stl_to_obj, to_obj
 
 __all__ = ["ObjectLoadError", "stl_to_obj", "convex_decomposition", "obj_vertices",
-           "check_solid", "solid_centroid", "centred_mesh", "hull_body", "urdf_mesh",
-           "COLLISION_MARGIN", "VHACD_TIMEOUT"]
+           "check_solid", "solid_centroid", "solid_volume", "centred_mesh", "hull_body",
+           "urdf_mesh", "COLLISION_MARGIN", "VHACD_TIMEOUT"]
 
 COLLISION_MARGIN = 0.001  # m
 VHACD_TIMEOUT = 120  # s; past it the mesh's convex hull is used (with a warning)
@@ -130,19 +130,38 @@ def solid_centroid(path: str) -> np.ndarray:
     a downloaded mesh's origin is wherever its author put it (a corner, the base, the CAD
     part's datum): the body then turns in the gripper about a point off its middle.
     """
+    vols, cents, every = _solid_parts(path)
+    if vols:
+        return np.average(np.asarray(cents), axis=0, weights=np.asarray(vols))
+    every = np.concatenate(every)
+    if every.shape[0] == 0:
+        raise ObjectLoadError(f"{path}: mesh has no vertices")
+    return every.mean(0)
+
+
+def solid_volume(path: str, parts: bool = True) -> float:
+    """The summed convex-hull volume of an OBJ's parts (``parts``; one per ``o`` group, as
+    V-HACD writes them: what ``solid_centroid`` weighs by), or of its whole convex hull, in
+    the file's units cubed; 0 when nothing spans a volume."""
+    return float(sum(_solid_parts(path, parts)[0]))
+
+
+def _solid_parts(path: str, parts: bool = True):
+    """(volumes, centroids, vertices) of an OBJ's convex parts (one per ``o`` group; all one
+    part unless ``parts``)."""
     from scipy.spatial import ConvexHull, QhullError
 
-    parts, cur = [], []
+    groups, cur = [], []
     with open(path, "rb") as fh:
         for line in fh:
-            if line.startswith(b"o ") and cur:
-                parts.append(cur)
+            if parts and line.startswith(b"o ") and cur:
+                groups.append(cur)
                 cur = []
             elif line.startswith(b"v "):
                 cur.append(line.split()[1:4])
-    parts.append(cur)
+    groups.append(cur)
     vols, cents, every = [], [], []
-    for part in parts:
+    for part in groups:
         try:
             v = np.asarray(part, np.float64).reshape(-1, 3)
         except ValueError:
@@ -163,12 +182,7 @@ def solid_centroid(path: str) -> np.ndarray:
             continue
         vols.append(tv.sum())
         cents.append((tv[:, None] * (tri.sum(1) + apex) / 4.0).sum(0) / tv.sum())
-    if vols:
-        return np.average(np.asarray(cents), axis=0, weights=np.asarray(vols))
-    every = np.concatenate(every)
-    if every.shape[0] == 0:
-        raise ObjectLoadError(f"{path}: mesh has no vertices")
-    return every.mean(0)
+    return vols, cents, every
 
 
 def centred_mesh(path: str) -> str:

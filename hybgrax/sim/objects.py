@@ -25,7 +25,8 @@
   stem or the subfolder's name.
   Meshes are convex-decomposed once with ``p.vhacd`` into a cache (``hybgrax.cache``:
   ``HYBGRAX_CACHE`` or ``~/.cache/hybgrax``; key = file content hash, scale-independent) and loaded
-  with ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg. The
+  with ``mesh_scale`` (``--scale 0.001`` for meshes in millimetres) and ``mesh_mass`` kg, or
+  ``mesh_density`` kg/m³ times the decomposition's volume (``ObjectSpec.density``). The
   camera sees the decomposition too (its hulls are the visual shape): V-HACD's hulls stand
   1–2.3 mm outside the mesh (measured on robosuite's six grocery meshes: bottle, bread, can,
   cereal, lemon, milk), so with the mesh itself as the visual the gripper hit geometry the
@@ -59,7 +60,7 @@ from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p, pybullet_data, quiet
 from hybgrax.sim.mesh_formats import MESH_FORMATS
 from hybgrax.sim.meshes import (COLLISION_MARGIN, ObjectLoadError, convex_decomposition,
-                                centred_mesh, hull_body, obj_vertices, stl_to_obj,
+                                centred_mesh, hull_body, obj_vertices, solid_volume, stl_to_obj,
                                 urdf_mesh)
 
 __all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects",
@@ -94,7 +95,10 @@ class SettleError(ObjectLoadError):
 
 class ObjectSpec(NamedTuple):
     """One object. kind: "urdf" or "mesh"; scale: global (URDF) or mesh scale; mass: kg for
-    meshes (URDFs keep their own); category: "" means decided after loading (random set)."""
+    meshes (URDFs keep their own); category: "" means decided after loading (random set);
+    density: kg/m³ for meshes, in place of ``mass`` when > 0 (the mass is then the density
+    times the volume of the mesh's convex decomposition at ``scale``, ``meshes.solid_volume``:
+    an object set of mixed sizes does not weigh 0.1 kg throughout)."""
 
     name: str
     path: str
@@ -102,6 +106,7 @@ class ObjectSpec(NamedTuple):
     scale: float = 1.0
     mass: float = 0.1
     category: str = ""
+    density: float = 0.0
 
 
 def split_of(object_id: int) -> str:
@@ -175,8 +180,8 @@ def object_file(folder: str) -> str | None:
     return None
 
 
-def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0.1
-                   ) -> list[ObjectSpec]:
+def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0.1,
+                   mesh_density: float = 0.0) -> list[ObjectSpec]:
     """Every URDF / OBJ / STL / PLY / OFF / glTF file directly in ``folder``, then one object per
     subfolder that holds object files at any depth (``object_file``: the layout of YCB,
     ShapeNet and most downloaded object sets,
@@ -186,8 +191,9 @@ def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0
     with a message listing its files, so that a run reports it by name."""
     if not os.path.isdir(folder):
         raise ValueError(f"object folder not found: {folder}")
-    if not mesh_scale > 0 or not mesh_mass > 0:
-        raise ValueError(f"scale and mass must be positive, got {mesh_scale}, {mesh_mass}")
+    if not mesh_scale > 0 or not mesh_mass > 0 or not mesh_density >= 0:
+        raise ValueError(f"scale and mass must be positive and density not negative, got "
+                         f"{mesh_scale}, {mesh_mass}, {mesh_density}")
     out = []
     cache = os.path.realpath(os.path.dirname(cache_dir("vhacd")))  # hybgrax's own cache
     for path in sorted(glob.glob(os.path.join(folder, "*"))):
@@ -203,7 +209,7 @@ def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0
             out.append(ObjectSpec(name=stem, path=path, category=stem))
         elif ext in MESH_FILE_TYPES:
             out.append(ObjectSpec(name=stem, path=path, kind="mesh", scale=mesh_scale,
-                                  mass=mesh_mass, category=stem))
+                                  mass=mesh_mass, category=stem, density=mesh_density))
     if not out:
         raise ValueError(f"no {', '.join(OBJECT_FILE_TYPES)} files in {folder} or its "
                          f"subfolders")
@@ -295,8 +301,8 @@ def _load_object(obj, client, position, orientation):
                 warnings.warn(f"{obj.path}: V-HACD failed; using the mesh's convex hull",
                               stacklevel=2)
                 return _check_size(obj, client, hull_body(
-                    visual, [obj.scale] * 3, obj.mass, [0.2, 0.5, 0.8, 1], client, position,
-                    orientation))
+                    visual, [obj.scale] * 3, _mass(obj, visual, hull=True), [0.2, 0.5, 0.8, 1],
+                    client, position, orientation))
             s = [obj.scale] * 3  # seen as it collides: the decomposition is also the visual
             col = centred_mesh(col)  # the centre of mass in the middle, not at the file's 0
             cs = p.createCollisionShape(p.GEOM_MESH, fileName=col, meshScale=s,
@@ -305,13 +311,25 @@ def _load_object(obj, client, position, orientation):
                                      rgbaColor=[0.2, 0.5, 0.8, 1], physicsClientId=client)
             if cs < 0:
                 raise ObjectLoadError(f"{obj.path}: pybullet could not make a collision shape")
-            body = p.createMultiBody(obj.mass, cs, vs, position, orientation,
+            body = p.createMultiBody(_mass(obj, col), cs, vs, position, orientation,
                                      physicsClientId=client)
     except p.error as e:
         raise ObjectLoadError(f"{obj.path}: pybullet cannot load it ({e})") from None
     if body < 0:
         raise ObjectLoadError(f"{obj.path}: pybullet cannot load it")
     return _check_size(obj, client, body)
+
+
+def _mass(obj: ObjectSpec, mesh: str, hull: bool = False) -> float:
+    """``obj.mass``, or its density times the volume of ``mesh`` (the decomposition's parts;
+    ``hull``: the whole mesh's convex hull) at ``obj.scale``."""
+    if obj.density <= 0:
+        return obj.mass
+    vol = solid_volume(mesh, parts=not hull) * obj.scale ** 3
+    if not vol > 0:
+        raise ObjectLoadError(f"{obj.path}: its mesh spans no volume, so --density gives no "
+                              f"mass; give --mass")
+    return float(obj.density * vol)
 
 
 def _check_size(obj: ObjectSpec, client: int, body: int) -> int:
