@@ -167,8 +167,9 @@ def _object_args(p, *, flag: str, help_: str) -> None:
     m.add_argument("--mass", type=number(0, 1000, open_lo=True), default=0.1,
                    help="mass of mesh files, kg (default 0.1)")
     m.add_argument("--density", type=number(0, 100_000, open_lo=True), default=None,
-                   help="mass of mesh files from their volume instead: kg/m³ (e.g. 500 for "
-                        "hollow plastic, 1000 for water-like, 2700 for aluminium)")
+                   help="mass of mesh files from their volume instead: kg/m³ (e.g. 1000 "
+                        "water-like, 2700 aluminium; the volume is the convex decomposition's, "
+                        "so a bowl weighs as if filled)")
 
 
 def register(sub) -> None:

@@ -98,7 +98,10 @@ class ObjectSpec(NamedTuple):
     meshes (URDFs keep their own); category: "" means decided after loading (random set);
     density: kg/m³ for meshes, in place of ``mass`` when > 0 (the mass is then the density
     times the volume of the mesh's convex decomposition at ``scale``, ``meshes.solid_volume``:
-    an object set of mixed sizes does not weigh 0.1 kg throughout)."""
+    an object set of mixed sizes does not weigh 0.1 kg throughout). That volume is a solid's:
+    V-HACD's hulls fill what they do not follow, so a thin-walled object weighs as if filled
+    (ManiSkill's 33 cm Replica bowl: 4.7 l, 2.3 kg at 500 kg/m³), and an open scan with holes
+    can weigh less than it should."""
 
     name: str
     path: str
