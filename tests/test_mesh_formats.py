@@ -296,3 +296,25 @@ def test_a_mesh_weighs_its_density_times_its_volume(tmp_path, monkeypatch):
         p.disconnect(client)
     with pytest.raises(ValueError, match="density not negative"):
         folder_objects(str(tmp_path / "set"), mesh_density=-1.0)
+
+
+def test_a_mesh_too_large_at_its_scale_is_refused_with_the_unit_that_fits(tmp_path,
+                                                                           monkeypatch):
+    """A mesh file in millimetres or centimetres loaded at ``--scale 1`` is metres wide; the
+    size check says which unit makes it a tabletop object and what ``--scale`` that is."""
+    from hybgrax.sim.bullet import p
+
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "cm").mkdir()
+    _ply(tmp_path / "cm" / "box.ply", "ascii")  # 2 × 3 × 4 units (plus the hull's margin)
+    (tmp_path / "mm").mkdir()
+    _ply(tmp_path / "mm" / "box.ply", "ascii", corners=CORNERS * 15)  # 3 × 4.5 × 6 cm in mm
+    client = p.connect(p.DIRECT)
+    try:
+        for folder, said in (("cm", "in centimetres \\(4\\.\\d* cm\\), give --scale 0.01$"),
+                             ("mm", "in millimetres \\(6\\.?\\d* cm\\), give --scale 0.001$")):
+            (obj,) = object_set(str(tmp_path / folder))
+            with pytest.raises(ObjectLoadError, match=said):
+                load_object(obj, client)
+    finally:
+        p.disconnect(client)

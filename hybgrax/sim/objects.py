@@ -349,8 +349,25 @@ def _check_size(obj: ObjectSpec, client: int, body: int) -> int:
     if not np.all(np.isfinite(ext)) or ext.min() < MIN_EXTENT or ext.max() > MAX_EXTENT:
         p.removeBody(body, physicsClientId=client)
         raise ObjectLoadError(f"{obj.path}: degenerate size {np.round(ext, 4).tolist()} m in "
-                              f"its own frame (allowed {MIN_EXTENT}–{MAX_EXTENT} m per axis)")
+                              f"its own frame (allowed {MIN_EXTENT}–{MAX_EXTENT} m per axis)"
+                              + _unit_hint(obj, float(ext.max())))
     return body
+
+
+# the units a mesh file too large at its scale is most likely in (metres per file unit)
+MESH_UNITS = ((0.001, "millimetres"), (0.01, "centimetres"), (0.0254, "inches"))
+
+
+def _unit_hint(obj: ObjectSpec, longest: float) -> str:
+    """"; in millimetres … give --scale S" for a mesh whose longest side is over
+    ``MAX_EXTENT``: the first of ``MESH_UNITS`` that makes it 1–40 cm; "" otherwise."""
+    if obj.kind != "mesh" or not np.isfinite(longest) or longest <= MAX_EXTENT:
+        return ""
+    for unit, name in MESH_UNITS:
+        if 0.01 <= longest * unit <= MAX_EXTENT:
+            return (f"; if the file is in {name} ({100 * longest * unit:.3g} cm), give --scale "
+                    f"{obj.scale * unit:g}")
+    return ""
 
 
 def write_box_urdf(path: str, size, mass: float = 0.1, friction: float = 1.0) -> str:
