@@ -850,8 +850,8 @@ def test_files_of_the_wrong_kind_are_named_for_what_they_are(tmp_path, monkeypat
         (["predict", "--gripper", "2f", "--rgb", rgb, "--depth", "trunc.tiff"],
          "not an image (or an unsupported format, or truncated): trunc.tiff"),
         (["sim", "trial", "--gripper", "2f", "--object", "image.png", "--width", "0.05"],
-         "image.png: not an object file (objects are .urdf, .obj, .stl, .ply, .off, .glb, .gltf "
-         "files"),
+         "image.png: not an object file (objects are .urdf, .xml, .obj, .stl, .ply, .off, .glb, "
+         ".gltf files, an .xml being MJCF"),
         (["eval", "sim", "--objects", "image.png", "--gripper", "2f", "--trials", "1"],
          "image.png: not an object file"),
         (["score", "--gripper", "2f", "--mask", "nanmask.tiff"],

@@ -162,10 +162,12 @@ def _eval_sim(args) -> int:
 def _object_args(p, *, flag: str, help_: str) -> None:
     p.add_argument(flag, required=True, help=help_)
     p.add_argument("--scale", type=number(0, 1000, open_lo=True), default=1.0,
-                   help="scale of mesh files (OBJ/STL/PLY/OFF/glTF; 0.001 for millimetres)")
+                   help="scale of mesh files (OBJ/STL/PLY/OFF/glTF; 0.001 for millimetres); "
+                        "URDF and MJCF models keep their own size")
     m = p.add_mutually_exclusive_group()
     m.add_argument("--mass", type=number(0, 1000, open_lo=True), default=0.1,
-                   help="mass of mesh files, kg (default 0.1)")
+                   help="mass of mesh files, kg (default 0.1); URDF and MJCF models keep "
+                        "their own")
     m.add_argument("--density", type=number(0, 100_000, open_lo=True), default=None,
                    help="mass of mesh files from their volume instead: kg/m³ (e.g. 1000 "
                         "water-like, 2700 aluminium; the volume is the convex decomposition's, "
@@ -182,7 +184,7 @@ def register(sub) -> None:
     t = simsub.add_parser("trial", help="one grasp trial on one object")
     t.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     _object_args(t, flag="--object", help_="a named object (e.g. duck_vhacd), a random object "
-                 "(random_019) or a URDF/OBJ/STL/PLY/OFF/GLB/glTF file")
+                 "(random_019) or a URDF/MJCF/OBJ/STL/PLY/OFF/GLB/glTF file")
     t.add_argument("--x", type=number(-VIEW_M, VIEW_M), default=0.0,
                    help=f"grasp centre x, metres (table centre 0; within the camera's view, "
                         f"±{VIEW_M:g})")
@@ -207,8 +209,8 @@ def register(sub) -> None:
                  help_="random-test, random-val, random-train, random, household-dev, "
                        "household-test, household (a subset after a colon: "
                        "household-dev:frame, household-test:mug,bowl), named, a named "
-                       "object, or a folder of URDF/OBJ/STL/PLY/OFF/glTF files or of per-object "
-                       "subfolders (YCB, ShapeNet)")
+                       "object, or a folder of URDF/MJCF/OBJ/STL/PLY/OFF/glTF files or of "
+                       "per-object subfolders (YCB, ShapeNet)")
     e.add_argument("--gripper", required=True, help="preset name or FILE.toml")
     e.add_argument("--method", default="hybgrasp",
                    help="from the RGB-D image alone (hybgrax.eval.rgbd): hybgrasp (default), "

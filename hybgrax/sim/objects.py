@@ -43,6 +43,12 @@
   the mesh rewritten plainly (``mesh_formats.read_obj``), and when that fails too the mesh is
   used hull-consistent, with a warning naming the file.
 
+* an MJCF file in a folder (an ``.xml`` whose root is ``<mujoco>``; other XML files are not
+  object files): its colliding geoms, each as MuJoCo collides it (a primitive, or a mesh's
+  convex hull), as one compound of convex parts, seen as it collides, with the model's own
+  mass (``hybgrax.sim.mjcf``, read by MuJoCo: ``pip install 'hybgrax[mjcf]'``); a subfolder's
+  only MJCF file is its object, as its only URDF is.
+
 Files that cannot be loaded or are degenerate (an extent under 3 mm or over 40 cm after scaling)
 raise ``ObjectLoadError``; the trial runner reports them by name and counts them, never silently.
 """
@@ -62,6 +68,7 @@ from hybgrax.sim.mesh_formats import MESH_FORMATS
 from hybgrax.sim.meshes import (COLLISION_MARGIN, ObjectLoadError, convex_decomposition,
                                 centred_mesh, hull_body, obj_vertices, solid_volume, stl_to_obj,
                                 urdf_mesh)
+from hybgrax.sim.mjcf import MJCF_FILE_TYPES, is_mjcf, mjcf_obj
 
 __all__ = ["ObjectSpec", "ObjectLoadError", "SettleError", "split_of", "random_objects",
            "named_objects",
@@ -94,8 +101,9 @@ class SettleError(ObjectLoadError):
 
 
 class ObjectSpec(NamedTuple):
-    """One object. kind: "urdf" or "mesh"; scale: global (URDF) or mesh scale; mass: kg for
-    meshes (URDFs keep their own); category: "" means decided after loading (random set);
+    """One object. kind: "urdf", "hull" (random_urdfs), "mesh" or "mjcf"; scale: global
+    (URDF, MJCF) or mesh scale; mass: kg for meshes (URDF and MJCF models keep their own);
+    category: "" means decided after loading (random set);
     density: kg/m³ for meshes, in place of ``mass`` when > 0 (the mass is then the density
     times the volume of the mesh's convex decomposition at ``scale``, ``meshes.solid_volume``:
     an object set of mixed sizes does not weigh 0.1 kg throughout). That volume is a solid's:
@@ -147,7 +155,8 @@ def named_objects(names=None) -> list[ObjectSpec]:
 
 
 MESH_FILE_TYPES = (".obj",) + MESH_FORMATS  # OBJ, and what mesh_formats converts to OBJ
-OBJECT_FILE_TYPES = (".urdf",) + MESH_FILE_TYPES  # what an object set's files may be
+MODEL_FILE_TYPES = (".urdf",) + MJCF_FILE_TYPES  # files that say their own mass and meshes
+OBJECT_FILE_TYPES = MODEL_FILE_TYPES + MESH_FILE_TYPES  # what an object set's files may be
 
 
 # the mesh a per-object folder of a public object set means, by its path inside the folder
@@ -156,23 +165,30 @@ KNOWN_MESHES = ("google_16k/textured.obj", "models/model_normalized.obj", "model
                 "textured.obj")
 
 
+def _is_object_file(path: str) -> bool:
+    """By extension; an ``.xml`` only when it is MJCF (its root is ``<mujoco>``)."""
+    ext = os.path.splitext(path)[1].lower()
+    return ext in OBJECT_FILE_TYPES and (ext not in MJCF_FILE_TYPES or is_mjcf(path))
+
+
 def _object_files(folder: str) -> list[str]:
     """Every object file under ``folder`` (any depth, hidden entries skipped), sorted."""
     out = []
     for root, dirs, files in os.walk(folder):
         dirs[:] = sorted(d for d in dirs if not d.startswith("."))
         out += [os.path.join(root, f) for f in sorted(files) if not f.startswith(".")
-                and os.path.splitext(f)[1].lower() in OBJECT_FILE_TYPES]
+                and _is_object_file(os.path.join(root, f))]
     return out
 
 
 def object_file(folder: str) -> str | None:
-    """The one object a per-object folder holds (at any depth): its only URDF; else its
-    only mesh; else the first of ``KNOWN_MESHES`` it has. None when that does not decide."""
+    """The one object a per-object folder holds (at any depth): its only model file (URDF or
+    MJCF, which name their own meshes); else its only mesh; else the first of
+    ``KNOWN_MESHES`` it has. None when that does not decide."""
     files = _object_files(folder)
-    urdfs = [f for f in files if f.lower().endswith(".urdf")]
-    if urdfs:
-        return urdfs[0] if len(urdfs) == 1 else None
+    models = [f for f in files if os.path.splitext(f)[1].lower() in MODEL_FILE_TYPES]
+    if models:
+        return models[0] if len(models) == 1 else None
     if len(files) == 1:
         return files[0]
     rel = {os.path.relpath(f, folder).replace(os.sep, "/"): f for f in files}
@@ -183,15 +199,36 @@ def object_file(folder: str) -> str | None:
     return None
 
 
+_FILE_ATTR = re.compile(r"""\b(?:filename|file|meshdir|assetdir)\s*=\s*["']([^"']+)["']""")
+
+
+def _referenced(model: str) -> set[str]:
+    """The real paths of the files a URDF or MJCF file names (``filename=``, ``file=``), tried
+    relative to its folder and to its ``meshdir`` / ``assetdir``: its meshes, which are parts
+    of it, not objects of their own."""
+    try:
+        with open(model, errors="replace") as fh:
+            text = fh.read()
+    except OSError:
+        return set()
+    here = os.path.dirname(os.path.abspath(model))
+    dirs = [here] + [os.path.join(here, m.group(1)) for m in re.finditer(
+        r"""\b(?:meshdir|assetdir)\s*=\s*["']([^"']+)["']""", text)]
+    return {os.path.realpath(os.path.join(d, m.group(1))) for m in _FILE_ATTR.finditer(text)
+            for d in dirs if "://" not in m.group(1)}
+
+
 def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0.1,
                    mesh_density: float = 0.0) -> list[ObjectSpec]:
-    """Every URDF / OBJ / STL / PLY / OFF / glTF file directly in ``folder``, then one object per
-    subfolder that holds object files at any depth (``object_file``: the layout of YCB,
-    ShapeNet and most downloaded object sets,
+    """Every URDF / MJCF / OBJ / STL / PLY / OFF / glTF file directly in ``folder``, then one
+    object per subfolder that holds object files at any depth (``object_file``: the layout of
+    YCB, ShapeNet and most downloaded object sets,
     ``ycb/002_master_chef_can/google_16k/textured.obj``), named after the subfolder; sorted by
-    name. A subfolder whose object is not decided (several URDFs,
-    or several meshes and none of ``KNOWN_MESHES``) is kept as an object whose loading fails
-    with a message listing its files, so that a run reports it by name."""
+    name. The meshes a URDF or MJCF file here names (``_referenced``) are parts of it, not
+    objects, and so is a subfolder it draws meshes from (robosuite's ``meshes/``). A
+    subfolder whose object is not decided (several model files, or several meshes and none of
+    ``KNOWN_MESHES``) is kept as an object whose loading fails with a message listing its
+    files, so that a run reports it by name."""
     if not os.path.isdir(folder):
         raise ValueError(f"object folder not found: {folder}")
     if not mesh_scale > 0 or not mesh_mass > 0 or not mesh_density >= 0:
@@ -199,17 +236,28 @@ def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0
                          f"{mesh_scale}, {mesh_mass}, {mesh_density}")
     out = []
     cache = os.path.realpath(os.path.dirname(cache_dir("vhacd")))  # hybgrax's own cache
-    for path in sorted(glob.glob(os.path.join(folder, "*"))):
+    entries = sorted(glob.glob(os.path.join(folder, "*")))
+    used = set().union(*(_referenced(f) for f in entries if os.path.isfile(f) and
+                         os.path.splitext(f)[1].lower() in MODEL_FILE_TYPES))
+    for path in entries:
         ext = os.path.splitext(path)[1].lower()
         stem = os.path.splitext(os.path.basename(path))[0]
+        if os.path.realpath(path) in used:
+            continue  # a model file's mesh: a part of that object
         if os.path.isdir(path):
-            if os.path.realpath(path) == cache or not _object_files(path):
-                continue
+            inside = _object_files(path)
+            if (os.path.realpath(path) == cache or not inside
+                    or any(os.path.realpath(f) in used for f in inside)):
+                continue  # hybgrax's cache, nothing, or the models' mesh folder
             stem, path = os.path.basename(path), object_file(path) or path
             # an undecided folder stays a folder: a mesh object that ``load_object`` refuses
             ext = os.path.splitext(path)[1].lower() if os.path.isfile(path) else ".obj"
+        elif not _is_object_file(path):
+            continue  # an .xml that is not MJCF
         if ext == ".urdf":
             out.append(ObjectSpec(name=stem, path=path, category=stem))
+        elif ext in MJCF_FILE_TYPES:
+            out.append(ObjectSpec(name=stem, path=path, kind="mjcf", category=stem))
         elif ext in MESH_FILE_TYPES:
             out.append(ObjectSpec(name=stem, path=path, kind="mesh", scale=mesh_scale,
                                   mass=mesh_mass, category=stem, density=mesh_density))
@@ -255,9 +303,10 @@ def object_set(name_or_dir: str, **folder_kwargs) -> list[ObjectSpec]:
     if os.path.isdir(name_or_dir):
         return folder_objects(name_or_dir, **folder_kwargs)
     if os.path.isfile(name_or_dir):
-        if os.path.splitext(name_or_dir)[1].lower() not in OBJECT_FILE_TYPES:
+        if not _is_object_file(name_or_dir):
             raise ValueError(f"{name_or_dir}: not an object file (objects are "
-                             f"{', '.join(OBJECT_FILE_TYPES)} files, or a folder of them)")
+                             f"{', '.join(OBJECT_FILE_TYPES)} files, an .xml being MJCF, or "
+                             f"a folder of them)")
         folder = os.path.dirname(os.path.abspath(name_or_dir))
         return [o for o in folder_objects(folder, **folder_kwargs)
                 if os.path.abspath(o.path) == os.path.abspath(name_or_dir)]
@@ -299,13 +348,21 @@ def _load_object(obj, client, position, orientation):
             body = hull_body(mesh, np.asarray(scale) * obj.scale, mass, rgba, client, position,
                               orientation)
         else:
-            visual, col = convex_decomposition(obj.path, client)
-            if col is None:  # V-HACD failed: hull-consistent
-                warnings.warn(f"{obj.path}: V-HACD failed; using the mesh's convex hull",
-                              stacklevel=2)
-                return _check_size(obj, client, hull_body(
-                    visual, [obj.scale] * 3, _mass(obj, visual, hull=True), [0.2, 0.5, 0.8, 1],
-                    client, position, orientation))
+            if obj.kind == "mjcf":  # its geoms as MuJoCo collides them, and its own mass
+                col, mass = mjcf_obj(obj.path, cache_dir("mjcf"))
+                if not mass > 0:
+                    raise ObjectLoadError(f"{obj.path}: the model has no mass (its geoms' "
+                                          f"density and mass are 0)")
+                mass *= obj.scale ** 3
+            else:
+                visual, col = convex_decomposition(obj.path, client)
+                if col is None:  # V-HACD failed: hull-consistent
+                    warnings.warn(f"{obj.path}: V-HACD failed; using the mesh's convex hull",
+                                  stacklevel=2)
+                    return _check_size(obj, client, hull_body(
+                        visual, [obj.scale] * 3, _mass(obj, visual, hull=True),
+                        [0.2, 0.5, 0.8, 1], client, position, orientation))
+                mass = _mass(obj, col)
             s = [obj.scale] * 3  # seen as it collides: the decomposition is also the visual
             col = centred_mesh(col)  # the centre of mass in the middle, not at the file's 0
             cs = p.createCollisionShape(p.GEOM_MESH, fileName=col, meshScale=s,
@@ -314,7 +371,7 @@ def _load_object(obj, client, position, orientation):
                                      rgbaColor=[0.2, 0.5, 0.8, 1], physicsClientId=client)
             if cs < 0:
                 raise ObjectLoadError(f"{obj.path}: pybullet could not make a collision shape")
-            body = p.createMultiBody(_mass(obj, col), cs, vs, position, orientation,
+            body = p.createMultiBody(mass, cs, vs, position, orientation,
                                      physicsClientId=client)
     except p.error as e:
         raise ObjectLoadError(f"{obj.path}: pybullet cannot load it ({e})") from None

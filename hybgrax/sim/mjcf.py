@@ -1,0 +1,195 @@
+"""MJCF (MuJoCo XML) objects. Each colliding geom of a model becomes one convex part, the
+shape MuJoCo itself collides: a box, sphere, capsule, cylinder or ellipsoid, or a mesh's
+convex hull. The parts are written as one OBJ, one ``o`` group per part, and pybullet
+loads that as a compound of convex hulls.
+
+Much of what manipulation research grasps is written in MJCF, and not only as single meshes:
+robosuite's nut-assembly nuts are rings of boxes with a handle, and Meta-World's, dm_control's
+and MuJoCo Menagerie's objects are bodies of several geoms with default classes.
+
+* **Reading.** MuJoCo reads the file (``mujoco.MjSpec``, an optional dependency: ``pip
+  install 'hybgrax[mjcf]'``). So default classes, ``<include>``, frames, the compiler's angle
+  unit and ``meshdir``, ``fromto`` and mesh scaling mean what they mean in MuJoCo, and no
+  second reading of the format can drift from the first. The geoms are placed at the
+  model's reference pose (``qpos0``).
+* **Textures and materials.** They are dropped before compiling. A model copied without its
+  ``../textures`` folder still loads, and nothing here renders them.
+* **What is refused.** Each of these is an ``ObjectLoadError`` naming the file (and the geom,
+  where there is one):
+  - a missing mesh, or a file MuJoCo cannot compile;
+  - a model with no colliding geom (robosuite's ``*-visual.xml`` files);
+  - a plane, height field or SDF geom: a floor belongs to a scene, not to an object.
+* **What is not collided.** A geom collides unless its ``contype`` and ``conaffinity`` are
+  both 0; those geoms (the visual copies) are left out, as MuJoCo leaves them out of
+  contacts.
+* **Joints.** A model with joints other than a free joint (a door's hinge) is held rigid at
+  its reference pose, with a warning naming the joints.
+* **Mass.** The mass is the model's own: the sum of its bodies' masses as MuJoCo computes
+  them from the geoms' ``density`` or ``mass``. A URDF keeps its mass in the same way.
+* **Angles.** MuJoCo reads angles (``axisangle``, ``euler``) in degrees unless the file's
+  ``<compiler angle="radian">`` says otherwise. robosuite's object files leave that line to
+  the world they are merged into, which uses radians. Its round nut's diagonal bars then
+  stand unrotated until the line is added (``experiments/README.md`` has the recipe).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import warnings
+
+import numpy as np
+
+from hybgrax.sim.mesh_formats import ObjectLoadError
+
+__all__ = ["MJCF_FILE_TYPES", "is_mjcf", "mjcf_parts", "mjcf_obj", "PRIMITIVE_SEGMENTS"]
+
+MJCF_FILE_TYPES = (".xml",)  # an .xml is an object file only when its root is <mujoco>
+PRIMITIVE_SEGMENTS = 24  # around a cylinder, capsule or sphere: 0.9 % of a radius at worst
+
+# mjtGeom: 0 plane, 1 hfield, 2 sphere, 3 capsule, 4 ellipsoid, 5 cylinder, 6 box, 7 mesh, 8 sdf
+_REFUSED = {0: "a plane", 1: "a height field", 8: "an SDF"}
+_ROOT = re.compile(rb"^\s*(?:<\?.*?\?>\s*|<!--.*?-->\s*|<!DOCTYPE[^>]*>\s*)*<\s*mujoco[\s>/]",
+                   re.S)
+
+
+def is_mjcf(path: str) -> bool:
+    """Whether ``path`` is an XML file whose root element is ``<mujoco>`` (read from its first
+    64 KiB: the declaration and comments before the root are skipped)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(65536)
+    except OSError:
+        return False
+    return bool(_ROOT.match(head.removeprefix(b"\xef\xbb\xbf")))
+
+
+def _compile(path: str):
+    try:
+        import mujoco
+    except ImportError:
+        raise ObjectLoadError(f"{path}: MJCF objects are read by MuJoCo, which is not "
+                              f"installed (pip install 'hybgrax[mjcf]')") from None
+    try:
+        spec = mujoco.MjSpec.from_file(path)
+        for el in (*spec.textures, *spec.materials):  # not rendered here; files may be absent
+            spec.delete(el)
+        for g in spec.geoms:
+            g.material = ""
+        model = spec.compile()
+    except (ValueError, RuntimeError, TypeError) as e:
+        what = " ".join(str(e).split())
+        raise ObjectLoadError(f"{path}: MuJoCo cannot compile it ({what[:300]})") from None
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)  # the geoms' poses at qpos0
+    return mujoco, model, data
+
+
+def _sphere_points(n: int = PRIMITIVE_SEGMENTS) -> np.ndarray:
+    """Points on the unit sphere: ``n`` meridians × ``n // 2 - 1`` parallels and the poles."""
+    lon = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    lat = np.linspace(-np.pi / 2, np.pi / 2, n // 2 + 1)[1:-1]
+    la, lo = np.meshgrid(lat, lon, indexing="ij")
+    ring = np.stack([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)], -1)
+    return np.vstack([ring.reshape(-1, 3), [[0, 0, -1], [0, 0, 1]]])
+
+
+def _circle(n: int = PRIMITIVE_SEGMENTS) -> np.ndarray:
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.stack([np.cos(a), np.sin(a)], -1)
+
+
+def _geom_points(model, g: int) -> np.ndarray:
+    """(V, 3) points in geom ``g``'s frame whose convex hull is the geom as MuJoCo collides it
+    (the polygons are inscribed: ``PRIMITIVE_SEGMENTS`` sides)."""
+    t, s = int(model.geom_type[g]), np.asarray(model.geom_size[g], np.float64)
+    if t == 6:  # box: half-sizes
+        return np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * s
+    if t == 2:  # sphere: radius
+        return _sphere_points() * s[0]
+    if t == 4:  # ellipsoid: three radii
+        return _sphere_points() * s[:3]
+    if t == 5:  # cylinder: radius, half-length
+        c = _circle() * s[0]
+        return np.vstack([np.c_[c, np.full(len(c), z)] for z in (-s[1], s[1])])
+    if t == 3:  # capsule: radius, half-length of the segment between its two ball centres
+        b = _sphere_points() * s[0]
+        return np.vstack([b + [0, 0, -s[1]], b + [0, 0, s[1]]])
+    if t == 7:  # mesh: its vertices, which MuJoCo collides as their convex hull
+        m = int(model.geom_dataid[g])
+        a, n = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
+        return np.asarray(model.mesh_vert[a:a + n], np.float64)
+    raise AssertionError(f"geom type {t}")
+
+
+def mjcf_parts(path: str) -> tuple[list[np.ndarray], float]:
+    """(parts, mass): one (V, 3) array of points per colliding geom, in metres and in the
+    model's world frame at its reference pose (each part is the convex hull of its points),
+    and the model's mass in kg. Raises ObjectLoadError naming the file."""
+    mujoco, model, data = _compile(path)
+    parts = []
+    for g in range(model.ngeom):
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue  # visual only: MuJoCo never collides it
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
+        if int(model.geom_type[g]) in _REFUSED:
+            raise ObjectLoadError(f"{path}: geom {name or g} is {_REFUSED[int(model.geom_type[g])]}"
+                                  f", which belongs to a scene, not to an object")
+        local = _geom_points(model, g)
+        xmat = np.asarray(data.geom_xmat[g], np.float64).reshape(3, 3)
+        parts.append(local @ xmat.T + np.asarray(data.geom_xpos[g], np.float64))
+    if not parts:
+        raise ObjectLoadError(f"{path}: no geom collides (contype and conaffinity are 0 in "
+                              f"all {model.ngeom}): a visual-only model")
+    fixed = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or str(j)
+             for j in range(model.njnt) if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE]
+    if fixed:
+        warnings.warn(f"{path}: joints {', '.join(fixed)} held rigid at the model's reference "
+                      f"pose", stacklevel=3)
+    return parts, float(np.sum(model.body_mass))
+
+
+def _hull_faces(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(hull vertices, outward triangles into them) of a point set."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(v)
+    except QhullError:
+        raise ObjectLoadError("a geom spans no volume") from None
+    remap = np.full(len(v), -1)
+    remap[hull.vertices] = np.arange(len(hull.vertices))
+    tris = remap[hull.simplices]
+    hv = v[hull.vertices]
+    n = np.cross(hv[tris[:, 1]] - hv[tris[:, 0]], hv[tris[:, 2]] - hv[tris[:, 0]])
+    flip = np.einsum("ij,ij->i", n, hull.equations[:, :3]) < 0
+    tris[flip] = tris[flip][:, [0, 2, 1]]
+    return hv, tris
+
+
+def mjcf_obj(path: str, out_dir: str) -> tuple[str, float]:
+    """(OBJ of the model's convex parts in ``out_dir``, the model's mass kg). The OBJ is named
+    by a digest of its content, so a changed model or mesh gives a new file; written
+    atomically."""
+    parts, mass = mjcf_parts(path)
+    lines = []
+    base = 1
+    for i, v in enumerate(parts):
+        try:
+            hv, tris = _hull_faces(v)
+        except ObjectLoadError:
+            raise ObjectLoadError(f"{path}: colliding part {i} spans no volume") from None
+        lines.append(f"o part{i}")
+        lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in hv]
+        lines += [f"f {a + base} {b + base} {c + base}" for a, b, c in tris]
+        base += len(hv)
+    text = "\n".join(lines) + "\n"
+    out = os.path.join(out_dir, f"{hashlib.sha1(text.encode()).hexdigest()[:16]}_mjcf.obj")
+    if not os.path.exists(out):
+        os.makedirs(out_dir, exist_ok=True)
+        tmp = f"{out}.{os.getpid()}.tmp"
+        with open(tmp, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, out)
+    return out, mass
