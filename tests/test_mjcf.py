@@ -182,14 +182,47 @@ def test_broken_mjcf_models_are_refused_by_name(tmp_path, monkeypatch, body, sai
         p.disconnect(client)
 
 
-def test_a_jointed_model_is_held_rigid_with_a_warning(tmp_path):
-    (tmp_path / "door.xml").write_text("""<mujoco><worldbody><body>
-  <geom type="box" size="0.05 0.01 0.05"/>
-  <body pos="0.06 0 0"><joint name="hinge" type="hinge" axis="0 0 1"/>
-    <geom type="box" size="0.01 0.01 0.05"/></body>
-</body></worldbody></mujoco>""")
+def test_the_object_is_what_moves_and_its_inner_joints_are_held_rigid(tmp_path):
+    """Meta-World's layout: a floor plane and a table fixed to the world, the object on a
+    slide joint (its motion in the scene), a lid hinged to it (an inner joint: held rigid,
+    with a warning). The floor and table are the scene: left out, their mass too."""
+    (tmp_path / "scene.xml").write_text("""<mujoco><worldbody>
+  <geom name="floor" type="plane" size="1 1 0.1"/>
+  <body name="table"><geom type="box" size="0.5 0.5 0.02" pos="0 0 -0.02" mass="20"/></body>
+  <body name="jar" pos="0.1 0.2 0.05"><joint name="slide" type="slide" axis="1 0 0"/>
+    <geom type="cylinder" size="0.03 0.05" mass="0.2"/>
+    <body name="lid" pos="0 0 0.06"><joint name="lid_hinge" type="hinge" axis="0 1 0"/>
+      <geom type="box" size="0.03 0.03 0.005" mass="0.05"/></body>
+  </body>
+</worldbody></mujoco>""")
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        parts, _ = mjcf_parts(str(tmp_path / "door.xml"))
-    assert len(parts) == 2
-    assert any("joints hinge held rigid" in str(w.message) for w in seen)
+        parts, mass = mjcf_parts(str(tmp_path / "scene.xml"))
+    assert len(parts) == 2 and mass == pytest.approx(0.25)
+    lo, hi = np.min([q.min(0) for q in parts], 0), np.max([q.max(0) for q in parts], 0)
+    np.testing.assert_allclose(lo, [0.07, 0.17, 0.0], atol=1e-9)
+    np.testing.assert_allclose(hi, [0.13, 0.23, 0.115], atol=1e-9)
+    said = [str(w.message) for w in seen]
+    assert any("joints lid_hinge held rigid" in m for m in said) and not any(
+        "slide" in m for m in said)
+    (tmp_path / "two.xml").write_text("""<mujoco><worldbody>
+  <body name="a"><freejoint/><geom type="sphere" size="0.02"/></body>
+  <body name="b" pos="0.1 0 0"><freejoint/><geom type="sphere" size="0.02"/></body>
+</worldbody></mujoco>""")
+    with pytest.raises(ObjectLoadError, match=r"two.xml: 2 bodies move on their own \(a, b\)"):
+        mjcf_parts(str(tmp_path / "two.xml"))
+
+
+def test_a_model_includes_the_file_that_names_its_meshes(tmp_path):
+    """The meshes an ``<include>``d file names are the model's too (named, as MuJoCo reads
+    them, from the model's folder): its mesh folder is not listed as an object."""
+    d = tmp_path / "set"
+    (d / "meshes" / "peg").mkdir(parents=True)
+    (d / "assets").mkdir()
+    (d / "meshes" / "peg" / "peg.stl").write_bytes(b"")  # never read: listing only
+    (d / "assets" / "peg_deps.xml").write_text(
+        '<mujocoinclude><asset><mesh name="p" file="../set/meshes/peg/peg.stl"/></asset>'
+        '</mujocoinclude>')
+    (d / "peg.xml").write_text('<mujoco><include file="assets/peg_deps.xml"/><worldbody>'
+                               '<body><geom type="mesh" mesh="p"/></body></worldbody></mujoco>')
+    assert [(o.name, o.kind) for o in object_set(str(d))] == [("peg", "mjcf")]

@@ -22,10 +22,17 @@ and MuJoCo Menagerie's objects are bodies of several geoms with default classes.
 * **What is not collided.** A geom collides unless its ``contype`` and ``conaffinity`` are
   both 0; those geoms (the visual copies) are left out, as MuJoCo leaves them out of
   contacts.
-* **Joints.** A model with joints other than a free joint (a door's hinge) is held rigid at
-  its reference pose, with a warning naming the joints.
-* **Mass.** The mass is the model's own: the sum of its bodies' masses as MuJoCo computes
-  them from the geoms' ``density`` or ``mass``. A URDF keeps its mass in the same way.
+* **What the object is.** The object is what moves: the bodies with a joint and the bodies
+  under them. Meta-World's object files set the object on a table, inside walls and on a
+  floor, all fixed to the world, and those are the scene. A model in which several bodies
+  move on their own is refused (one object per file). A model in which nothing moves is all
+  object: robosuite's files.
+* **Joints.** The joints that move the object in its scene (a free joint, Meta-World's
+  slides) are dropped. Joints inside the object (robosuite's door latch, under the hinged
+  leaf) are held rigid at the reference pose, with a warning naming them.
+* **Mass.** The mass is the model's own: the sum of the object's bodies' masses as MuJoCo
+  computes them from the geoms' ``density`` or ``mass`` (and its ``inertiagrouprange``). A
+  URDF keeps its mass in the same way.
 * **Angles.** MuJoCo reads angles (``axisangle``, ``euler``) in degrees unless the file's
   ``<compiler angle="radian">`` says otherwise. robosuite's object files leave that line to
   the world they are merged into, which uses radians. Its round nut's diagonal bars then
@@ -123,31 +130,61 @@ def _geom_points(model, g: int) -> np.ndarray:
     raise AssertionError(f"geom type {t}")
 
 
+def _object_bodies(mujoco, model, path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(object, root): (nbody,) bool masks. The object is what moves: every body with a joint
+    (free, slide, hinge, ball) and every body under one (Meta-World's object files set the
+    object on a table, inside walls, on a floor, all fixed to the world: those are the
+    scene). ``root`` marks the moving bodies whose parent is fixed; there must be one. A
+    model in which nothing moves is all object (robosuite's files)."""
+    has_joint = np.zeros(model.nbody, bool)
+    has_joint[np.asarray(model.jnt_bodyid, int)] = True
+    moving = np.zeros(model.nbody, bool)
+    for b in range(1, model.nbody):  # parents come before their children
+        moving[b] = has_joint[b] or moving[int(model.body_parentid[b])]
+    if not moving.any():
+        return np.ones(model.nbody, bool), np.zeros(model.nbody, bool)
+    root = moving & ~moving[np.asarray(model.body_parentid, int)]
+    if root.sum() > 1:
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"#{b}"
+                 for b in np.flatnonzero(root)]
+        raise ObjectLoadError(f"{path}: {int(root.sum())} bodies move on their own "
+                              f"({', '.join(names)}): one object per file")
+    return moving, root
+
+
 def mjcf_parts(path: str) -> tuple[list[np.ndarray], float]:
-    """(parts, mass): one (V, 3) array of points per colliding geom, in metres and in the
-    model's world frame at its reference pose (each part is the convex hull of its points),
-    and the model's mass in kg. Raises ObjectLoadError naming the file."""
+    """(parts, mass): one (V, 3) array of points per colliding geom of the object's bodies
+    (``_object_bodies``), in metres and in the model's world frame at its reference pose
+    (each part is the convex hull of its points), and the object's mass in kg. Raises
+    ObjectLoadError naming the file."""
     mujoco, model, data = _compile(path)
+    bodies, root = _object_bodies(mujoco, model, path)
     parts = []
     for g in range(model.ngeom):
         if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
             continue  # visual only: MuJoCo never collides it
+        if not bodies[model.geom_bodyid[g]]:
+            continue  # the fixed scene around the object
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
         if int(model.geom_type[g]) in _REFUSED:
-            raise ObjectLoadError(f"{path}: geom {name or g} is {_REFUSED[int(model.geom_type[g])]}"
-                                  f", which belongs to a scene, not to an object")
+            why = "" if root.any() else (" (no body here moves, so every geom counts as the "
+                                         "object's)")
+            raise ObjectLoadError(f"{path}: geom {name or g} is "
+                                  f"{_REFUSED[int(model.geom_type[g])]}, which belongs to a "
+                                  f"scene, not to an object{why}")
         local = _geom_points(model, g)
         xmat = np.asarray(data.geom_xmat[g], np.float64).reshape(3, 3)
         parts.append(local @ xmat.T + np.asarray(data.geom_xpos[g], np.float64))
     if not parts:
         raise ObjectLoadError(f"{path}: no geom collides (contype and conaffinity are 0 in "
                               f"all {model.ngeom}): a visual-only model")
-    fixed = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or str(j)
-             for j in range(model.njnt) if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE]
+    # the root's joints move the object in its scene; the others articulate it
+    fixed = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"#{j}"
+             for j in range(model.njnt) if not root[model.jnt_bodyid[j]]]
     if fixed:
         warnings.warn(f"{path}: joints {', '.join(fixed)} held rigid at the model's reference "
                       f"pose", stacklevel=3)
-    return parts, float(np.sum(model.body_mass))
+    return parts, float(np.sum(model.body_mass[bodies]))
 
 
 def _hull_faces(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

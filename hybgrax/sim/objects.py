@@ -203,19 +203,28 @@ _FILE_ATTR = re.compile(r"""\b(?:filename|file|meshdir|assetdir)\s*=\s*["']([^"'
 
 
 def _referenced(model: str) -> set[str]:
-    """The real paths of the files a URDF or MJCF file names (``filename=``, ``file=``), tried
-    relative to its folder and to its ``meshdir`` / ``assetdir``: its meshes, which are parts
-    of it, not objects of their own."""
-    try:
-        with open(model, errors="replace") as fh:
-            text = fh.read()
-    except OSError:
-        return set()
+    """The real paths of the files a URDF or MJCF file names (``filename=``, ``file=``, and
+    those of the files it includes, as MuJoCo reads them: relative to the model's folder or
+    its ``meshdir`` / ``assetdir``): its meshes, which are parts of it, not objects."""
     here = os.path.dirname(os.path.abspath(model))
+    texts, seen, todo = [], {os.path.realpath(model)}, [model]
+    while todo and len(seen) < 256:
+        try:
+            with open(todo.pop(), errors="replace") as fh:
+                texts.append(fh.read())
+        except OSError:
+            continue
+        for m in _FILE_ATTR.finditer(texts[-1]):
+            f = os.path.realpath(os.path.join(here, m.group(1)))
+            if f.lower().endswith(".xml") and f not in seen and os.path.isfile(f):
+                seen.add(f)
+                todo.append(f)  # an <include>: its files are named from the model's folder
+    text = "\n".join(texts)
     dirs = [here] + [os.path.join(here, m.group(1)) for m in re.finditer(
         r"""\b(?:meshdir|assetdir)\s*=\s*["']([^"']+)["']""", text)]
-    return {os.path.realpath(os.path.join(d, m.group(1))) for m in _FILE_ATTR.finditer(text)
-            for d in dirs if "://" not in m.group(1)}
+    named = {os.path.realpath(os.path.join(d, m.group(1)))
+             for m in _FILE_ATTR.finditer(text) for d in dirs if "://" not in m.group(1)}
+    return (seen | named) - {os.path.realpath(model)}
 
 
 def folder_objects(folder: str, *, mesh_scale: float = 1.0, mesh_mass: float = 0.1,
