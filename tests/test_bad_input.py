@@ -452,6 +452,37 @@ def test_workers_die_with_their_parent(tmp_path):
         raise AssertionError("the worker outlived its parent")
 
 
+def test_a_script_without_a_main_guard_fails_instead_of_hanging(tmp_path):
+    """``spawn_map`` (the pools of eval sim and synth) in a user's script: without ``if
+    __name__ == "__main__":`` every spawned worker re-imports the script and dies, and the
+    call fails with ``WorkerError`` saying so (a ``multiprocessing.Pool`` waited for ever).
+    With the guard the results come back in order, and an error in the work is raised as it
+    is."""
+    body = ("from hybgrax.workers import spawn_map\n"
+            "def square(x):\n"
+            "    if x < 0:\n"
+            "        raise ValueError(f'negative {x}')\n"
+            "    return x * x\n")
+    (tmp_path / "unguarded.py").write_text(body + "print(list(spawn_map(square, range(5), 2)))\n")
+    (tmp_path / "guarded.py").write_text(
+        body + "if __name__ == '__main__':\n"
+        "    print(list(spawn_map(square, range(5), 2)))\n"
+        "    try:\n"
+        "        list(spawn_map(square, [1, -2, 3], 2))\n"
+        "    except ValueError as e:\n"
+        "        print('raised', e)\n")
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    bad = subprocess.run([sys.executable, str(tmp_path / "unguarded.py")], capture_output=True,
+                         text=True, timeout=240, env=env)
+    assert bad.returncode != 0
+    assert "WorkerError: a worker process stopped" in bad.stderr
+    assert 'needs `if __name__ == "__main__":`' in bad.stderr
+    good = subprocess.run([sys.executable, str(tmp_path / "guarded.py")], capture_output=True,
+                          text=True, timeout=240, env=env)
+    assert good.returncode == 0, good.stderr[-2000:]
+    assert good.stdout.splitlines() == ["[0, 1, 4, 9, 16]", "raised negative -2"]
+
+
 def _stat(pid):
     """(state, parent pid) of a process from /proc, or None once it is gone."""
     try:

@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing as mp
 import time
 from pathlib import Path
 
@@ -378,12 +377,12 @@ def synthesize(out, n_scenes: int, cfg: SynthConfig = SynthConfig(), *, workers:
         finally:
             _W.pop("scene").close()
     else:
-        with mp.get_context("spawn").Pool(workers, initializer=_init_worker,
-                                          initargs=(cfg,)) as pool:
-            for r in pool.imap_unordered(_job, jobs):
-                results.append(r)
-                if bar is not None:
-                    bar.update(1)
+        from hybgrax.workers import spawn_map
+
+        for r in spawn_map(_job, jobs, workers, _init_worker, (cfg,)):
+            results.append(r)
+            if bar is not None:
+                bar.update(1)
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0

@@ -42,7 +42,6 @@ Workers are ``multiprocessing`` *spawn* processes (JAX must not be forked), each
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
 from typing import NamedTuple
 
@@ -273,13 +272,13 @@ def evaluate(objects: list[ObjectSpec], spec: GripperSpec, method, *, trials: in
         finally:
             scene.close()
     else:
-        ctx = mp.get_context("spawn")
+        from hybgrax.workers import spawn_map
+
         init = (spec, method, params, look, max_tilt_deg, sensor)
-        with ctx.Pool(workers, initializer=_init, initargs=init) as pool:
-            for rec in pool.imap_unordered(_task, tasks, chunksize=max(1, n // (8 * workers))):
-                records.append(rec)
-                if bar is not None:
-                    bar.update(1)
+        for rec in spawn_map(_task, tasks, workers, _init, init):
+            records.append(rec)
+            if bar is not None:
+                bar.update(1)
     if bar is not None:
         bar.close()
     return summarize(records, time.perf_counter() - t0)
