@@ -57,7 +57,7 @@ def test_an_mjcf_model_is_its_colliding_geoms_at_their_poses_with_its_own_mass(t
     path = tmp_path / "nut.xml"
     path.write_text(NUT)
     assert is_mjcf(str(path))
-    parts, mass = mjcf_parts(str(path))
+    parts, mass, _ = mjcf_parts(str(path))
     assert len(parts) == 3  # the visual-only copy is left out
     half = np.array([0.03, 0.01, 0.01])
     assert _same_points(parts[0], _box([0.1, 0.02, 0], half))
@@ -91,7 +91,7 @@ def test_a_mesh_geom_is_its_scaled_hull_where_the_geom_puts_it(tmp_path):
   <worldbody><body><geom type="mesh" mesh="p" pos="0 0 0.05" euler="1.5707963267948966 0 0"
     density="800"/></body></worldbody>
 </mujoco>""")
-    (part,), mass = mjcf_parts(str(tmp_path / "piece.xml"))
+    (part,), mass, _ = mjcf_parts(str(tmp_path / "piece.xml"))
     hull_corners = v[:5] * 0.01  # the inner vertex (1, 1, 1) is not on the hull
     rot = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float)  # +90° about x
     want = hull_corners @ rot.T + [0, 0, 0.05]
@@ -197,8 +197,10 @@ def test_the_object_is_what_moves_and_its_inner_joints_are_held_rigid(tmp_path):
 </worldbody></mujoco>""")
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        parts, mass = mjcf_parts(str(tmp_path / "scene.xml"))
+        parts, mass, com = mjcf_parts(str(tmp_path / "scene.xml"))
     assert len(parts) == 2 and mass == pytest.approx(0.25)
+    # the jar (0.2 kg about its middle, z = 0.05) and the lid (0.05 kg at z = 0.11)
+    np.testing.assert_allclose(com, [0.1, 0.2, (0.2 * 0.05 + 0.05 * 0.11) / 0.25], atol=1e-9)
     lo, hi = np.min([q.min(0) for q in parts], 0), np.max([q.max(0) for q in parts], 0)
     np.testing.assert_allclose(lo, [0.07, 0.17, 0.0], atol=1e-9)
     np.testing.assert_allclose(hi, [0.13, 0.23, 0.115], atol=1e-9)
@@ -226,3 +228,30 @@ def test_a_model_includes_the_file_that_names_its_meshes(tmp_path):
     (d / "peg.xml").write_text('<mujoco><include file="assets/peg_deps.xml"/><worldbody>'
                                '<body><geom type="mesh" mesh="p"/></body></worldbody></mujoco>')
     assert [(o.name, o.kind) for o in object_set(str(d))] == [("peg", "mjcf")]
+
+
+def test_an_mjcf_body_turns_about_the_model_s_centre_of_mass(tmp_path, monkeypatch):
+    """A hammer-like model: a light handle and a heavy head. The pybullet body's centre of
+    mass (its base frame) sits where MuJoCo puts it, 4.3 cm along the handle from the
+    solid centroid a bare mesh would get."""
+    from hybgrax.sim.bullet import p
+
+    monkeypatch.setenv("HYBGRAX_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "hammer.xml").write_text("""<mujoco><worldbody><body><freejoint/>
+  <geom type="box" size="0.1 0.01 0.01" pos="0 0 0" mass="0.1"/>
+  <geom type="box" size="0.02 0.03 0.02" pos="0.12 0 0" mass="0.9"/>
+</body></worldbody></mujoco>""")
+    (obj,) = object_set(str(tmp_path / "hammer.xml"))
+    client = p.connect(p.DIRECT)
+    try:
+        body = load_object(obj, client, position=(0, 0, 0.1))
+        lo, hi = (np.asarray(v) for v in p.getAABB(body, -1, physicsClientId=client))
+        base = np.asarray(p.getBasePositionAndOrientation(body, physicsClientId=client)[0])
+    finally:
+        p.disconnect(client)
+    com_x = (0.1 * 0 + 0.9 * 0.12) / 1.0  # the model's, from the handle's middle
+    # the parts span x from −0.1 to 0.14: their box's middle lies 0.02 − com_x from the COM
+    np.testing.assert_allclose((lo + hi) / 2 - base, [0.02 - com_x, 0, 0], atol=1e-6)
+    handle, head = 0.2 * 0.02 * 0.02, 0.04 * 0.06 * 0.04  # m³
+    solid_x = head * 0.12 / (handle + head)  # what the solid centroid would have been
+    assert abs(solid_x - com_x) > 0.04

@@ -30,9 +30,13 @@ and MuJoCo Menagerie's objects are bodies of several geoms with default classes.
 * **Joints.** The joints that move the object in its scene (a free joint, Meta-World's
   slides) are dropped. Joints inside the object (robosuite's door latch, under the hinged
   leaf) are held rigid at the reference pose, with a warning naming them.
-* **Mass.** The mass is the model's own: the sum of the object's bodies' masses as MuJoCo
-  computes them from the geoms' ``density`` or ``mass`` (and its ``inertiagrouprange``). A
-  URDF keeps its mass in the same way.
+* **Mass and centre of mass.** Both are the model's own: the sum of the object's bodies'
+  masses as MuJoCo computes them from the geoms' ``density`` or ``mass`` (and its
+  ``inertiagrouprange``), and their mass-weighted centre. A URDF keeps its mass in the same
+  way. The parts file has its origin there, so the body turns about it in the gripper: the
+  solid centroid that a bare mesh gets (``meshes.centred_mesh``) would put Meta-World's
+  hammer's centre of mass 5.7 cm from its own, towards the handle, which holds 0.1 of its
+  1.1 kg.
 * **Angles.** MuJoCo reads angles (``axisangle``, ``euler``) in degrees unless the file's
   ``<compiler angle="radian">`` says otherwise. robosuite's object files leave that line to
   the world they are merged into, which uses radians. Its round nut's diagonal bars then
@@ -153,10 +157,10 @@ def _object_bodies(mujoco, model, path: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def mjcf_parts(path: str) -> tuple[list[np.ndarray], float]:
-    """(parts, mass): one (V, 3) array of points per colliding geom of the object's bodies
-    (``_object_bodies``), in metres and in the model's world frame at its reference pose
-    (each part is the convex hull of its points), and the object's mass in kg. Raises
-    ObjectLoadError naming the file."""
+    """(parts, mass, com): one (V, 3) array of points per colliding geom of the object's
+    bodies (``_object_bodies``), in metres and in the model's world frame at its reference
+    pose (each part is the convex hull of its points); the object's mass in kg and its
+    centre of mass (3,) in that frame. Raises ObjectLoadError naming the file."""
     mujoco, model, data = _compile(path)
     bodies, root = _object_bodies(mujoco, model, path)
     parts = []
@@ -184,7 +188,9 @@ def mjcf_parts(path: str) -> tuple[list[np.ndarray], float]:
     if fixed:
         warnings.warn(f"{path}: joints {', '.join(fixed)} held rigid at the model's reference "
                       f"pose", stacklevel=3)
-    return parts, float(np.sum(model.body_mass[bodies]))
+    m = np.asarray(model.body_mass, np.float64) * bodies
+    com = (m[:, None] * np.asarray(data.xipos, np.float64)).sum(0) / max(m.sum(), 1e-300)
+    return parts, float(m.sum()), com
 
 
 def _hull_faces(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -206,10 +212,11 @@ def _hull_faces(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def mjcf_obj(path: str, out_dir: str) -> tuple[str, float]:
-    """(OBJ of the model's convex parts in ``out_dir``, the model's mass kg). The OBJ is named
-    by a digest of its content, so a changed model or mesh gives a new file; written
-    atomically."""
-    parts, mass = mjcf_parts(path)
+    """(OBJ of the object's convex parts in ``out_dir``, with its origin at the object's
+    centre of mass; the object's mass kg). The OBJ is named by a digest of its content, so a
+    changed model or mesh gives a new file; written atomically."""
+    parts, mass, com = mjcf_parts(path)
+    parts = [v - com for v in parts]
     lines = []
     base = 1
     for i, v in enumerate(parts):

@@ -357,7 +357,7 @@ def _load_object(obj, client, position, orientation):
             body = hull_body(mesh, np.asarray(scale) * obj.scale, mass, rgba, client, position,
                               orientation)
         else:
-            if obj.kind == "mjcf":  # its geoms as MuJoCo collides them, and its own mass
+            if obj.kind == "mjcf":  # its geoms as MuJoCo collides them; its own mass and COM
                 col, mass = mjcf_obj(obj.path, cache_dir("mjcf"))
                 if not mass > 0:
                     raise ObjectLoadError(f"{obj.path}: the model has no mass (its geoms' "
@@ -372,8 +372,8 @@ def _load_object(obj, client, position, orientation):
                         visual, [obj.scale] * 3, _mass(obj, visual, hull=True),
                         [0.2, 0.5, 0.8, 1], client, position, orientation))
                 mass = _mass(obj, col)
+                col = centred_mesh(col)  # the centre of mass in the middle, not at file's 0
             s = [obj.scale] * 3  # seen as it collides: the decomposition is also the visual
-            col = centred_mesh(col)  # the centre of mass in the middle, not at the file's 0
             cs = p.createCollisionShape(p.GEOM_MESH, fileName=col, meshScale=s,
                                         physicsClientId=client)
             vs = p.createVisualShape(p.GEOM_MESH, fileName=col, meshScale=s,
