@@ -165,6 +165,7 @@ def test_the_parts_file_is_named_by_its_content(tmp_path):
      "geom floor is a plane, which belongs to a scene"),
     ('<geom type="mesh" mesh="gone"/>', "MuJoCo cannot compile it"),
     ('<geom type="box" size="0.01 0.01 0.01" mass="0"/>', "the model has no mass"),
+    ('<geom type="box" size="0.01 0.01"', "MuJoCo cannot compile it \\(XML parse error"),
 ])
 def test_broken_mjcf_models_are_refused_by_name(tmp_path, monkeypatch, body, said):
     from hybgrax.sim.bullet import p

@@ -61,6 +61,7 @@ PRIMITIVE_SEGMENTS = 24  # around a cylinder, capsule or sphere: 0.9 % of a radi
 
 # mjtGeom: 0 plane, 1 hfield, 2 sphere, 3 capsule, 4 ellipsoid, 5 cylinder, 6 box, 7 mesh, 8 sdf
 _REFUSED = {0: "a plane", 1: "a height field", 8: "an SDF"}
+_READ = (2, 3, 4, 5, 6, 7)
 _ROOT = re.compile(rb"^\s*(?:<\?.*?\?>\s*|<!--.*?-->\s*|<!DOCTYPE[^>]*>\s*)*<\s*mujoco[\s>/]",
                    re.S)
 
@@ -176,6 +177,9 @@ def mjcf_parts(path: str) -> tuple[list[np.ndarray], float]:
             raise ObjectLoadError(f"{path}: geom {name or g} is "
                                   f"{_REFUSED[int(model.geom_type[g])]}, which belongs to a "
                                   f"scene, not to an object{why}")
+        if int(model.geom_type[g]) not in _READ:  # a type newer than this reader
+            raise ObjectLoadError(f"{path}: geom {name or g} is of MuJoCo geom type "
+                                  f"{int(model.geom_type[g])}, which is not read here")
         local = _geom_points(model, g)
         xmat = np.asarray(data.geom_xmat[g], np.float64).reshape(3, 3)
         parts.append(local @ xmat.T + np.asarray(data.geom_xpos[g], np.float64))
