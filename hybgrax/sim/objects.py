@@ -200,6 +200,7 @@ def object_file(folder: str) -> str | None:
 
 
 _FILE_ATTR = re.compile(r"""\b(?:filename|file|meshdir|assetdir)\s*=\s*["']([^"']+)["']""")
+_DIR_ATTR = re.compile(r"""\b(?:meshdir|assetdir)\s*=\s*["']([^"']+)["']""")
 
 
 def _referenced(model: str) -> set[str]:
@@ -220,8 +221,7 @@ def _referenced(model: str) -> set[str]:
                 seen.add(f)
                 todo.append(f)  # an <include>: its files are named from the model's folder
     text = "\n".join(texts)
-    dirs = [here] + [os.path.join(here, m.group(1)) for m in re.finditer(
-        r"""\b(?:meshdir|assetdir)\s*=\s*["']([^"']+)["']""", text)]
+    dirs = [here] + [os.path.join(here, m.group(1)) for m in _DIR_ATTR.finditer(text)]
     named = {os.path.realpath(os.path.join(d, m.group(1)))
              for m in _FILE_ATTR.finditer(text) for d in dirs if "://" not in m.group(1)}
     return (seen | named) - {os.path.realpath(model)}
