@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 import numpy as np
@@ -110,7 +111,8 @@ def eval_grconvnet(ckpt, root, limit, size=None, *, tilt: float = 0.0, level: bo
         size = saved.read_config()["image_size"]
         saved.close()
     t = time.perf_counter()
-    data = load_jacquard(root, size=size, limit=limit, min_grasps=min_grasps)
+    skipped = []
+    data = load_jacquard(root, size=size, limit=limit, min_grasps=min_grasps, skipped=skipped)
     depth = data.depth
     if tilt:
         depth = depth + np.float32(tilt) * (0.5 - np.arange(size, dtype=np.float32)
@@ -120,7 +122,8 @@ def eval_grconvnet(ckpt, root, limit, size=None, *, tilt: float = 0.0, level: bo
     data = GraspData(rgb=data.rgb, depth=depth.astype(np.float32), rects=data.rects,
                      valid=data.valid)
     res = evaluate_grasp_data(variables, data)
-    return {"images": len(data), "size": size, "tilt_m": tilt, "level": level, **res,
+    return {"images": len(data), "skipped": dict(skipped), "size": size, "tilt_m": tilt,
+            "level": level, **res,
             **angle_maps(variables, data), "wall_s": round(time.perf_counter() - t, 1)}
 
 
@@ -314,8 +317,14 @@ def main() -> None:
                     print(f"    {k:28s} {100 * v['patch_success']:5.1f}%  "
                           f"({v['mean_width']:.1f} px)")
     if args.real:
-        r = eval_real(args.real, args.pipeline_gripper, args.depth, args.variant, args.sheet,
-                      args.strict, args.grconvnet, options, args.min_grasps)
+        from hybgrax.data.jacquard import DatasetFormatError
+
+        try:
+            r = eval_real(args.real, args.pipeline_gripper, args.depth, args.variant,
+                          args.sheet, args.strict, args.grconvnet, options, args.min_grasps)
+        except (FileNotFoundError, DatasetFormatError) as e:  # only with --strict
+            print(f"eval_models: error (--strict): {e}", file=sys.stderr)
+            sys.exit(2)
         if args.json:
             print(json.dumps({"model": "pipeline", **r}))
         else:
@@ -339,6 +348,8 @@ def main() -> None:
         if args.json:
             print(json.dumps({"model": "grconvnet", **r}))
         else:
+            for name, why in r["skipped"].items():
+                print(f"  skipped {name}: {why}")
             print(f"GR-ConvNet {r['images']} images at {r['size']} px (tilt {r['tilt_m']} m, "
                   f"level {r['level']}): rectangle accuracy {100 * r['rect_accuracy']:.1f}%, "
                   f"angle maps at the labels' centres: magnitude "

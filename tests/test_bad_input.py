@@ -907,3 +907,31 @@ def test_a_target_pushed_off_by_clutter_is_said_to_be(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "it left the camera's view, |x|, |y| ≤ 0.15 m, pushed by the 15 other objects " \
            "(fewer: --clutter)" in r.stderr, r.stderr
+
+
+def test_train_grconvnet_names_the_samples_it_skips_and_strict_fails(monkeypatch, tmp_path,
+                                                                     capsys):
+    """Issue 11's bad input through ``hybgrax train grconvnet``: a sample without its depth
+    is skipped and named on stderr (and counted in the JSON line), never silently dropped;
+    ``--strict`` fails on it in one line, before any workdir exists."""
+    from data_fixtures import make_sample
+    from hybgrax.cli import main
+    from hybgrax.data.jacquard import sample_path
+    from hybgrax.data.jacquard_writer import write_sample
+    from strict_json import last_json
+
+    monkeypatch.chdir(tmp_path)
+    for i in range(3):
+        write_sample("ds", make_sample("obj", i, seed=i, size=32))
+    sample_path("ds", "obj", 1, "perfect_depth.tiff").unlink()
+    argv = ["train", "grconvnet", "--data", "ds", "--size", "32", "--steps", "1",
+            "--batch-size", "2", "--channels", "2", "--no-progress"]
+    assert main(argv + ["--workdir", "strict", "--strict"]) == 2
+    err = capsys.readouterr().err
+    assert "obj/1: missing perfect_depth.tiff" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "strict").exists()
+    assert main(argv + ["--workdir", "w"]) == 0
+    out, err = capsys.readouterr()
+    assert "skipped obj/1: missing perfect_depth.tiff" in err
+    assert "1 samples skipped, 2 images kept" in err
+    assert last_json(out)["skipped"] == 1

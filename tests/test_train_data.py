@@ -102,3 +102,64 @@ def test_the_loader_levels_a_tilted_table_as_the_pipeline_does(tmp_path):
     np.testing.assert_allclose(tilted.depth, flat.depth, atol=5e-4)
     raw = load_jacquard(tilt_root, size=96, level=False)
     assert np.abs(raw.depth - flat.depth).max() > 0.05
+
+
+def _spoilt_dataset(root):
+    """Four samples of one object: 0 complete, 1 without its depth, 2 with a malformed grasps
+    line, 3 without its mask and stereo depth (neither is read for training)."""
+    samples = write_dataset(root, n_objects=1, n_images=4, size=96)
+    oid = samples[0].object_id
+    folder = root / oid
+    (folder / f"1_{oid}_perfect_depth.tiff").unlink()
+    with open(folder / f"2_{oid}_grasps.txt", "a") as f:
+        f.write("1;2;garbage\n")
+    (folder / f"3_{oid}_mask.png").unlink()
+    (folder / f"3_{oid}_stereo_depth.tiff").unlink()
+    return samples, oid
+
+
+def test_unreadable_samples_are_skipped_and_named_or_fail_with_strict(tmp_path):
+    """Issue 11's bad input: a sample with a missing depth or a malformed grasps line is
+    skipped and named (never silently dropped), ``strict`` fails on it; a sample lacking only
+    files the loader does not read is kept."""
+    samples, oid = _spoilt_dataset(tmp_path)
+    skipped = []
+    d = load_jacquard(tmp_path, size=96, skipped=skipped)
+    assert len(d) == 2
+    np.testing.assert_array_equal(d.rgb[1], samples[3].rgb)  # kept, though mask-less
+    assert [k for k, _ in skipped] == [f"{oid}/1", f"{oid}/2"]
+    assert "missing perfect_depth.tiff" in skipped[0][1]
+    assert "grasps.txt:" in skipped[1][1] and "garbage" in skipped[1][1]
+    with pytest.warns(UserWarning, match=f"skipped 2 samples.*{oid}/1: missing"):
+        assert len(load_jacquard(tmp_path, size=96)) == 2
+    with pytest.raises(FileNotFoundError, match=f"{oid}/1: missing perfect_depth"):
+        load_jacquard(tmp_path, size=96, strict=True)
+    assert len(load_jacquard(tmp_path, size=96, limit=1, strict=True)) == 1  # 0 is fine
+    skipped = []
+    assert len(load_jacquard(tmp_path, size=96, depth="stereo", skipped=skipped)) == 2
+    assert [k for k, _ in skipped] == [f"{oid}/2", f"{oid}/3"]  # 1 has its stereo depth
+    assert "missing stereo_depth.tiff" in skipped[1][1]
+
+
+def test_a_folder_with_nothing_readable_says_why(tmp_path):
+    samples = write_dataset(tmp_path, n_objects=1, n_images=1, size=96)
+    oid = samples[0].object_id
+    (tmp_path / oid / f"0_{oid}_RGB.png").write_bytes(b"not a png")
+    with pytest.raises(ValueError, match=f"no readable Jacquard sample.*1 skipped.*{oid}/0.*"
+                                         "not a readable image"):
+        load_jacquard(tmp_path, size=96, skipped=[])
+
+
+def test_a_non_square_image_is_skipped_with_its_size(tmp_path):
+    from data_fixtures import make_sample
+    from hybgrax.data.jacquard import JacquardSample
+    from hybgrax.data.jacquard_writer import write_sample
+
+    write_sample(tmp_path, make_sample("sq", 0, seed=1, size=96))
+    s = make_sample("wide", 0, seed=2, size=96)
+    write_sample(tmp_path, JacquardSample(**{**s.__dict__, **{
+        k: np.concatenate([getattr(s, k)] * 2, axis=1)
+        for k in ("rgb", "perfect_depth", "stereo_depth", "mask")}}))
+    skipped = []
+    assert len(load_jacquard(tmp_path, size=96, skipped=skipped)) == 1
+    assert skipped == [("wide/0", skipped[0][1])] and "192×96 px is not square" in skipped[0][1]

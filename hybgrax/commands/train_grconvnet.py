@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from hybgrax.cli import json_line
 from hybgrax.commands.train import add_schedule_arguments, schedule_kwargs
 
@@ -30,6 +32,9 @@ def register_train(sub) -> None:
     p.add_argument("--min-grasps", type=number(0, integer=True), default=0, metavar="N",
                    help="leave out images with fewer than N ground-truth grasps (1: the scenes "
                         "of synth --look jacquard whose object nothing could lift)")
+    p.add_argument("--strict", action="store_true",
+                   help="fail on the first sample that lacks a file or does not parse "
+                        "(default: skip it and name it on stderr)")
     p.add_argument("--steps", type=number(1, integer=True), default=5000)
     p.add_argument("--batch-size", type=number(1, 4096, integer=True), default=8)
     p.add_argument("--lr", type=number(0, 1, open_lo=True), default=1e-3)
@@ -63,9 +68,22 @@ def _run(args) -> int:
         from hybgrax.train.toy_data import synthetic_grasp_images
         data = synthetic_grasp_images(args.synthetic, size=args.size, seed=args.seed)
     else:
-        data = tr.GraspData.concat(
-            tr.load_jacquard(d, size=args.size, depth=args.depth, limit=args.limit,
-                             crop=args.crop, min_grasps=args.min_grasps) for d in args.data)
+        skipped, parts = [], []
+        try:
+            for d in args.data:
+                here = []
+                parts.append(tr.load_jacquard(
+                    d, size=args.size, depth=args.depth, limit=args.limit, crop=args.crop,
+                    min_grasps=args.min_grasps, strict=args.strict, skipped=here))
+                skipped += [(f"{d}/{k}" if len(args.data) > 1 else k, why) for k, why in here]
+        except (FileNotFoundError, ValueError) as e:
+            raise CLIError(str(e)) from None
+        data = tr.GraspData.concat(parts)
+        for key, why in skipped:
+            print(f"skipped {key}: {why}", file=sys.stderr)
+        if skipped:
+            print(f"train grconvnet: {len(skipped)} samples skipped, {len(data)} images kept",
+                  file=sys.stderr)
     cfg = tr.GRConvNetTrainConfig(
         model=GRConvNetConfig(channels=args.channels), lr=args.lr, batch_size=args.batch_size,
         num_steps=args.steps, augment=not args.no_augment, masked_loss=args.masked_loss,
@@ -77,5 +95,6 @@ def _run(args) -> int:
         raise CLIError(str(e)) from None
     last = [r for r in out["log"].read() if r["split"] == "val"][-1:]
     print(json_line({"workdir": args.workdir, "steps": cfg.num_steps,
-                     "val": last[0] if last else None}))
+                     "val": last[0] if last else None,
+                     "skipped": 0 if args.synthetic else len(skipped)}))
     return 0

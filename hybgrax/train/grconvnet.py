@@ -132,7 +132,8 @@ class GraspData:
 
 def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
                   max_rects: int | None = None, limit: int | None = None, crop: int | None = None,
-                  min_grasps: int = 0, level: bool = True) -> GraspData:
+                  min_grasps: int = 0, level: bool = True, strict: bool = False,
+                  skipped: list | None = None) -> GraspData:
     """A Jacquard-format dataset resized to ``size``×``size`` (images must be square).
 
     Depth goes through the pipeline's own ``hybgrax.observe.prepare_depth`` (holes — NaN and
@@ -150,6 +151,13 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
     a 112 px crop of the 224 px image keeps every label and costs a quarter per step.
     ``min_grasps``: leave out images with fewer ground-truth rectangles (e.g. 1: the scenes of
     ``synth --look jacquard`` whose object no jaw could lift; every Jacquard image has some).
+
+    A sample that lacks a file it needs (the RGB, the chosen depth, the grasps; the mask and
+    the other depth are not read), or whose files do not parse (an unreadable image, a
+    malformed grasps line, a depth of another size, an image that is not square), is skipped
+    and named: ``(key, reason)`` appended to ``skipped`` when it is a list, else one warning
+    naming them. ``strict``: raise on the first one instead (FileNotFoundError or
+    ValueError). ``limit`` counts the samples read, not those skipped.
     """
     if crop is not None and not (0 < crop <= size and crop % 4 == 0):
         raise ValueError(f"crop must be a multiple of 4 in (0, {size}], got {crop}")
@@ -165,16 +173,30 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
     prep = jax.jit(prepare_depth, static_argnums=1)
     flat = jax.jit(level_table) if level else (lambda d: d)
 
-    refs = [r for r in jacquard.scan(root) if not r.missing][:limit]
-    if not refs:
-        raise ValueError(f"no complete Jacquard samples under {root}")
     part = {"perfect": "perfect_depth", "stereo": "stereo_depth"}[depth]
+    need = ("RGB.png", f"{part}.tiff", "grasps.txt")
+    problems = []
     rgbs, depths, rects = [], [], []
-    for ref in refs:
-        s = jacquard.read_sample(root, ref, parts=("rgb", part))
-        img, d = s.rgb, getattr(s, part)
-        if img.shape[0] != img.shape[1]:
-            raise ValueError(f"{ref.key}: image {img.shape} is not square")
+    read = 0
+    for ref in jacquard.scan(root):
+        if limit is not None and read >= limit:
+            break
+        try:
+            miss = [f for f in need if f in ref.missing]
+            if miss:
+                raise FileNotFoundError(f"missing {', '.join(miss)}")
+            s = jacquard.read_sample(root, ref, parts=("rgb", part))
+            img, d = s.rgb, getattr(s, part)
+            if img.shape[0] != img.shape[1]:
+                raise jacquard.DatasetFormatError(
+                    f"image {img.shape[1]}×{img.shape[0]} px is not square (GR-ConvNet "
+                    f"trains on square images resized to {size} px)")
+        except (FileNotFoundError, ValueError) as e:  # DatasetFormatError is a ValueError
+            if strict:
+                raise type(e)(f"{ref.key}: {e}") from None
+            problems.append((ref.key, str(e)))
+            continue
+        read += 1
         k = size / img.shape[0]
         img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
         d = np.asarray(flat(prep(d, (size, size))))
@@ -194,8 +216,20 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
         rgbs.append(img)
         depths.append(d)
         rects.append(g)
+    if problems:
+        if isinstance(skipped, list):
+            skipped.extend(problems)
+        else:
+            import warnings
+            warnings.warn(f"load_jacquard: skipped {len(problems)} samples under {root}: "
+                          + "; ".join(f"{k}: {why}" for k, why in problems[:5])
+                          + (" …" if len(problems) > 5 else ""), stacklevel=2)
     if not rects:
-        raise ValueError(f"no sample under {root} has ≥ {min_grasps} grasps")
+        why = (f" ({len(problems)} skipped; the first, {problems[0][0]}: {problems[0][1]})"
+               if problems else "")
+        if read:
+            raise ValueError(f"no sample under {root} has ≥ {min_grasps} grasps{why}")
+        raise ValueError(f"no readable Jacquard sample under {root}{why}")
     n = max([max_rects or 0] + [len(g) for g in rects])
     n = max(n, 1)
     pad = np.zeros((len(rects), n, 5), np.float32)
