@@ -472,3 +472,32 @@ def test_a_scene_that_does_not_settle_is_dropped_again_from_the_same_seed(monkey
         np.testing.assert_allclose(pos(), at_once, atol=1e-9)  # deterministic, as before
     finally:
         scene.close()
+
+
+def test_physics_settings_reach_the_trial_and_the_runner(tmp_path, capsys):
+    """``--physics KEY=VALUE`` (``SimParams.changed``) sets the trial's constants: a 10 cm lift
+    rises 10 cm, not 20; fingers pressing 0.01 N cannot lift the 0.1 kg cube, so eval sim's
+    one trial slips; the run's JSON records the settings."""
+    from hybgrax.cli import main
+    from hybgrax.sim.trials import SimParams
+
+    prm = SimParams().changed(["finger_spinning_friction=0.001", " lift_height = 0.1",
+                               "object_mass=none", "solver_iterations=30"])
+    assert (prm.finger_spinning_friction, prm.lift_height, prm.object_mass,
+            prm.solver_iterations) == (0.001, 0.1, None, 30)
+    assert SimParams().changed([]) == SimParams()
+    argv = ["sim", "trial", "--gripper", "2f", "--object", "cube_small", "--width", "0.07",
+            "--json"]
+    assert main(argv) == 0
+    assert last_json(capsys.readouterr().out)["rise"] > 0.18
+    assert main(argv + ["--physics", "lift_height=0.1"]) == 0
+    d = last_json(capsys.readouterr().out)
+    assert 0.08 < d["rise"] < 0.11
+    assert main(["eval", "sim", "--objects", "cube_small", "--gripper", "2f", "--method",
+                 "rule-oracle", "--trials", "1", "--json", "--no-progress", "--physics",
+                 "finger_force=0.01"]) == 0
+    d = last_json(capsys.readouterr().out)
+    (causes,) = (v["causes"] for v in d["by_category"].values())
+    assert d["sr"] == 0.0 and causes["slipped"] + causes["empty"] == 1
+    assert d["physics"] == ["finger_force=0.01"]
+

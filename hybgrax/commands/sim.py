@@ -39,7 +39,7 @@ def _trial(args) -> int:
     objs = _objects(argparse_ns(args, objects=args.object))
     if len(objs) != 1:
         raise ValueError(f"--object must name one object, got {len(objs)} ({args.object})")
-    scene = Scene()
+    scene = Scene(_params(args))
     try:
         try:
             scene.setup(objs, args.seed, grippers=[spec])
@@ -102,6 +102,7 @@ def _eval_sim(args) -> int:
     from hybgrax.eval.runner import evaluate
 
     spec = resolve_gripper(args.gripper)
+    params = _params(args)  # before anything is loaded
     if args.records:
         from hybgrax.images import check_output
 
@@ -122,7 +123,7 @@ def _eval_sim(args) -> int:
     method = get_method(args.method, **opts)
     rep = evaluate(objs, spec, method, trials=args.trials, seed=args.seed, workers=args.workers,
                    clutter=args.clutter, progress=not args.no_progress, look=args.look,
-                   max_tilt_deg=args.max_tilt, sensor=args.sensor)
+                   max_tilt_deg=args.max_tilt, sensor=args.sensor, params=params)
     for name, msg in sorted(rep.broken.items()):
         print(f"skipped {name}: {msg}", file=sys.stderr)
     for name, msg in sorted(rep.unsettled.items()):
@@ -154,7 +155,7 @@ def _eval_sim(args) -> int:
         d = rep.to_json()
         d.update(method=method.name, gripper=spec.name, objects=args.objects, seed=args.seed,
                  clutter=args.clutter, look=args.look, max_tilt_deg=args.max_tilt,
-                 sensor=args.sensor)
+                 sensor=args.sensor, physics=list(args.physics))
         print(json_line(d))
     return 0
 
@@ -172,6 +173,20 @@ def _object_args(p, *, flag: str, help_: str) -> None:
                    help="mass of mesh files from their volume instead: kg/m³ (e.g. 1000 "
                         "water-like, 2700 aluminium; the volume is the convex decomposition's, "
                         "so a bowl weighs as if filled)")
+
+
+def _physics_arg(p) -> None:
+    p.add_argument("--physics", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a constant of the trial's physics or protocol (repeatable; "
+                        "hybgrax.sim.trials.SimParams, whose docstring has the calibration), "
+                        "e.g. finger_spinning_friction=0.001 (the finger pads' torsional "
+                        "friction, m; default 0) or finger_force=10 (N per finger)")
+
+
+def _params(args):
+    from hybgrax.sim.trials import SimParams
+
+    return SimParams().changed(args.physics)
 
 
 def register(sub) -> None:
@@ -195,6 +210,7 @@ def register(sub) -> None:
     t.add_argument("--width", type=number(0, open_lo=True), required=True, help="opening width, metres")
     t.add_argument("--seed", type=number(0, integer=True), default=0, help="scene seed (object pose)")
     t.add_argument("--out", help="write frames (top view, descended, closed, lifted) as PNG")
+    _physics_arg(t)
     t.add_argument("--json", action="store_true", help="print one JSON object")
     t.set_defaults(func=_trial)
 
@@ -242,6 +258,7 @@ def register(sub) -> None:
                    help="the pipeline's methods execute their best grasp even when it collides "
                         "on their own observed mask (default: they abstain, a failure that is "
                         "not a collision; hybgrax.eval.rgbd)")
+    _physics_arg(e)
     e.add_argument("--records", help="write every trial's record as JSON lines to this file")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--json", action="store_true",

@@ -91,6 +91,42 @@ class SimParams:
     settle_time: float = 2.0  # s at most
     camera: Camera = field(default_factory=Camera)
 
+    def changed(self, settings) -> "SimParams":
+        """A copy with fields set from ``"KEY=VALUE"`` strings (the CLI's ``--physics``), e.g.
+        ``["finger_spinning_friction=0.001", "finger_force=10"]``. Every field but ``camera``
+        may be set; values are finite numbers ≥ 0 (``time_step``, ``finger_force``,
+        ``finger_velocity``, ``lift_velocity`` > 0; ``solver_iterations`` a positive
+        integer; ``object_mass`` > 0 kg, or ``none`` to keep the object files' masses).
+
+        Raises:
+          ValueError: naming the setting, for an unknown field or a bad value.
+        """
+        import dataclasses
+
+        names = [f.name for f in dataclasses.fields(self) if f.name != "camera"]
+        positive = {"time_step", "finger_force", "finger_velocity", "lift_velocity",
+                    "solver_iterations", "object_mass"}
+        kw = {}
+        for item in settings:
+            key, eq, text = (part.strip() for part in str(item).partition("="))
+            if not eq or key not in names:
+                raise ValueError(f"--physics {item!r}: expected KEY=VALUE with KEY one of "
+                                 f"{', '.join(names)}")
+            if key == "object_mass" and text.lower() == "none":
+                kw[key] = None
+                continue
+            try:
+                value = int(text) if key == "solver_iterations" else float(text)
+            except ValueError:
+                kind = "an integer" if key == "solver_iterations" else "a number"
+                raise ValueError(f"--physics {item!r}: {key} must be {kind}, got "
+                                 f"{text!r}") from None
+            if not math.isfinite(value) or value < 0 or (key in positive and value == 0):
+                bound = "> 0" if key in positive else "≥ 0"
+                raise ValueError(f"--physics {item!r}: {key} must be finite and {bound}")
+            kw[key] = value
+        return dataclasses.replace(self, **kw)
+
 
 class Grasp(NamedTuple):
     """A planar grasp in the world: centre (x, y) m, yaw theta rad, opening width m."""
