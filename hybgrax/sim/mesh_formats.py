@@ -28,7 +28,7 @@ import struct as _struct
 import numpy as np
 
 __all__ = ["ObjectLoadError", "MESH_FORMATS", "read_mesh", "read_stl", "read_ply", "read_off",
-           "read_gltf", "read_obj", "to_obj", "stl_to_obj"]
+           "read_gltf", "read_obj", "to_obj", "stl_to_obj", "hull_faces"]
 
 MESH_FORMATS = (".stl", ".ply", ".off", ".glb", ".gltf")  # what ``to_obj`` converts
 
@@ -39,6 +39,29 @@ class ObjectLoadError(ValueError):
     it; ``meshes`` and ``objects`` re-export it.)"""
 
     object_name: str | None = None
+
+
+def hull_faces(v: np.ndarray, what: str = "the points span no volume"
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The convex hull of a point set: (hull vertices (m, 3), triangles (t, 3) int into them,
+    each wound counter-clockwise seen from outside, i.e. its normal along Qhull's outward
+    facet normal). ``ObjectLoadError(what)`` when Qhull finds no hull (flat, collinear or
+    fewer than 4 points). Serves ``meshes.hull_body`` (a random_urdfs body) and
+    ``mjcf.mjcf_obj`` (one convex part per MJCF geom)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(v)
+    except (QhullError, ValueError):
+        raise ObjectLoadError(what) from None
+    remap = np.full(len(v), -1)
+    remap[hull.vertices] = np.arange(len(hull.vertices))
+    tris = remap[hull.simplices]
+    hv = v[hull.vertices]
+    n = np.cross(hv[tris[:, 1]] - hv[tris[:, 0]], hv[tris[:, 2]] - hv[tris[:, 0]])
+    flip = np.einsum("ij,ij->i", n, hull.equations[:, :3]) <= 0
+    tris[flip] = tris[flip][:, [0, 2, 1]]
+    return hv, tris
 
 
 def _error(path: str, what: str) -> ObjectLoadError:

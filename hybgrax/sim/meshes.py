@@ -20,7 +20,8 @@ import numpy as np
 
 from hybgrax.cache import cache_dir
 from hybgrax.sim.bullet import p
-from hybgrax.sim.mesh_formats import MESH_FORMATS, ObjectLoadError, stl_to_obj, to_obj
+from hybgrax.sim.mesh_formats import (MESH_FORMATS, ObjectLoadError, hull_faces, stl_to_obj,
+                                      to_obj)
 
 __all__ = ["ObjectLoadError", "stl_to_obj", "convex_decomposition", "obj_vertices",
            "check_solid", "solid_centroid", "solid_volume", "centred_mesh", "hull_body",
@@ -227,24 +228,12 @@ def check_solid(path: str, v: np.ndarray) -> None:
 def hull_body(mesh_path: str, scale, mass: float, rgba, client: int, position,
                orientation) -> int:
     """A body whose collision and visual shapes are both the convex hull of a mesh."""
-    from scipy.spatial import ConvexHull, QhullError
-
     v = obj_vertices(mesh_path) * np.asarray(scale, np.float64)
     if v.shape[0] < 4 or not np.all(np.isfinite(v)):
         raise ObjectLoadError(f"{mesh_path}: mesh has fewer than 4 usable vertices")
-    try:
-        hull = ConvexHull(v)
-    except QhullError:
-        raise ObjectLoadError(f"{mesh_path}: degenerate (flat) mesh") from None
-    hv = v[hull.vertices]
-    remap = {int(k): i for i, k in enumerate(hull.vertices)}
-    faces = []
-    centre = hv.mean(0)
-    for tri, eq in zip(hull.simplices, hull.equations):  # orient outwards
-        a, b, c = (remap[int(k)] for k in tri)
-        n = np.cross(hv[b] - hv[a], hv[c] - hv[a])
-        faces += [a, b, c] if np.dot(n, eq[:3]) > 0 else [a, c, b]
-    com = centre
+    hv, tris = hull_faces(v, f"{mesh_path}: degenerate (flat) mesh")
+    faces = tris.reshape(-1).tolist()
+    com = hv.mean(0)
     cs = p.createCollisionShape(p.GEOM_MESH, vertices=(hv - com).tolist(),
                                 physicsClientId=client)
     vs = p.createVisualShape(p.GEOM_MESH, vertices=(hv - com).tolist(), indices=faces,

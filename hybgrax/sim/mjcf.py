@@ -52,7 +52,7 @@ import warnings
 
 import numpy as np
 
-from hybgrax.sim.mesh_formats import ObjectLoadError
+from hybgrax.sim.mesh_formats import ObjectLoadError, hull_faces
 
 __all__ = ["MJCF_FILE_TYPES", "is_mjcf", "mjcf_parts", "mjcf_obj", "PRIMITIVE_SEGMENTS"]
 
@@ -197,24 +197,6 @@ def mjcf_parts(path: str) -> tuple[list[np.ndarray], float]:
     return parts, float(m.sum()), com
 
 
-def _hull_faces(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(hull vertices, outward triangles into them) of a point set."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        hull = ConvexHull(v)
-    except QhullError:
-        raise ObjectLoadError("a geom spans no volume") from None
-    remap = np.full(len(v), -1)
-    remap[hull.vertices] = np.arange(len(hull.vertices))
-    tris = remap[hull.simplices]
-    hv = v[hull.vertices]
-    n = np.cross(hv[tris[:, 1]] - hv[tris[:, 0]], hv[tris[:, 2]] - hv[tris[:, 0]])
-    flip = np.einsum("ij,ij->i", n, hull.equations[:, :3]) < 0
-    tris[flip] = tris[flip][:, [0, 2, 1]]
-    return hv, tris
-
-
 def mjcf_obj(path: str, out_dir: str) -> tuple[str, float]:
     """(OBJ of the object's convex parts in ``out_dir``, with its origin at the object's
     centre of mass; the object's mass kg). The OBJ is named by a digest of its content, so a
@@ -224,10 +206,7 @@ def mjcf_obj(path: str, out_dir: str) -> tuple[str, float]:
     lines = []
     base = 1
     for i, v in enumerate(parts):
-        try:
-            hv, tris = _hull_faces(v)
-        except ObjectLoadError:
-            raise ObjectLoadError(f"{path}: colliding part {i} spans no volume") from None
+        hv, tris = hull_faces(v, f"{path}: colliding part {i} spans no volume")
         lines.append(f"o part{i}")
         lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in hv]
         lines += [f"f {a + base} {b + base} {c + base}" for a, b, c in tris]
