@@ -603,3 +603,28 @@ def test_an_enclosing_grasp_is_widened_to_the_masks_clearance_in_numpy(hybgrasp)
             hybgrasp.configured(enclose_widen=bad)
     with pytest.raises(ValueError, match="enclose_margin"):
         hybgrasp.configured(enclose_margin=float("nan"))
+
+
+def test_pm_opening_offset_moves_the_rectangles_opening_by_metres(hybgrasp):
+    """``pm_opening_offset`` (an ablation of the PM baseline, ``cascade.pm_pose``): the
+    opening GR-ConvNet's width gives, plus the offset at the gripper's px/m, clipped to its
+    range; 0 is the rectangle as it is; out of range or NaN is refused by name."""
+    from hybgrax.pipeline.cascade import pm_pose
+
+    pts = GraspPeaks(x=jnp.zeros(3), y=jnp.zeros(3), theta=jnp.array([0.5, -0.5, 7.0]),
+                     width=jnp.array([30.0, 12.0, 60.0]), height=jnp.zeros(3),
+                     quality=jnp.zeros(3), valid=jnp.ones(3, bool))
+    m = hybgrasp.configured(spec=get_gripper("3f-v2"), variant="pm")
+    s, ppm = m.patch_scale, float(m.spec.px_per_m)
+    lo, hi = float(m.spec.width_min), float(m.spec.width_max)
+    th0, w0 = pm_pose(m, pts)
+    np.testing.assert_allclose(w0, np.clip(np.array([30.0, 12.0, 60.0]) / s, lo, hi), rtol=1e-6)
+    np.testing.assert_allclose(th0, np.mod([0.5, -0.5, 7.0], 2 * np.pi), rtol=1e-6)
+    th, w = pm_pose(m.configured(pm_opening_offset=-0.018), pts)
+    np.testing.assert_allclose(w, np.clip(np.array([30.0, 12.0, 60.0]) / s - 0.018 * ppm,
+                                          lo, hi), rtol=1e-6)
+    np.testing.assert_array_equal(th, th0)
+    assert float(w[0]) < float(w0[0])
+    for bad in (0.2, float("nan"), "1"):
+        with pytest.raises(ValueError, match="pm_opening_offset"):
+            m.configured(pm_opening_offset=bad)

@@ -129,9 +129,17 @@ def uniform_start(m, index):
 
 def pm_pose(m, points: GraspPeaks):
     """GR-ConvNet's rectangle as the gripper's pose at the n points: θ (n,) in [0, 2π), w (n,)
-    patch px."""
-    w = jnp.clip(points.width / m.patch_scale, m.spec.width_min, m.spec.width_max)
-    return jnp.mod(points.theta, 2 * jnp.pi), w
+    patch px, clipped to the gripper's range.
+
+    ``HybGrasp.pm_opening_offset`` (metres, default 0: the rectangle as it is) adds to the
+    opening first: an ablation of the baseline, not a setting of it. Our GR-ConvNet learnt
+    its widths from ``hybgrax synth``'s labels, which open the chord plus 2 cm
+    (``SynthConfig.opening_margin``); the paper's PM, a Jacquard-trained GR-ConvNet, failed
+    mostly by collisions, and Jacquard's ladder labels open the chord plus a few millimetres
+    (its phone's the chord × 1.5). −0.018 gives PM chord + 2 mm; measured in
+    ``experiments/README.md`` ("PM's opening")."""
+    w = points.width / m.patch_scale + m.pm_opening_offset * m.spec.px_per_m
+    return jnp.mod(points.theta, 2 * jnp.pi), jnp.clip(w, m.spec.width_min, m.spec.width_max)
 
 
 def rule_pose(m, masks):

@@ -54,6 +54,10 @@ def check_fields(m) -> None:
     if not (isinstance(m.enclose_widen, (int, np.integer)) and 0 <= m.enclose_widen <= 4):
         raise ValueError(f"enclose_widen must be an integer in [0, 4] px (twice the "
                          f"clearance: rules.enclose_widths), got {m.enclose_widen!r}")
+    if not (isinstance(m.pm_opening_offset, (int, float)) and math.isfinite(m.pm_opening_offset)
+            and -0.1 <= m.pm_opening_offset <= 0.1):
+        raise ValueError(f"pm_opening_offset must be metres in [-0.1, 0.1], got "
+                         f"{m.pm_opening_offset!r}")
     if m.point_order not in ("quality", "centre", "nearest"):
         raise ValueError(f"point_order must be 'quality', 'centre' or 'nearest', got "
                          f"{m.point_order!r}")

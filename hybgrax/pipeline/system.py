@@ -92,6 +92,7 @@ class HybGrasp:
     enclose_margin: float = struct.field(pytree_node=False, default=1.0)  # rules.grasp_heights
     enclose_widen: int = struct.field(pytree_node=False, default=4)  # rules.enclose_widths
     finger_height: float = struct.field(pytree_node=False, default=0.05)  # the simulator's
+    pm_opening_offset: float = struct.field(pytree_node=False, default=0.0)  # cascade.pm_pose
 
     # ---------------------------------------------------------------- construction
 
