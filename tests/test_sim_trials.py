@@ -492,7 +492,7 @@ def test_physics_settings_reach_the_trial_and_the_runner(tmp_path, capsys):
     assert last_json(capsys.readouterr().out)["rise"] > 0.18
     assert main(argv + ["--physics", "lift_height=0.1"]) == 0
     d = last_json(capsys.readouterr().out)
-    assert 0.08 < d["rise"] < 0.11
+    assert 0.08 < d["rise"] < 0.11 and d["physics"] == ["lift_height=0.1"]
     assert main(["eval", "sim", "--objects", "cube_small", "--gripper", "2f", "--method",
                  "rule-oracle", "--trials", "1", "--json", "--no-progress", "--physics",
                  "finger_force=0.01"]) == 0

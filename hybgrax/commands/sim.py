@@ -28,6 +28,7 @@ def _trial(args) -> int:
     from hybgrax.sim.trials import Grasp, Scene
 
     spec = resolve_gripper(args.gripper)
+    params = _params(args)  # before anything is loaded
     if args.out:
         from hybgrax.images import check_output
 
@@ -39,7 +40,7 @@ def _trial(args) -> int:
     objs = _objects(argparse_ns(args, objects=args.object))
     if len(objs) != 1:
         raise ValueError(f"--object must name one object, got {len(objs)} ({args.object})")
-    scene = Scene(_params(args))
+    scene = Scene(params)
     try:
         try:
             scene.setup(objs, args.seed, grippers=[spec])
@@ -61,7 +62,8 @@ def _trial(args) -> int:
     out = dict(gripper=spec.name, object=objs[0].name, seed=args.seed, success=r.success,
                cause=r.cause, hit=r.hit, z=round(r.z, 4), width=round(r.width, 4),
                rise=round(r.rise, 4), steps=r.steps,
-               timings_ms={k: round(1000 * v, 2) for k, v in r.timings.items()})
+               timings_ms={k: round(1000 * v, 2) for k, v in r.timings.items()},
+               physics=list(args.physics))
     if args.json:
         print(json_line(out))
     else:
