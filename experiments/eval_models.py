@@ -290,6 +290,11 @@ def main() -> None:
                     help="--real: a HybGrasp field to change (repeatable), e.g. table=local")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    if args.jacquard and not args.grconvnet:
+        ap.error("--jacquard DIR scores a GR-ConvNet's own rectangles: give --grconvnet WORKDIR "
+                 "(e.g. hybgrax/checkpoints/grconvnet); the whole pipeline on a folder in "
+                 "Jacquard's layout (rectangles, centres on the object, a contact sheet) is "
+                 "--real DIR [--sheet PNG]")
     if not (args.gadanext or args.grconvnet or args.real):
         ap.error("give --gadanext, --grconvnet and/or --real")
     if args.grconvnet and not (args.jacquard or args.real):
