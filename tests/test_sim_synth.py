@@ -125,3 +125,34 @@ def test_cli_synth(tmp_path, capsys):
     assert d["scenes"] == 1 and d["split"] == "val"
     assert main(["synth", "--out", str(tmp_path), "--scenes", "1", "--shard", "x"]) == 2
     assert math.isfinite(d["wall_s"])
+
+
+def test_cli_synth_opening_margin_sets_the_labels_opening(tmp_path, capsys):
+    """``--opening-margin M``: the same candidates (same seed) are verified and written at
+    chord + M; at 4 mm every label that holds is the default's (chord + 2 cm) less 8 px
+    (16 mm at 500 px/m). A folder made with another margin is not resumed with this one;
+    a margin outside [0, 0.1] m is refused."""
+    from hybgrax.cli import main
+
+    base = ["--scenes", "1", "--split", "val", "--candidates", "8", "--size", "128",
+            "--no-named", "--json"]
+    wide, tight = tmp_path / "wide", tmp_path / "tight"
+    assert main(["synth", "--out", str(wide)] + base) == 0
+    assert main(["synth", "--out", str(tight), "--opening-margin", "0.004"] + base) == 0
+    capsys.readouterr()
+    (ref,) = scan(wide)
+    gw = read_sample(wide, ref, parts=()).grasps.as_array()
+    gt = read_sample(tight, scan(tight)[0], parts=()).grasps.as_array()
+    assert len(gw) and len(gt)
+    both = 0
+    for x, y, th, w, jaw in gt:
+        same = gw[(gw[:, 0] == x) & (gw[:, 1] == y) & (gw[:, 2] == th) & (gw[:, 4] == jaw)]
+        if len(same):  # a candidate that held at both openings
+            both += 1
+            np.testing.assert_allclose(same[:, 3], w + 8.0, atol=1e-3)
+    assert both >= 1
+    assert main(["synth", "--out", str(tight)] + base) == 2
+    assert "opening_margin 0.004 (now 0.02)" in capsys.readouterr().err
+    assert main(["synth", "--out", str(tmp_path / "x"), "--opening-margin", "0.5"] + base) == 2
+    with pytest.raises(ValueError, match="opening_margin"):
+        SynthConfig(opening_margin=float("nan"))

@@ -17,7 +17,8 @@ def _synth(args) -> int:
     from hybgrax.data.synth import SynthConfig, synthesize
 
     cfg = SynthConfig(split=args.split, seed=args.seed, image_size=args.size,
-                      named=not args.no_named, candidates=args.candidates, look=args.look)
+                      named=not args.no_named, candidates=args.candidates, look=args.look,
+                      opening_margin=args.opening_margin)
     s = synthesize(args.out, args.scenes, cfg, workers=args.workers, shard=_shard(args.shard),
                    progress=not (args.no_progress or args.json))
     if args.json:
@@ -50,6 +51,10 @@ def register(sub) -> None:
     p.add_argument("--size", type=number(32, 4096, integer=True), default=224, help="image size, px (2 mm/px on the table)")
     p.add_argument("--candidates", type=number(1, 4096, integer=True), default=48,
                    help="antipodal candidates verified per scene")
+    p.add_argument("--opening-margin", type=number(0, 0.1), default=0.02, metavar="M",
+                   help="each candidate's opening = its chord + M metres, verified in physics "
+                        "at that opening and written as the label's (default 0.02; "
+                        "hybgrax.data.synth.SynthConfig)")
     p.add_argument("--no-named", action="store_true", help="random_urdfs objects only")
     p.add_argument("--look", choices=("plain", "jacquard"), default="plain",
                    help="plain: half-scale objects on the simulator's checkerboard; jacquard: "
