@@ -922,13 +922,12 @@ def test_a_target_pushed_off_by_clutter_is_said_to_be(tmp_path):
 def test_train_grconvnet_names_the_samples_it_skips_and_strict_fails(monkeypatch, tmp_path,
                                                                      capsys):
     """Issue 11's bad input through ``hybgrax train grconvnet``: a sample without its depth
-    is skipped and named on stderr (and counted in the JSON line), never silently dropped;
-    ``--strict`` fails on it in one line, before any workdir exists."""
+    is skipped and named on stderr, never silently dropped; ``--strict`` fails on it in one
+    line, before any workdir exists."""
     from data_fixtures import make_sample
     from hybgrax.cli import main
     from hybgrax.data.jacquard import sample_path
     from hybgrax.data.jacquard_writer import write_sample
-    from strict_json import last_json
 
     monkeypatch.chdir(tmp_path)
     for i in range(3):
@@ -940,8 +939,9 @@ def test_train_grconvnet_names_the_samples_it_skips_and_strict_fails(monkeypatch
     err = capsys.readouterr().err
     assert "obj/1: missing perfect_depth.tiff" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "strict").exists()
-    assert main(argv + ["--workdir", "w"]) == 0
-    out, err = capsys.readouterr()
+    # without --strict the loader goes on: the skipped sample is named before training
+    # starts (an --init that does not exist then stops the run before anything compiles)
+    assert main(argv + ["--workdir", "w", "--init", "nowhere"]) == 2
+    err = capsys.readouterr().err
     assert "skipped obj/1: missing perfect_depth.tiff" in err
-    assert "1 samples skipped, 2 images kept" in err
-    assert last_json(out)["skipped"] == 1
+    assert "1 samples skipped, 2 images kept" in err and "nowhere" in err

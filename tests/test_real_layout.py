@@ -41,6 +41,7 @@ def test_train_grconvnet_fine_tunes_the_shipped_model_on_the_real_layout(tmp_pat
                  "--init", str(SHIPPED), "--no-progress"]) == 0
     out = last_json(capsys.readouterr().out)
     assert out["steps"] == 2 and 0.0 <= out["val"]["rect_accuracy"] <= 1.0
+    assert out["skipped"] == 0  # every shared sample is complete
     from hybgrax.train import common
     from hybgrax.train.grconvnet import load_grconvnet
     ckpt = common.Checkpointer(work)
