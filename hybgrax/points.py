@@ -10,7 +10,14 @@ cascade tries them:
    lifts with a torque and slips off wedge-like sides (on random-val with 2f, even the
    exhaustive rule at the pipeline's points slipped 11 times in 59); measured on the dev
    objects (``--set cf:centroid_first=true`` before it was the default): random-val 91.9 →
-   92.9 % (2f 88.1 → 93.2 %), household-dev 83.0 → 86.3 %.
+   92.9 % (2f 88.1 → 93.2 %), household-dev 83.0 → 86.3 %. Also measured, not adopted: the
+   pixels weighted by their height above the table (``HybGrasp.centroid_weight="height"``,
+   ``weighted_centroid``: the centroid of the volume under the visible surface, where a
+   uniform solid's centre of mass lies; a screwdriver's handle outweighs its shaft). On the
+   dev objects (twenty-first session, ``python experiments/tune_pipeline_dev.py --trials 100
+   --set h:centroid_weight=height``) random-val 97.0 / 97.0 % (every cell equal),
+   household-dev 89.4 → 89.2 % (3f-v1 96 → 95, the rest equal): the grasps that slip are not
+   the ones a few millimetres of centroid would save.
 2. **GR-ConvNet's peaks** (``postprocess``): the ``k`` best local maxima at least
    ``min_distance`` apart, none within ``min_distance`` of the border (the original's
    ``peak_local_max`` excludes them too; on real Jacquard images border peaks are off the
@@ -93,7 +100,8 @@ import jax.numpy as jnp
 from hybgrax.models.grconvnet import WIDTH_SCALE, GraspPeaks, postprocess
 
 __all__ = ["grasp_points", "map_grasps", "patch_has_object", "object_points",
-           "object_centroids", "centre_distance", "centroid_point", "snap_to_object", "interior"]
+           "object_centroids", "weighted_centroid", "centre_distance", "centroid_point",
+           "snap_to_object", "interior"]
 
 
 def map_grasps(maps, flat, quality, valid) -> GraspPeaks:
@@ -172,10 +180,34 @@ def centre_distance(obj, points: GraspPeaks, window: float):
     return jnp.where(n > 0, jnp.hypot(cx - points.x, cy - points.y), jnp.inf)
 
 
-def centroid_point(maps, obj, peaks: GraspPeaks, window: float) -> GraspPeaks:
+def weighted_centroid(obj, weight, points: GraspPeaks, window: float):
+    """``object_centroids`` with each object pixel weighted by ``weight`` ((H, W) ≥ 0, e.g. its
+    height above the table: then, for a solid resting on the table, the centroid of the
+    volume under the visible surface, which is where a uniform object's centre of mass
+    lies). A direct masked sum per point (float32), for the one or few points it serves.
+    Returns (cx, cy, count), each (n,)."""
+    h, w = obj.shape
+    rows, cols = jnp.indices((h, w))
+    half = window / 2
+
+    def one(x, y):
+        inside = obj & (jnp.abs(cols - x) <= half) & (jnp.abs(rows - y) <= half)
+        wt = jnp.where(inside, weight, 0.0)
+        total = jnp.sum(wt)
+        den = jnp.where(total > 0, total, 1.0)
+        return jnp.sum(wt * cols) / den, jnp.sum(wt * rows) / den, jnp.sum(inside & (weight > 0))
+
+    return jax.vmap(one)(points.x, points.y)
+
+
+def centroid_point(maps, obj, peaks: GraspPeaks, window: float, weight=None) -> GraspPeaks:
     """One point: the ``object_centroids`` pixel of the first peak (GR-ConvNet's angle and
-    width there, the peak's quality), valid when the peak is and object pixels are near it."""
-    cx, cy, n = object_centroids(obj, jax.tree.map(lambda v: v[:1], peaks), window)
+    width there, the peak's quality), valid when the peak is and object pixels are near it.
+    ``weight``: None (every object pixel alike), or (H, W) per-pixel weights
+    (``weighted_centroid``)."""
+    first = jax.tree.map(lambda v: v[:1], peaks)
+    cx, cy, n = (object_centroids(obj, first, window) if weight is None
+                 else weighted_centroid(obj, weight, first, window))
     h, w = obj.shape
     x, y = jnp.clip(jnp.round(cx), 0, w - 1), jnp.clip(jnp.round(cy), 0, h - 1)
     return map_grasps(maps, (y * w + x).astype(jnp.int32), peaks.quality[:1],
@@ -224,7 +256,7 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
                  centre_tolerance: float, centre_window: float, centroid_first: bool,
                  extra_points: int, extra_stride: int, patch_half: float,
                  snap: bool = False, bare=None, bare_centroid: str = "skip",
-                 snap_inward: float = 0.0) -> GraspPeaks:
+                 snap_inward: float = 0.0, centroid_weight=None) -> GraspPeaks:
     """Every point the pipeline may try (module docstring), valid ones first.
 
     Args:
@@ -241,6 +273,8 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
         takes its place, first (item 6 of the module docstring; needs ``snap`` and
         ``centroid_first``).
       snap_inward: ``snap_to_object``'s ``inward``.
+      centroid_weight: None, or (H, W) per-pixel weights of the centroid point
+        (``centroid_point``).
 
     Returns:
       GraspPeaks of ((centroid_first + k) · (1 + snap) + extra_points,).
@@ -256,7 +290,7 @@ def grasp_points(maps, obj, *, k: int, min_distance: int, threshold: float, poin
         order = jnp.lexsort((key, ~peaks.valid))  # valid first, then by key, ties by quality
         peaks = jax.tree.map(lambda v: v[order], peaks)
     if centroid_first:
-        first = centroid_point(maps, obj, peaks, centre_window)
+        first = centroid_point(maps, obj, peaks, centre_window, centroid_weight)
         peaks = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), first, peaks)
     cat = lambda *ps: jax.tree.map(lambda *v: jnp.concatenate(v), *ps)  # noqa: E731
     moved = None

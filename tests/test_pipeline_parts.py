@@ -628,3 +628,32 @@ def test_pm_opening_offset_moves_the_rectangles_opening_by_metres(hybgrasp):
     for bad in (0.2, float("nan"), "1"):
         with pytest.raises(ValueError, match="pm_opening_offset"):
             m.configured(pm_opening_offset=bad)
+
+
+def test_weighted_centroid_matches_numpy_and_unit_weights_give_the_plain_centroid():
+    """``points.weighted_centroid`` (``HybGrasp.centroid_weight="height"``): each object pixel
+    counts by its weight inside the window; unit weights give ``object_centroids``
+    exactly."""
+    from hybgrax.points import object_centroids, weighted_centroid
+
+    rng = np.random.default_rng(0)
+    obj = rng.random((40, 50)) > 0.6
+    weight = np.where(obj, rng.random((40, 50)), 0.0).astype(np.float32)
+    xs, ys = np.array([10.0, 30.0, 49.0]), np.array([12.0, 20.0, 0.0])
+    pts = GraspPeaks(x=jnp.asarray(xs), y=jnp.asarray(ys), theta=jnp.zeros(3),
+                     width=jnp.zeros(3), height=jnp.zeros(3), quality=jnp.zeros(3),
+                     valid=jnp.ones(3, bool))
+    cx, cy, n = jax.jit(weighted_centroid, static_argnums=3)(jnp.asarray(obj),
+                                                             jnp.asarray(weight), pts, 16.0)
+    rows, cols = np.indices(obj.shape)
+    for i, (x, y) in enumerate(zip(xs, ys)):
+        inside = obj & (np.abs(cols - x) <= 8) & (np.abs(rows - y) <= 8)
+        w = np.where(inside, weight.astype(np.float64), 0.0)
+        np.testing.assert_allclose([cx[i], cy[i]], [(w * cols).sum() / w.sum(),
+                                                    (w * rows).sum() / w.sum()], atol=1e-4)
+        assert int(n[i]) == int((inside & (weight > 0)).sum())
+    ux, uy, un = weighted_centroid(jnp.asarray(obj), jnp.asarray(obj, jnp.float32), pts, 16.0)
+    ax, ay, an = object_centroids(jnp.asarray(obj), pts, 16.0)
+    np.testing.assert_allclose(ux, ax, atol=1e-4)
+    np.testing.assert_allclose(uy, ay, atol=1e-4)
+    np.testing.assert_array_equal(un, an)

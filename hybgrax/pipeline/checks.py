@@ -58,6 +58,9 @@ def check_fields(m) -> None:
             and -0.1 <= m.pm_opening_offset <= 0.1):
         raise ValueError(f"pm_opening_offset must be metres in [-0.1, 0.1], got "
                          f"{m.pm_opening_offset!r}")
+    if m.centroid_weight not in ("area", "height"):
+        raise ValueError(f"centroid_weight must be 'area' or 'height', got "
+                         f"{m.centroid_weight!r}")
     if m.point_order not in ("quality", "centre", "nearest"):
         raise ValueError(f"point_order must be 'quality', 'centre' or 'nearest', got "
                          f"{m.point_order!r}")

@@ -93,6 +93,7 @@ class HybGrasp:
     enclose_widen: int = struct.field(pytree_node=False, default=4)  # rules.enclose_widths
     finger_height: float = struct.field(pytree_node=False, default=0.05)  # the simulator's
     pm_opening_offset: float = struct.field(pytree_node=False, default=0.0)  # cascade.pm_pose
+    centroid_weight: str = struct.field(pytree_node=False, default="area")  # points, item 1
 
     # ---------------------------------------------------------------- construction
 
@@ -211,7 +212,9 @@ class HybGrasp:
             patch_half=self.gadanext_config.size * self.patch_scale / 2,
             snap=self.snap_points and self.variant != "pm",
             bare=rules.bare_table(self, depth, plane) if self.skip_bare else None,
-            bare_centroid=self.bare_centroid, snap_inward=self.snap_inward)
+            bare_centroid=self.bare_centroid, snap_inward=self.snap_inward,
+            centroid_weight=(jnp.clip(plane - depth, 0.0, 1.0)
+                             if self.centroid_weight == "height" else None))
 
     def network_depth(self, depth, plane=None):
         """The depth GR-ConvNet is given, and the depth ``crop`` cuts GAdaNext's patches and the
