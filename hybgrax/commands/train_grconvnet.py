@@ -64,11 +64,12 @@ def _run(args) -> int:
         raise CLIError(f"--size must be a multiple of 4, got {args.size}")
     if args.distributed:
         common.init_distributed()
+    skipped = []  # (sample, reason) of the --data samples left out
     if args.synthetic:
         from hybgrax.train.toy_data import synthetic_grasp_images
         data = synthetic_grasp_images(args.synthetic, size=args.size, seed=args.seed)
     else:
-        skipped, parts = [], []
+        parts = []
         try:
             for d in args.data:
                 here = []
@@ -96,5 +97,5 @@ def _run(args) -> int:
     last = [r for r in out["log"].read() if r["split"] == "val"][-1:]
     print(json_line({"workdir": args.workdir, "steps": cfg.num_steps,
                      "val": last[0] if last else None,
-                     "skipped": 0 if args.synthetic else len(skipped)}))
+                     "skipped": len(skipped)}))
     return 0

@@ -157,6 +157,11 @@ class SampleRef(NamedTuple):
         """The sample's file ``<folder>/<i>_<object id>_<suffix>``."""
         return self.folder / f"{self.index}_{self.object_id}_{suffix}"
 
+    def lacking(self, need) -> list[str]:
+        """Those of the files ``need`` (names from ``FILES``) that this sample lacks, in
+        ``FILES`` order."""
+        return [f for f in self.missing if f in need]
+
 
 def sample_path(root, object_id: str, index: int, suffix: str) -> Path:
     """``<root>/<object id>/<i>_<object id>_<suffix>``."""

@@ -106,7 +106,7 @@ def find_images(root, cfg: LabelConfig):
         need = {"RGB.png", _DEPTH_FILE[cfg.depth], "mask.png", "grasps.txt"}
         refs, problems = [], []
         for r in jacquard.scan(root):
-            miss = [f for f in r.missing if f in need]
+            miss = r.lacking(need)
             (problems.append((r.key, "missing " + ", ".join(miss))) if miss else refs.append(r))
         return refs, problems
     refs, problems = [], []

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -101,9 +101,7 @@ class SimParams:
         Raises:
           ValueError: naming the setting, for an unknown field or a bad value.
         """
-        import dataclasses
-
-        names = [f.name for f in dataclasses.fields(self) if f.name != "camera"]
+        names = [f.name for f in fields(self) if f.name != "camera"]
         positive = {"time_step", "finger_force", "finger_velocity", "lift_velocity",
                     "solver_iterations", "object_mass"}
         kw = {}
@@ -125,7 +123,7 @@ class SimParams:
                 bound = "> 0" if key in positive else "≥ 0"
                 raise ValueError(f"--physics {item!r}: {key} must be finite and {bound}")
             kw[key] = value
-        return dataclasses.replace(self, **kw)
+        return replace(self, **kw)
 
 
 class Grasp(NamedTuple):

@@ -182,7 +182,7 @@ def load_jacquard(root, *, size: int = 224, depth: str = "perfect",
         if limit is not None and read >= limit:
             break
         try:
-            miss = [f for f in need if f in ref.missing]
+            miss = ref.lacking(need)
             if miss:
                 raise FileNotFoundError(f"missing {', '.join(miss)}")
             s = jacquard.read_sample(root, ref, parts=("rgb", part))
