@@ -407,3 +407,32 @@ def test_maps_loss_scores_angle_and_width_on_grasp_pixels_only():
     q = huber(pred["quality"], target["quality"]).mean()
     assert float(tr.maps_loss(pred, target, masked=True, weight=0.1)) == pytest.approx(
         q + 0.1 * (want - q), rel=1e-5)
+
+
+def test_cosine_lr_factor_scales_adams_step_as_a_smaller_rate_would():
+    """``lr_schedule="cosine"``: the factor is ½(1 + cos(π t / T)) (NumPy), and a step scaled
+    by f moves the parameters as Adam at rate f·lr would (so the two schedules share one
+    optimiser state); an unknown schedule is refused by name."""
+    f = tr.lr_factor("cosine", 8)
+    t = np.arange(10)
+    np.testing.assert_allclose([float(f(jnp.int32(s))) for s in t],
+                               0.5 * (1 + np.cos(np.pi * np.minimum(t, 8) / 8)), atol=1e-6)
+    assert tr.lr_factor("constant", 8) is None
+    data = synthetic_grasp_images(4, size=32, seed=1)
+    model = GRConvNet(GRConvNetConfig(channels=4, res_blocks=1))
+    mesh = common.make_data_mesh()
+    batch = common.shard_batch(mesh, data.take(np.arange(4)))
+    after = {}
+    for name, lr, scale in [("scaled", 1e-2, lambda s: 0.25), ("smaller", 2.5e-3, None),
+                            ("full", 1e-2, None)]:
+        tx = optax.adam(lr)
+        state = tr.init_state(model, tx, 0, 32)
+        step = tr.make_train_step(model, tx, mesh, augment=False, lr_scale=scale)
+        for _ in range(2):
+            state, _ = step(state, batch, jax.random.key(0))
+        after[name] = jax.tree.leaves(jax.device_get(state.params))
+    for a, b in zip(after["scaled"], after["smaller"]):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+    assert not all(np.allclose(a, b) for a, b in zip(after["scaled"], after["full"]))
+    with pytest.raises(ValueError, match="lr_schedule"):
+        tr.GRConvNetTrainConfig(lr_schedule="linear")

@@ -38,6 +38,8 @@ def register_train(sub) -> None:
     p.add_argument("--steps", type=number(1, integer=True), default=5000)
     p.add_argument("--batch-size", type=number(1, 4096, integer=True), default=8)
     p.add_argument("--lr", type=number(0, 1, open_lo=True), default=1e-3)
+    p.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
+                   help="cosine: decay the rate to zero over --steps (hybgrax.train.grconvnet)")
     p.add_argument("--channels", type=number(1, 256, integer=True), default=8, help="channel width C (original: 32)")
     p.add_argument("--init", metavar="CKPT", default=None,
                    help="start from this GR-ConvNet workdir's weights (fine-tune; e.g. "
@@ -88,7 +90,7 @@ def _run(args) -> int:
     cfg = tr.GRConvNetTrainConfig(
         model=GRConvNetConfig(channels=args.channels), lr=args.lr, batch_size=args.batch_size,
         num_steps=args.steps, augment=not args.no_augment, masked_loss=args.masked_loss,
-        angle_weight=args.angle_weight, **schedule_kwargs(args))
+        angle_weight=args.angle_weight, lr_schedule=args.lr_schedule, **schedule_kwargs(args))
     try:
         out = tr.train_grconvnet(cfg, data, args.workdir, progress=not args.no_progress,
                                  init=args.init)

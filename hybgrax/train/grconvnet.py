@@ -25,7 +25,13 @@ Targets are built inside the jitted step from the rectangles
 (``hybgrax.models.grconvnet.grasp_targets``). Augmentation, exact on the pixel grid and applied
 to image and target maps together: quarter turns (θ → θ + 90°: cos 2θ and sin 2θ change sign)
 and a horizontal mirror (θ → −θ: sin 2θ changes sign; a parallel gripper is mirror symmetric).
-Images must be square for the turns. Optimizer: Adam, lr 1e-3 (the original's), batch 8.
+Images must be square for the turns. Optimizer: Adam, lr 1e-3 (the original's), batch 8;
+``lr_schedule="cosine"`` (``--lr-schedule cosine``) decays the rate to zero over the run
+(``lr_factor``), for fine-tunes whose last checkpoint is the one shipped: at a constant rate
+the validation accuracy of the 2026-12-22 fine-tune swung 85–91 % between checkpoints 250
+steps apart, so which one a run ends on is chance. The factor multiplies Adam's update
+inside the step (Adam's update is linear in its rate), so the optimiser state is the same
+for both schedules and a run resumes whichever it was started with.
 Validation: the rectangle metric (``hybgrax.rectangles.rectangle_match``, exact IoU > 0.25 and
 |Δθ| < 30°) of the top-1 grasp.
 """
@@ -45,7 +51,7 @@ from jax.sharding import PartitionSpec as P
 from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig, grasp_targets
 from hybgrax.train import common
 
-__all__ = ["GRConvNetTrainConfig", "GraspData", "load_jacquard", "augment_maps", "maps_loss",
+__all__ = ["GRConvNetTrainConfig", "LR_SCHEDULES", "lr_factor", "GraspData", "load_jacquard", "augment_maps", "maps_loss",
            "make_train_step", "init_state", "train_grconvnet", "load_grconvnet",
            "evaluate_grasp_data"]
 
@@ -60,6 +66,7 @@ class GRConvNetTrainConfig(common.NestedModelConfig):
       model: the architecture. lr: Adam learning rate. batch_size: images per step (global).
       num_steps: optimiser steps. augment: random quarter turns and mirrors.
       masked_loss, angle_weight: ``maps_loss``'s ``masked`` and ``weight`` (module docstring).
+      lr_schedule: "constant" or "cosine" (``lr_factor``).
       val_fraction: share of images held out. val_max: at most this many validation images.
       seed: split, initialisation and batch order. ckpt_every, log_every, eval_every: steps.
     """
@@ -71,12 +78,33 @@ class GRConvNetTrainConfig(common.NestedModelConfig):
     augment: bool = True
     masked_loss: bool = False
     angle_weight: float = 1.0
+    lr_schedule: str = "constant"
     val_fraction: float = 0.1
     val_max: int = 256
     seed: int = 0
     ckpt_every: int = 500
     log_every: int = 50
     eval_every: int = 500
+
+    def __post_init__(self):
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got "
+                             f"{self.lr_schedule!r}")
+
+
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def lr_factor(schedule: str, num_steps: int):
+    """The learning rate's multiplier at a step (a traced int32 scalar is fine): None for
+    "constant"; for "cosine" ½(1 + cos(π·step / num_steps)), 1 at the first step and 0 after
+    the last (``GRConvNetTrainConfig.lr_schedule``)."""
+    if schedule == "constant":
+        return None
+    if schedule == "cosine":
+        return lambda step: 0.5 * (1.0 + jnp.cos(jnp.pi * jnp.minimum(step, num_steps)
+                                                  / num_steps))
+    raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
 
 
 @dataclasses.dataclass
@@ -296,10 +324,12 @@ def _targets(batch, shape):
 
 
 def make_train_step(model, tx, mesh, *, augment: bool, masked_loss: bool = False,
-                    angle_weight: float = 1.0):
+                    angle_weight: float = 1.0, lr_scale=None):
     """Jitted data-parallel step ``(state, batch, key) -> (state, metrics)``.
 
     BatchNorm statistics are those of the global batch (the step is one global computation).
+    ``lr_scale``: None, or step → the factor applied to ``tx``'s update at that step (0-based;
+    ``lr_factor``).
     """
     repl, data = NamedSharding(mesh, P()), NamedSharding(mesh, P("data"))
 
@@ -321,6 +351,9 @@ def make_train_step(model, tx, mesh, *, augment: bool, masked_loss: bool = False
 
         (loss, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        if lr_scale is not None:
+            f = lr_scale(state.step)
+            updates = jax.tree.map(lambda u: u * f, updates)
         new = state.replace(step=state.step + 1, params=optax.apply_updates(state.params,
                                                                             updates),
                             batch_stats=stats, opt_state=opt_state)
@@ -386,7 +419,8 @@ def train_grconvnet(cfg: GRConvNetTrainConfig, data: GraspData, workdir, *, mesh
         state = state.replace(params=init_vars["params"], batch_stats=init_vars["batch_stats"])
     state = common.replicate(mesh, state)
     step = make_train_step(model, tx, mesh, augment=cfg.augment, masked_loss=cfg.masked_loss,
-                           angle_weight=cfg.angle_weight)
+                           angle_weight=cfg.angle_weight,
+                           lr_scale=lr_factor(cfg.lr_schedule, cfg.num_steps))
     config = {"kind": "grconvnet", "model": cfg.model.to_dict(), "train": cfg.to_dict(),
               "image_size": int(size), "init": None if init is None else str(init)}
     state, log = common.run_loop(
