@@ -27,11 +27,14 @@ to image and target maps together: quarter turns (θ → θ + 90°: cos 2θ and 
 and a horizontal mirror (θ → −θ: sin 2θ changes sign; a parallel gripper is mirror symmetric).
 Images must be square for the turns. Optimizer: Adam, lr 1e-3 (the original's), batch 8;
 ``lr_schedule="cosine"`` (``--lr-schedule cosine``) decays the rate to zero over the run
-(``lr_factor``), for fine-tunes whose last checkpoint is the one shipped: at a constant rate
-the validation accuracy of the 2026-12-22 fine-tune swung 85–91 % between checkpoints 250
-steps apart, so which one a run ends on is chance. The factor multiplies Adam's update
-inside the step (Adam's update is linear in its rate), so the optimiser state is the same
-for both schedules and a run resumes whichever it was started with.
+(``lr_factor``), for fine-tunes whose last checkpoint is the one shipped, so that it is not
+one taken mid-stride at full rate (the model shipped on 2026-12-22 at a constant rate read
+85–91 % in validation at checkpoints 250 steps apart). The model shipped after it was
+trained so (its card); its validation still read 89–92 % at those checkpoints, which is
+about the noise of 203 validation images, and no constant-rate run on the same data was made
+to compare. The factor multiplies Adam's update inside the step (Adam's update is linear in
+its rate), so the optimiser state is the same for both schedules and a run resumes
+whichever it was started with.
 Validation: the rectangle metric (``hybgrax.rectangles.rectangle_match``, exact IoU > 0.25 and
 |Δθ| < 30°) of the top-1 grasp.
 """
