@@ -132,15 +132,17 @@ def angle_maps(variables, data, chunk: int = 8) -> dict:
     rectangle, the median magnitude of its (cos 2θ, sin 2θ) (1 when it is sure; the original's
     loss can leave it near 0) and the median angle error of 0.5·atan2(sin, cos) against that
     rectangle's θ, the closest of the labels centred within 3 px of it (a pixel often takes
-    grasps at several angles; a parallel gripper's angle is mod 180°)."""
+    grasps at several angles; a parallel gripper's angle is mod 180°). And the width map's:
+    the median ratio of its opening at each rectangle's centre to that rectangle's opening
+    (what PM executes: above 1, wider than the labels)."""
     import jax
 
-    from hybgrax.models.grconvnet import GRConvNet, config_from_params
+    from hybgrax.models.grconvnet import WIDTH_SCALE, GRConvNet, config_from_params
     from hybgrax.rectangles import parallel_angle_diff
 
     apply = jax.jit(lambda r, d: GRConvNet(config_from_params(variables)).apply(
         variables, r, d, train=False))
-    mags, errs = [], []
+    mags, errs, ratios = [], [], []
     for i in range(0, len(data), chunk):
         b = data.take(np.arange(i, min(i + chunk, len(data))))
         maps = jax.device_get(apply(b["rgb"], b["depth"]))
@@ -153,13 +155,15 @@ def angle_maps(variables, data, chunk: int = 8) -> dict:
             col = np.clip(np.round(r[:, 0]).astype(int), 0, w - 1)
             c, s = maps["cos"][j][row, col], maps["sin"][j][row, col]
             mags.append(np.hypot(c, s))
+            ratios.append(WIDTH_SCALE * maps["width"][j][row, col] / r[:, 3])
             near = np.hypot(*(r[:, None, :2] - r[None, :, :2]).transpose(2, 0, 1)) <= 3.0
             diff = parallel_angle_diff(0.5 * np.arctan2(s, c)[:, None], r[None, :, 2])
             errs.append(np.degrees(np.where(near, diff, np.inf).min(axis=1)))
     if not mags:
         return {}
     return {"angle_magnitude_median": float(np.median(np.concatenate(mags))),
-            "angle_error_median_deg": float(np.median(np.concatenate(errs)))}
+            "angle_error_median_deg": float(np.median(np.concatenate(errs))),
+            "width_ratio_median": float(np.median(np.concatenate(ratios)))}
 
 
 def eval_real(root, gripper: str, depth: str, variant: str, sheet: str | None,
@@ -359,7 +363,8 @@ def main() -> None:
                   f"level {r['level']}): rectangle accuracy {100 * r['rect_accuracy']:.1f}%, "
                   f"angle maps at the labels' centres: magnitude "
                   f"{r.get('angle_magnitude_median', float('nan')):.2f}, error "
-                  f"{r.get('angle_error_median_deg', float('nan')):.1f}° (medians)")
+                  f"{r.get('angle_error_median_deg', float('nan')):.1f}°; width map / label "
+                  f"{r.get('width_ratio_median', float('nan')):.2f} (medians)")
 
 
 if __name__ == "__main__":
