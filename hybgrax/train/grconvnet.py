@@ -54,9 +54,9 @@ from jax.sharding import PartitionSpec as P
 from hybgrax.models.grconvnet import GRConvNet, GRConvNetConfig, grasp_targets
 from hybgrax.train import common
 
-__all__ = ["GRConvNetTrainConfig", "LR_SCHEDULES", "lr_factor", "GraspData", "load_jacquard", "augment_maps", "maps_loss",
-           "make_train_step", "init_state", "train_grconvnet", "load_grconvnet",
-           "evaluate_grasp_data"]
+__all__ = ["GRConvNetTrainConfig", "LR_SCHEDULES", "lr_factor", "GraspData", "load_jacquard",
+           "augment_maps", "maps_loss", "make_train_step", "init_state", "train_grconvnet",
+           "load_grconvnet", "evaluate_grasp_data"]
 
 MAPS = ("quality", "cos", "sin", "width")
 
@@ -90,9 +90,7 @@ class GRConvNetTrainConfig(common.NestedModelConfig):
     eval_every: int = 500
 
     def __post_init__(self):
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got "
-                             f"{self.lr_schedule!r}")
+        lr_factor(self.lr_schedule, self.num_steps)  # a ValueError naming an unknown schedule
 
 
 LR_SCHEDULES = ("constant", "cosine")
