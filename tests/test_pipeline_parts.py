@@ -426,11 +426,13 @@ def test_gadanext_patches_are_cut_from_the_levelled_depth(scene, hybgrasp):
     rgb, depth, _ = scene
     h, w = depth.shape
     ramp = np.linspace(0.0, 0.12, h, dtype=np.float32)[:, None] * np.ones((1, w), np.float32)
+    # jitted: run op by op, the first localize call took 52 s of compiling single ops (jit: 17)
+    localize, crop = jax.jit(hybgrasp.localize), jax.jit(hybgrasp.crop)
     for tilt in (0.0, 1.0):
         d = depth + tilt * ramp
         rgb_t, d_t = prepare_image(rgb, d, hybgrasp.working_shape(rgb.shape))
-        pts = hybgrasp.localize(rgb_t, d_t)
-        _, pdep, _ = hybgrasp.crop(rgb_t, d_t, pts)
+        pts = localize(rgb_t, d_t)
+        _, pdep, _ = crop(rgb_t, d_t, pts)
         want = level_table(d_t, min_height=hybgrasp.min_height)
         cut = [crop_patch_jax(want, pts.x[i], pts.y[i], hybgrasp.patch_scale,
                               hybgrasp.gadanext_config.size) for i in range(2)]
