@@ -98,13 +98,15 @@ LR_SCHEDULES = ("constant", "cosine")
 
 def lr_factor(schedule: str, num_steps: int):
     """The learning rate's multiplier at a step (a traced int32 scalar is fine): None for
-    "constant"; for "cosine" ½(1 + cos(π·step / num_steps)), 1 at the first step and 0 after
-    the last (``GRConvNetTrainConfig.lr_schedule``)."""
+    "constant"; for "cosine" optax's ``cosine_decay_schedule`` from 1, ½(1 + cos(π·step /
+    num_steps)), 1 at the first step and 0 after the last
+    (``GRConvNetTrainConfig.lr_schedule``).
+    A multiplier rather than ``optax.adam(schedule)``: that would add a schedule count to the
+    optimiser state, which the constant rate's state (and every saved checkpoint) lacks."""
     if schedule == "constant":
         return None
     if schedule == "cosine":
-        return lambda step: 0.5 * (1.0 + jnp.cos(jnp.pi * jnp.minimum(step, num_steps)
-                                                  / num_steps))
+        return optax.cosine_decay_schedule(init_value=1.0, decay_steps=num_steps)
     raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
 
 
